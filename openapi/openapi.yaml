@@ -5,7 +5,10 @@ info:
   summary: Freight-car rocking simulations as durable batch jobs.
   description: |
     Submit a study spec (the same JSON `rockstudy run` takes), poll or stream its progress,
-    and fetch the result as JSON or CSV. Studies are stored in SQLite and survive restarts.
+    and fetch the result as JSON or CSV. Studies are stored in SQLite (one server) or in a
+    PostgreSQL database shared by any number of nodes, and survive restarts. Sweeps,
+    sensitivity studies, Monte Carlo runs and optimizations are fanned out in chunks that
+    any worker node runs (`GET /v1/studies/{id}/chunks`, `GET /v1/nodes`).
 
     Errors are RFC 9457 problem details (`application/problem+json`); validation failures
     list every offending field as `{field, message}` with the JSON path of the field.
@@ -27,6 +30,7 @@ tags:
   - name: studies
   - name: reference
   - name: operations
+  - name: cluster
   - name: dashboard
 paths:
   /v1/studies:
@@ -192,6 +196,45 @@ paths:
               schema: { $ref: "#/components/schemas/Study" }
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
+  /v1/studies/{id}/chunks:
+    parameters:
+      - $ref: "#/components/parameters/Id"
+    get:
+      tags: [cluster]
+      operationId: getStudyChunks
+      summary: How a study is split into chunks, and where and how often each ran
+      description: |
+        A coordinator plans each batch of a study's independent simulations as chunks of
+        about `--chunk-size` simulations; compute slots on any node claim them under a
+        lease. Steady-state sweeps (continuation), single runs and stochastic analyses are
+        one chunk holding the whole study. Chunk outputs are dropped when the study ends
+        (the result holds them); the rows stay.
+      security: [{ bearer: [] }, {}]
+      responses:
+        "200":
+          description: The chunks in plan order (batch, index).
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/ChunkList" }
+        "401": { $ref: "#/components/responses/Unauthorized" }
+        "404": { $ref: "#/components/responses/NotFound" }
+  /v1/nodes:
+    get:
+      tags: [cluster]
+      operationId: listNodes
+      summary: The nodes (API and worker processes) heard from in the last day
+      description: |
+        Every `rockstudy serve` and `rockstudy worker` process registers itself and
+        heartbeats. `state` is `alive` (heartbeat within one lease), `lost` (silent for
+        longer: its leased work is taken over by other nodes) or `stopped`.
+      security: [{ bearer: [] }, {}]
+      responses:
+        "200":
+          description: Nodes, newest first, with the work each holds now.
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/NodeList" }
+        "401": { $ref: "#/components/responses/Unauthorized" }
   /v1/studies/{id}/plots/{name}.svg:
     parameters:
       - $ref: "#/components/parameters/Id"
@@ -329,7 +372,10 @@ paths:
         `rockstudy_queue_depth`, `rockstudy_running`, `rockstudy_workers`,
         `rockstudy_studies{status}` (in the database), `rockstudy_studies_{succeeded,failed,cancelled}_total`
         (ended in this process), `rockstudy_requeued_on_start_total`,
-        `rockstudy_study_duration_seconds` (histogram).
+        `rockstudy_study_duration_seconds` (histogram); the cluster: `rockstudy_nodes{state}`
+        (alive, lost, stopped), `rockstudy_cluster_slots` (compute slots of the alive nodes),
+        `rockstudy_chunks{status}` (in the database), `rockstudy_chunk_runs_total{outcome}`
+        (in this process).
       responses:
         "200":
           description: Text exposition format 0.0.4.
@@ -445,12 +491,13 @@ components:
         total: { type: integer, minimum: 0 }
     Links:
       type: object
-      required: [self, result, events, cancel]
+      required: [self, result, events, cancel, chunks]
       properties:
         self: { type: string }
         result: { type: string }
         events: { type: string }
         cancel: { type: string }
+        chunks: { type: string }
     Accepted:
       type: object
       required: [id, status, links]
@@ -460,7 +507,7 @@ components:
         links: { $ref: "#/components/schemas/Links" }
     Study:
       type: object
-      required: [id, kind, status, progress, attempts, error, cancel_requested, created_at, started_at, finished_at, links]
+      required: [id, kind, status, progress, attempts, error, cancel_requested, created_at, started_at, finished_at, node, links]
       properties:
         id: { type: string, format: uuid }
         kind: { $ref: "#/components/schemas/Kind" }
@@ -472,12 +519,67 @@ components:
         created_at: { type: string, format: date-time }
         started_at: { type: [string, "null"], format: date-time }
         finished_at: { type: [string, "null"], format: date-time }
+        node: { type: [string, "null"], description: "Id of the node coordinating the study (the last one once it has ended); see GET /v1/nodes." }
         spec: { $ref: "#/components/schemas/StudySpec", description: "The spec as submitted (single study only)." }
         links: { $ref: "#/components/schemas/Links" }
         plots:
           type: array
           description: "The study's SVG plots (single study only; listed from the spec, served once it has succeeded)."
           items: { $ref: "#/components/schemas/PlotLink" }
+    Chunk:
+      type: object
+      required: [batch, index, status, simulations, done, attempts, node, error, created_at, started_at, finished_at, lease_expires_at]
+      properties:
+        batch: { type: integer, minimum: 0, description: "Batch of the study's driver (an optimization has one per iteration)." }
+        index: { type: integer, minimum: 0 }
+        status: { type: string, enum: [queued, running, done, failed, cancelled] }
+        simulations: { type: integer, minimum: 0 }
+        done: { type: integer, minimum: 0, description: Simulations finished in the current run. }
+        attempts: { type: integer, minimum: 0, description: "Runs started; more than 1 after a node died holding the chunk." }
+        node: { type: [string, "null"], description: Id of the node that ran (or runs) the chunk. }
+        error: { type: [string, "null"] }
+        created_at: { type: string, format: date-time }
+        started_at: { type: [string, "null"], format: date-time }
+        finished_at: { type: [string, "null"], format: date-time }
+        lease_expires_at: { type: [string, "null"], format: date-time }
+    ChunkList:
+      type: object
+      required: [study, chunks]
+      properties:
+        study: { type: string, format: uuid }
+        chunks:
+          type: array
+          items: { $ref: "#/components/schemas/Chunk" }
+    Node:
+      type: object
+      required: [id, name, host, pid, role, slots, version, started_at, stopped_at, state, last_heartbeat, studies, chunks]
+      properties:
+        id: { type: string, format: uuid }
+        name: { type: string, description: "--node-name, or host:pid." }
+        host: { type: string }
+        pid: { type: integer }
+        role: { type: string, enum: [api, worker, api+worker] }
+        slots: { type: integer, minimum: 0, description: Compute slots (chunks run at the same time). }
+        version: { type: string }
+        started_at: { type: string, format: date-time }
+        stopped_at: { type: [string, "null"], format: date-time }
+        state: { type: string, enum: [alive, lost, stopped] }
+        last_heartbeat: { type: string, format: date-time }
+        studies:
+          type: array
+          description: Ids of the studies the node coordinates now.
+          items: { type: string }
+        chunks:
+          type: array
+          description: "Chunks the node runs now, as `study/batch/index`."
+          items: { type: string }
+    NodeList:
+      type: object
+      required: [nodes]
+      properties:
+        nodes:
+          type: array
+          items: { $ref: "#/components/schemas/Node" }
     PlotLink:
       type: object
       required: [name, title, url]

@@ -60,6 +60,11 @@ pub enum StudyError {
     /// The spec is valid JSON but the study cannot be run with it.
     #[error("invalid spec: {0}")]
     Spec(#[from] SpecError),
+    /// Work done elsewhere failed (a task on another node, or the queue holding it); the
+    /// message is that failure's own, so a fanned-out study fails with the same text as a
+    /// local run.
+    #[error("{0}")]
+    Remote(String),
 }
 
 /// Collects field errors while validating.

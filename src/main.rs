@@ -31,6 +31,9 @@ enum Command {
     Examples { name: Option<String> },
     /// Run the HTTP batch-study service (see docs/SERVICE.md).
     Serve(rockstudy::service::ServeArgs),
+    /// Run a worker node on a shared PostgreSQL database: claims and runs studies and
+    /// their chunks, serves no HTTP (see docs/SERVICE.md, "Scale-out").
+    Worker(rockstudy::service::WorkerArgs),
     /// Probe a running service's /healthz (exit 0 when healthy); for container healthchecks.
     Healthcheck {
         /// Address of the service.
@@ -48,7 +51,8 @@ fn main() -> ExitCode {
     match cli.command {
         Command::Run { spec, csv } => run(&spec, csv),
         Command::Examples { name } => examples(name.as_deref()),
-        Command::Serve(args) => serve(args),
+        Command::Serve(args) => service(rockstudy::service::serve(args)),
+        Command::Worker(args) => service(rockstudy::service::worker(args)),
         Command::Healthcheck { addr } => {
             match rockstudy::service::healthcheck::probe(addr, "/healthz") {
                 Ok(()) => ExitCode::SUCCESS,
@@ -61,7 +65,10 @@ fn main() -> ExitCode {
     }
 }
 
-fn serve(args: rockstudy::service::ServeArgs) -> ExitCode {
+/// Run a service role on a multi-threaded runtime; bad settings exit 2, other failures 1.
+fn service(
+    role: impl std::future::Future<Output = Result<(), rockstudy::service::startup::StartupError>>,
+) -> ExitCode {
     let runtime = match tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
@@ -72,8 +79,12 @@ fn serve(args: rockstudy::service::ServeArgs) -> ExitCode {
             return ExitCode::from(1);
         }
     };
-    match runtime.block_on(rockstudy::service::serve(args)) {
+    match runtime.block_on(role) {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e @ rockstudy::service::startup::StartupError::Config(_)) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
         Err(e) => {
             eprintln!("error: {e}");
             ExitCode::from(1)

@@ -1,4 +1,5 @@
-//! Settings of `rockstudy serve`: command-line flags, each with an environment variable.
+//! Settings of `rockstudy serve` and `rockstudy worker`: command-line flags, each with an
+//! environment variable.
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -6,36 +7,27 @@ use std::time::Duration;
 
 use clap::Args;
 
+use crate::service::store::Backend;
+
 /// Flags of `rockstudy serve`.
 #[derive(Debug, Clone, Args)]
 pub struct ServeArgs {
     /// Address to listen on (port 0 picks a free port; the bound address is printed).
     #[arg(long, env = "ROCKSTUDY_ADDR", default_value = "127.0.0.1:8080")]
     pub addr: SocketAddr,
-    /// SQLite database file (created and migrated at start), or a `sqlite://` URL.
+    /// Database: a SQLite file (created and migrated at start), a `sqlite://` URL, or a
+    /// `postgres://` URL shared by many nodes.
     #[arg(long, env = "ROCKSTUDY_DB", default_value = "./rockstudy.db")]
     pub db: String,
-    /// Studies run at the same time (default: available cores).
-    #[arg(long, env = "ROCKSTUDY_WORKERS")]
-    pub workers: Option<usize>,
     /// Most queued studies; further submissions get 429 with Retry-After.
     #[arg(long, env = "ROCKSTUDY_QUEUE_LIMIT", default_value_t = 10_000)]
     pub queue_limit: u64,
-    /// Wall-clock limit of one study [s]; a study past it fails with "time limit".
-    #[arg(long, env = "ROCKSTUDY_TIME_LIMIT_S", default_value_t = 3600.0)]
-    pub time_limit_s: f64,
     /// Largest accepted request body [bytes].
     #[arg(long, env = "ROCKSTUDY_BODY_LIMIT_BYTES", default_value_t = 1_048_576)]
     pub body_limit_bytes: usize,
-    /// Largest stored result document [bytes]; a larger result fails the study.
-    #[arg(long, env = "ROCKSTUDY_RESULT_LIMIT_BYTES", default_value_t = 64 * 1_048_576)]
-    pub result_limit_bytes: usize,
     /// Most simulations one study may need (`total` of its progress).
     #[arg(long, env = "ROCKSTUDY_MAX_SIMULATIONS", default_value_t = 200_000)]
     pub max_simulations: u64,
-    /// Runs of one study (first run and reruns after a crash) before it is failed.
-    #[arg(long, env = "ROCKSTUDY_MAX_ATTEMPTS", default_value_t = 3)]
-    pub max_attempts: u32,
     /// File holding the bearer token (overrides ROCKSTUDY_TOKEN).
     #[arg(long, env = "ROCKSTUDY_TOKEN_FILE")]
     pub token_file: Option<PathBuf>,
@@ -47,6 +39,120 @@ pub struct ServeArgs {
         value_delimiter = ','
     )]
     pub cors_origins: Vec<String>,
+    #[command(flatten)]
+    pub node: NodeArgs,
+}
+
+/// Flags of `rockstudy worker`: a node that runs studies without serving HTTP.
+#[derive(Debug, Clone, Args)]
+pub struct WorkerArgs {
+    /// The shared PostgreSQL database (`postgres://…`).
+    #[arg(long, env = "ROCKSTUDY_DB")]
+    pub db: String,
+    #[command(flatten)]
+    pub node: NodeArgs,
+}
+
+/// How a node runs work (both roles).
+#[derive(Debug, Clone, Args)]
+pub struct NodeArgs {
+    /// Compute slots: chunks run at the same time, and as many studies coordinated
+    /// (default: available cores). `serve --workers 0` is a pure API node.
+    #[arg(long, env = "ROCKSTUDY_WORKERS")]
+    pub workers: Option<usize>,
+    /// Wall-clock limit of one study [s]; a study past it fails with "time limit".
+    #[arg(long, env = "ROCKSTUDY_TIME_LIMIT_S", default_value_t = 3600.0)]
+    pub time_limit_s: f64,
+    /// Largest stored result document [bytes]; a larger result fails the study.
+    #[arg(long, env = "ROCKSTUDY_RESULT_LIMIT_BYTES", default_value_t = 64 * 1_048_576)]
+    pub result_limit_bytes: usize,
+    /// Runs of one study or chunk (first run and reruns after a node died) before it fails.
+    #[arg(long, env = "ROCKSTUDY_MAX_ATTEMPTS", default_value_t = 3)]
+    pub max_attempts: u32,
+    /// Lease of claimed work [s]: renewed four times a second while the work runs; when a
+    /// node stops renewing, another node takes the work over this long after.
+    #[arg(long, env = "ROCKSTUDY_LEASE_S", default_value_t = 30.0)]
+    pub lease_s: f64,
+    /// Simulations per chunk when a study is fanned out.
+    #[arg(long, env = "ROCKSTUDY_CHUNK_SIZE", default_value_t = 32)]
+    pub chunk_size: u64,
+    /// Name shown in GET /v1/nodes (default: host:pid).
+    #[arg(long, env = "ROCKSTUDY_NODE_NAME")]
+    pub node_name: Option<String>,
+}
+
+/// Resolved node settings.
+#[derive(Debug, Clone)]
+pub struct NodeConfig {
+    pub db: String,
+    pub backend: Backend,
+    pub workers: usize,
+    pub time_limit: Duration,
+    pub result_limit_bytes: usize,
+    pub max_attempts: u32,
+    pub lease: Duration,
+    pub chunk_size: u64,
+    pub node_name: Option<String>,
+}
+
+impl NodeConfig {
+    /// Check the node flags for database `db`; `api` tells whether the node serves HTTP
+    /// (only an API node may have no compute slots).
+    pub fn resolve(db: &str, args: &NodeArgs, api: bool) -> Result<Self, ConfigError> {
+        let backend = Backend::of(db);
+        let workers = args
+            .workers
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+        if workers == 0 && !api {
+            return Err(ConfigError::Invalid(
+                "--workers must be at least 1 for a worker node".into(),
+            ));
+        }
+        if workers == 0 && backend == Backend::Sqlite {
+            return Err(ConfigError::Invalid(
+                "--workers 0 (a pure API node) needs a PostgreSQL --db shared with \
+                 `rockstudy worker` nodes; with SQLite give at least 1"
+                    .into(),
+            ));
+        }
+        if !api && backend == Backend::Sqlite {
+            return Err(ConfigError::Invalid(format!(
+                "--db: `rockstudy worker` needs a shared PostgreSQL database \
+                 (postgres://…), got `{db}`; with SQLite run `rockstudy serve`, which has its own workers"
+            )));
+        }
+        if !(args.time_limit_s.is_finite() && args.time_limit_s > 0.0) {
+            return Err(ConfigError::Invalid(
+                "--time-limit-s must be a positive number".into(),
+            ));
+        }
+        if args.max_attempts == 0 {
+            return Err(ConfigError::Invalid(
+                "--max-attempts must be at least 1".into(),
+            ));
+        }
+        if !(args.lease_s.is_finite() && (0.5..=3600.0).contains(&args.lease_s)) {
+            return Err(ConfigError::Invalid(
+                "--lease-s must be between 0.5 and 3600".into(),
+            ));
+        }
+        if !(1..=100_000).contains(&args.chunk_size) {
+            return Err(ConfigError::Invalid(
+                "--chunk-size must be between 1 and 100000".into(),
+            ));
+        }
+        Ok(Self {
+            db: db.to_string(),
+            backend,
+            workers,
+            time_limit: Duration::from_secs_f64(args.time_limit_s),
+            result_limit_bytes: args.result_limit_bytes,
+            max_attempts: args.max_attempts,
+            lease: Duration::from_secs_f64(args.lease_s),
+            chunk_size: args.chunk_size,
+            node_name: args.node_name.clone().filter(|n| !n.trim().is_empty()),
+        })
+    }
 }
 
 /// Why the settings cannot be used.
@@ -79,13 +185,13 @@ impl std::fmt::Debug for Secret {
     }
 }
 
-/// Resolved settings.
+/// Resolved settings of `serve`.
 #[derive(Debug, Clone)]
 pub struct Settings {
     pub addr: SocketAddr,
-    /// `--db` as given: a file path or a `sqlite:` URL.
+    /// `--db` as given: a file path, a `sqlite:` URL or a `postgres://` URL.
     pub db: String,
-    /// The same as a URL (for logs).
+    /// The same as a URL, without a password (for logs).
     pub database_url: String,
     pub workers: usize,
     pub queue_limit: u64,
@@ -94,6 +200,8 @@ pub struct Settings {
     pub result_limit_bytes: usize,
     pub max_simulations: u64,
     pub max_attempts: u32,
+    /// The node part of the settings.
+    pub node: NodeConfig,
     /// Bearer token required on protected routes; `None` = no authentication.
     pub token: Option<Secret>,
     pub cors_origins: Vec<axum::http::HeaderValue>,
@@ -124,22 +232,7 @@ impl Settings {
                 .map(|t| t.trim().to_string())
                 .filter(|t| !t.is_empty()),
         };
-        let workers = args
-            .workers
-            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-        if workers == 0 {
-            return Err(ConfigError::Invalid("--workers must be at least 1".into()));
-        }
-        if !(args.time_limit_s.is_finite() && args.time_limit_s > 0.0) {
-            return Err(ConfigError::Invalid(
-                "--time-limit-s must be a positive number".into(),
-            ));
-        }
-        if args.max_attempts == 0 {
-            return Err(ConfigError::Invalid(
-                "--max-attempts must be at least 1".into(),
-            ));
-        }
+        let node = NodeConfig::resolve(&args.db, &args.node, true)?;
         let cors_origins = args
             .cors_origins
             .iter()
@@ -156,24 +249,40 @@ impl Settings {
             addr: args.addr,
             database_url: database_url(&args.db),
             db: args.db,
-            workers,
+            workers: node.workers,
             queue_limit: args.queue_limit,
-            time_limit: Duration::from_secs_f64(args.time_limit_s),
+            time_limit: node.time_limit,
             body_limit_bytes: args.body_limit_bytes,
-            result_limit_bytes: args.result_limit_bytes,
+            result_limit_bytes: node.result_limit_bytes,
             max_simulations: args.max_simulations,
-            max_attempts: args.max_attempts,
+            max_attempts: node.max_attempts,
+            node,
             token: token.map(Secret),
         })
     }
 }
 
-/// `./rockstudy.db` → `sqlite://./rockstudy.db?mode=rwc`; URLs pass through.
+/// `./rockstudy.db` → `sqlite://./rockstudy.db?mode=rwc`; URLs pass through, with a
+/// PostgreSQL password masked.
 pub fn database_url(db: &str) -> String {
-    if db.starts_with("sqlite:") {
-        db.to_string()
-    } else {
-        format!("sqlite://{db}?mode=rwc")
+    match Backend::of(db) {
+        Backend::Postgres => mask_password(db),
+        Backend::Sqlite if db.starts_with("sqlite:") => db.to_string(),
+        Backend::Sqlite => format!("sqlite://{db}?mode=rwc"),
+    }
+}
+
+/// `postgres://u:secret@h/db` → `postgres://u:***@h/db`.
+fn mask_password(url: &str) -> String {
+    let Some((scheme, rest)) = url.split_once("://") else {
+        return url.to_string();
+    };
+    let Some((userinfo, host)) = rest.split_once('@') else {
+        return url.to_string();
+    };
+    match userinfo.split_once(':') {
+        Some((user, _)) => format!("{scheme}://{user}:***@{host}"),
+        None => url.to_string(),
     }
 }
 
@@ -192,6 +301,28 @@ mod tests {
     fn a_path_becomes_a_create_mode_url() {
         assert_eq!(database_url("/data/r.db"), "sqlite:///data/r.db?mode=rwc");
         assert_eq!(database_url("sqlite::memory:"), "sqlite::memory:");
+        assert_eq!(
+            database_url("postgres://u:pw@db:5432/r"),
+            "postgres://u:***@db:5432/r"
+        );
+    }
+
+    #[test]
+    fn an_api_only_node_needs_postgres_and_a_worker_needs_slots() {
+        let cli = Cli::parse_from(["x", "--workers", "0"]);
+        let e = Settings::resolve(cli.serve, None).unwrap_err().to_string();
+        assert!(e.contains("PostgreSQL"), "{e}");
+        let cli = Cli::parse_from(["x", "--workers", "0", "--db", "postgres://h/d"]);
+        let s = Settings::resolve(cli.serve, None).unwrap();
+        assert_eq!((s.workers, s.node.backend), (0, Backend::Postgres));
+        let cli = Cli::parse_from(["x", "--workers", "0"]);
+        let e = NodeConfig::resolve("postgres://h/d", &cli.serve.node, false).unwrap_err();
+        assert!(e.to_string().contains("at least 1"), "{e}");
+        let cli = Cli::parse_from(["x", "--workers", "1"]);
+        let e = NodeConfig::resolve("r.db", &cli.serve.node, false).unwrap_err();
+        assert!(e.to_string().contains("PostgreSQL"), "{e}");
+        let cli = Cli::parse_from(["x", "--lease-s", "0.1"]);
+        assert!(Settings::resolve(cli.serve, None).is_err());
     }
 
     #[test]

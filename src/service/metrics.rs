@@ -20,6 +20,19 @@ struct Inner {
     count: u64,
     finished: HashMap<&'static str, u64>,
     requeued_on_start: u64,
+    chunks_done: u64,
+    chunks_failed: u64,
+}
+
+/// The cluster as the database shows it.
+#[derive(Debug, Clone, Default)]
+pub struct Cluster {
+    /// Nodes by state (`alive`, `lost`, `stopped`).
+    pub nodes: Vec<(&'static str, i64)>,
+    /// Compute slots of the alive nodes.
+    pub slots: i64,
+    /// Chunks by status.
+    pub chunks: Vec<(String, i64)>,
 }
 
 /// Metrics of this process.
@@ -55,6 +68,17 @@ impl Metrics {
         }
     }
 
+    /// A chunk run of this process ended (done or failed).
+    pub fn record_chunk(&self, done: bool) {
+        if let Ok(mut m) = self.inner.lock() {
+            if done {
+                m.chunks_done += 1;
+            } else {
+                m.chunks_failed += 1;
+            }
+        }
+    }
+
     pub fn record_requeued(&self, n: u64) {
         if let Ok(mut m) = self.inner.lock() {
             m.requeued_on_start += n;
@@ -62,7 +86,12 @@ impl Metrics {
     }
 
     /// Prometheus text exposition format (version 0.0.4).
-    pub fn render(&self, counts: &HashMap<Status, i64>, workers: usize) -> String {
+    pub fn render(
+        &self,
+        counts: &HashMap<Status, i64>,
+        workers: usize,
+        cluster: &Cluster,
+    ) -> String {
         let mut out = String::new();
         let get = |s: Status| counts.get(&s).copied().unwrap_or(0);
         let _ = writeln!(
@@ -94,9 +123,47 @@ impl Metrics {
                 get(s)
             );
         }
+        let _ = writeln!(
+            out,
+            "# HELP rockstudy_nodes Nodes heard from in the last day, by state.\n# TYPE rockstudy_nodes gauge"
+        );
+        for state in ["alive", "lost", "stopped"] {
+            let n = cluster
+                .nodes
+                .iter()
+                .find(|(s, _)| *s == state)
+                .map_or(0, |(_, n)| *n);
+            let _ = writeln!(out, "rockstudy_nodes{{state=\"{state}\"}} {n}");
+        }
+        let _ = writeln!(
+            out,
+            "# HELP rockstudy_cluster_slots Compute slots of the alive nodes.\n\
+             # TYPE rockstudy_cluster_slots gauge\nrockstudy_cluster_slots {}",
+            cluster.slots
+        );
+        let _ = writeln!(
+            out,
+            "# HELP rockstudy_chunks Chunks of fanned-out studies in the database, by status.\n# TYPE rockstudy_chunks gauge"
+        );
+        for status in ["queued", "running", "done", "failed", "cancelled"] {
+            let n = cluster
+                .chunks
+                .iter()
+                .find(|(s, _)| s == status)
+                .map_or(0, |(_, n)| *n);
+            let _ = writeln!(out, "rockstudy_chunks{{status=\"{status}\"}} {n}");
+        }
         let Ok(m) = self.inner.lock() else {
             return out;
         };
+        let _ = writeln!(
+            out,
+            "# HELP rockstudy_chunk_runs_total Chunk runs that ended in this process, by outcome.\n\
+             # TYPE rockstudy_chunk_runs_total counter\n\
+             rockstudy_chunk_runs_total{{outcome=\"done\"}} {}\n\
+             rockstudy_chunk_runs_total{{outcome=\"failed\"}} {}",
+            m.chunks_done, m.chunks_failed
+        );
         for s in [Status::Succeeded, Status::Failed, Status::Cancelled] {
             let name = s.as_str();
             let _ = writeln!(
@@ -145,7 +212,16 @@ mod tests {
         let m = Metrics::new();
         m.record_finished(Status::Succeeded, 0.02);
         m.record_finished(Status::Failed, 2.0);
-        let text = m.render(&HashMap::new(), 2);
+        let cluster = Cluster {
+            nodes: vec![("alive", 3)],
+            slots: 6,
+            chunks: vec![("done".into(), 4)],
+        };
+        let text = m.render(&HashMap::new(), 2, &cluster);
+        assert!(text.contains("rockstudy_nodes{state=\"alive\"} 3"));
+        assert!(text.contains("rockstudy_nodes{state=\"lost\"} 0"));
+        assert!(text.contains("rockstudy_chunks{status=\"done\"} 4"));
+        assert!(text.contains("rockstudy_cluster_slots 6"));
         assert!(text.contains("rockstudy_study_duration_seconds_bucket{le=\"0.05\"} 1"));
         assert!(text.contains("rockstudy_study_duration_seconds_bucket{le=\"5\"} 2"));
         assert!(text.contains("rockstudy_study_duration_seconds_count 2"));

@@ -1,13 +1,17 @@
-//! The HTTP batch-study service (`rockstudy serve`): an axum API over a durable SQLite
-//! queue, a bounded worker pool running studies off the async runtime, problem+json
-//! errors, optional bearer-token auth, Prometheus metrics and an OpenAPI contract.
+//! The HTTP batch-study service (`rockstudy serve`, `rockstudy worker`): an axum API over
+//! a durable queue (embedded SQLite, or PostgreSQL shared by many nodes), coordinators
+//! that fan studies out into chunks, compute slots that run chunks off the async runtime
+//! under heartbeated leases, problem+json errors, optional bearer-token auth, Prometheus
+//! metrics and an OpenAPI contract.
 
 pub mod auth;
 pub mod bus;
 pub mod config;
+pub mod coordinator;
 pub mod dashboard;
 pub mod healthcheck;
 pub mod metrics;
+pub mod node;
 pub mod openapi;
 pub mod plots;
 pub mod problem;
@@ -21,8 +25,8 @@ use std::sync::Arc;
 
 use tokio::sync::{watch, Notify};
 
-pub use config::{ServeArgs, Settings};
-pub use startup::{serve, Application};
+pub use config::{ServeArgs, Settings, WorkerArgs};
+pub use startup::{serve, worker, Application};
 
 /// Shared state of the handlers.
 #[derive(Clone)]
@@ -34,4 +38,6 @@ pub struct AppState {
     pub metrics: Arc<metrics::Metrics>,
     pub bus: bus::Bus,
     pub shutdown: watch::Receiver<bool>,
+    /// This process in the node registry.
+    pub node: Arc<store::NodeInfo>,
 }

@@ -11,11 +11,11 @@ use tokio::sync::{watch, Notify};
 use tokio::task::JoinSet;
 
 use crate::service::bus::Bus;
-use crate::service::config::{ConfigError, ServeArgs, Settings};
+use crate::service::config::{ConfigError, NodeConfig, ServeArgs, Settings, WorkerArgs};
 use crate::service::metrics::Metrics;
-use crate::service::store::{Store, StoreError};
-use crate::service::worker::{self, Running, WorkerContext};
-use crate::service::{routes, telemetry, AppState};
+use crate::service::store::{Backend, NodeInfo, Store, StoreError};
+use crate::service::worker::{NodeSettings, Running, WorkerContext};
+use crate::service::{node, routes, telemetry, AppState};
 
 /// Why the service could not start or stopped with an error.
 #[derive(Debug, thiserror::Error)]
@@ -45,15 +45,14 @@ impl Application {
         let store = Store::connect(&settings.db).await?;
         tracing::info!(db = %settings.database_url, "database open and migrated");
         let metrics = Arc::new(Metrics::new());
-        let (requeued, failed) = store.recover(settings.max_attempts).await?;
-        if requeued + failed > 0 {
-            tracing::warn!(
-                requeued,
-                failed,
-                "recovered studies left running by a previous process"
-            );
-        }
-        metrics.record_requeued(requeued);
+        recover(&store, &settings.node, &metrics).await?;
+        let role = if settings.workers == 0 {
+            "api"
+        } else {
+            "api+worker"
+        };
+        let info = node::identity(settings.node.node_name.as_deref(), role, settings.workers);
+        node::register(&store, &info).await?;
         let listener =
             TcpListener::bind(settings.addr)
                 .await
@@ -76,6 +75,7 @@ impl Application {
             metrics,
             bus: Bus::new(),
             shutdown: shutdown_rx,
+            node: Arc::new(info),
         };
         Ok(Self {
             listener,
@@ -100,19 +100,17 @@ impl Application {
             shutdown_tx,
         } = self;
         let settings = state.settings.clone();
-        let ctx = WorkerContext {
-            store: state.store.clone(),
-            running: state.running.clone(),
-            wake: state.wake.clone(),
-            metrics: state.metrics.clone(),
-            bus: state.bus.clone(),
-            time_limit: settings.time_limit,
-            result_limit_bytes: settings.result_limit_bytes,
-        };
+        let ctx = worker_context(
+            &state.store,
+            &settings.node,
+            &state.node,
+            state.running.clone(),
+            state.wake.clone(),
+            state.metrics.clone(),
+            state.bus.clone(),
+        );
         let mut workers = JoinSet::new();
-        for n in 0..settings.workers {
-            workers.spawn(worker::run_worker(n, ctx.clone(), state.shutdown.clone()));
-        }
+        node::spawn(&mut workers, &ctx, settings.workers, &state.shutdown);
         let store = state.store.clone();
         let app = routes::router(state);
         let addr = listener.local_addr()?;
@@ -142,6 +140,102 @@ impl Application {
         tracing::info!("stopped");
         served.map_err(StartupError::Serve)
     }
+}
+
+/// What a node's coordinators and compute slots share.
+fn worker_context(
+    store: &Store,
+    cfg: &NodeConfig,
+    info: &NodeInfo,
+    running: Arc<Running>,
+    wake: Arc<Notify>,
+    metrics: Arc<Metrics>,
+    bus: Bus,
+) -> WorkerContext {
+    WorkerContext {
+        store: store.clone(),
+        running,
+        wake,
+        chunks_planned: Arc::new(Notify::new()),
+        chunk_finished: Arc::new(Notify::new()),
+        metrics,
+        bus,
+        node: NodeSettings {
+            id: info.id.as_str().into(),
+            lease: cfg.lease,
+            max_attempts: cfg.max_attempts,
+            time_limit: cfg.time_limit,
+            result_limit_bytes: cfg.result_limit_bytes,
+            chunk_size: cfg.chunk_size,
+        },
+    }
+}
+
+/// Release what a previous process left running — on SQLite only, where one server owns
+/// the file. On PostgreSQL other nodes may be alive: a dead node's work is taken over when
+/// its leases expire.
+async fn recover(store: &Store, cfg: &NodeConfig, metrics: &Metrics) -> Result<(), StoreError> {
+    if store.backend() != Backend::Sqlite {
+        return Ok(());
+    }
+    let (requeued, failed) = store.recover(cfg.max_attempts).await?;
+    if requeued + failed > 0 {
+        tracing::warn!(
+            requeued,
+            failed,
+            "recovered studies left running by a previous process"
+        );
+    }
+    metrics.record_requeued(requeued);
+    Ok(())
+}
+
+/// `rockstudy worker`: a node that claims and runs work from the shared database until
+/// SIGINT/SIGTERM, without serving HTTP.
+pub async fn worker(args: WorkerArgs) -> Result<(), StartupError> {
+    telemetry::init();
+    let cfg = NodeConfig::resolve(&args.db, &args.node, false)?;
+    run_worker_until(cfg, shutdown_signal()).await
+}
+
+/// Run a worker node until `signal` resolves; running work is interrupted and put back.
+pub async fn run_worker_until(
+    cfg: NodeConfig,
+    signal: impl std::future::Future<Output = ()> + Send + 'static,
+) -> Result<(), StartupError> {
+    let store = Store::connect(&cfg.db).await?;
+    let info = node::identity(cfg.node_name.as_deref(), "worker", cfg.workers);
+    node::register(&store, &info).await?;
+    tracing::info!(node = %info.id, name = %info.name, slots = cfg.workers,
+        db = %crate::service::config::database_url(&cfg.db), "rockstudy worker started");
+    // The line tests and scripts wait for (stdout, flushed).
+    println!("rockstudy worker {} running {} slots", info.id, cfg.workers);
+    let _ = std::io::stdout().flush();
+    let ctx = worker_context(
+        &store,
+        &cfg,
+        &info,
+        Arc::new(Running::default()),
+        Arc::new(Notify::new()),
+        Arc::new(Metrics::new()),
+        Bus::new(),
+    );
+    let (tx, rx) = watch::channel(false);
+    let mut workers = JoinSet::new();
+    node::spawn(&mut workers, &ctx, cfg.workers, &rx);
+    signal.await;
+    tracing::info!("shutting down");
+    let _ = tx.send(true);
+    let drain = async { while workers.join_next().await.is_some() {} };
+    if tokio::time::timeout(Duration::from_secs(10), drain)
+        .await
+        .is_err()
+    {
+        tracing::warn!("work did not stop in time; its leases will expire and it will be rerun");
+    }
+    store.close().await;
+    tracing::info!("stopped");
+    Ok(())
 }
 
 /// Resolves on SIGINT or SIGTERM.

@@ -1,22 +1,25 @@
-//! The worker pool: tokio tasks that claim queued studies and run each on a blocking
-//! thread (the study itself fans out on rayon), never on a runtime thread.
+//! A node's compute slots: tokio tasks that claim chunks (from any study, coordinated by
+//! any node) and run each on a blocking thread — the chunk's tasks fan out on rayon, never
+//! on a runtime thread — under a lease renewed with the progress.
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicU8, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
+use rayon::prelude::*;
 use tokio::sync::{watch, Notify};
 
 use crate::error::StudyError;
-use crate::service::bus::{Bus, Change, Snapshot};
+use crate::service::bus::Bus;
 use crate::service::metrics::Metrics;
-use crate::service::store::{Liveness, Outcome, Status, Store, StudyRow};
-use crate::service::telemetry::state_change;
+use crate::service::store::{now_ms, Backend, ChunkOutcome, ChunkRow, Liveness, Store};
 use crate::spec::StudySpec;
-use crate::study::{self, RunContext};
+use crate::study::fanout::{self, Task, TaskOutput};
+use crate::study::RunContext;
 
-/// How often progress is written back (and cancellation and the time limit checked).
+/// How often progress is written back (and cancellation and the time limit checked); the
+/// write renews the lease too.
 pub const PROGRESS_INTERVAL: Duration = Duration::from_millis(250);
 
 /// Why a run was asked to stop.
@@ -27,12 +30,15 @@ pub enum StopReason {
     User = 1,
     TimeLimit = 2,
     Shutdown = 3,
+    /// The lease was lost: another node took the work over.
+    Lost = 4,
 }
 
-/// The cancel flag a running study polls, and why it was raised (first reason wins).
+/// The cancel flag a running study or chunk polls, and why it was raised (first reason
+/// wins).
 #[derive(Debug, Default)]
 pub struct RunFlags {
-    cancel: AtomicBool,
+    pub(crate) cancel: AtomicBool,
     reason: AtomicU8,
 }
 
@@ -52,132 +58,203 @@ impl RunFlags {
             1 => StopReason::User,
             2 => StopReason::TimeLimit,
             3 => StopReason::Shutdown,
+            4 => StopReason::Lost,
             _ => StopReason::None,
         }
     }
 }
 
-/// Flags of the studies running in this process, by id.
+/// Flags of the runs in this process (a study's coordination and its chunks), by study id.
 #[derive(Debug, Default)]
 pub struct Running {
-    runs: Mutex<HashMap<String, Arc<RunFlags>>>,
+    runs: Mutex<HashMap<String, Vec<Arc<RunFlags>>>>,
 }
 
 impl Running {
-    fn register(&self, id: &str) -> Arc<RunFlags> {
+    pub(crate) fn register(&self, id: &str) -> Arc<RunFlags> {
         let flags = Arc::new(RunFlags::default());
         if let Ok(mut m) = self.runs.lock() {
-            m.insert(id.to_string(), flags.clone());
+            m.entry(id.to_string()).or_default().push(flags.clone());
         }
         flags
     }
 
-    fn remove(&self, id: &str) {
+    pub(crate) fn remove(&self, id: &str, flags: &Arc<RunFlags>) {
         if let Ok(mut m) = self.runs.lock() {
-            m.remove(id);
+            if let Some(v) = m.get_mut(id) {
+                v.retain(|f| !Arc::ptr_eq(f, flags));
+                if v.is_empty() {
+                    m.remove(id);
+                }
+            }
         }
     }
 
-    /// Raise the cancel flag of a running study; false when it is not running here.
+    /// Raise the cancel flags of a study's runs here; false when none runs here.
     pub fn stop(&self, id: &str, reason: StopReason) -> bool {
-        let flags = self.runs.lock().ok().and_then(|m| m.get(id).cloned());
-        match flags {
-            Some(f) => {
-                f.stop(reason);
-                true
-            }
-            None => false,
+        let flags = self
+            .runs
+            .lock()
+            .ok()
+            .and_then(|m| m.get(id).cloned())
+            .unwrap_or_default();
+        for f in &flags {
+            f.stop(reason);
         }
+        !flags.is_empty()
     }
 }
 
-/// What a worker needs.
+/// Who this node is and how it runs work.
+#[derive(Debug, Clone)]
+pub struct NodeSettings {
+    /// The node id (a fresh UUID per process) that leases carry.
+    pub id: Arc<str>,
+    pub lease: Duration,
+    pub max_attempts: u32,
+    pub time_limit: Duration,
+    pub result_limit_bytes: usize,
+    /// Simulations per chunk of a fanned-out study.
+    pub chunk_size: u64,
+}
+
+impl NodeSettings {
+    pub fn lease_until(&self) -> i64 {
+        now_ms() + i64::try_from(self.lease.as_millis()).unwrap_or(i64::MAX / 2)
+    }
+}
+
+/// What coordinators and compute slots need.
 #[derive(Clone)]
 pub struct WorkerContext {
     pub store: Store,
     pub running: Arc<Running>,
+    /// Studies were submitted (in this process).
     pub wake: Arc<Notify>,
+    /// Chunks were planned (in this process).
+    pub chunks_planned: Arc<Notify>,
+    /// A chunk finished (in this process).
+    pub chunk_finished: Arc<Notify>,
     pub metrics: Arc<Metrics>,
     pub bus: Bus,
-    pub time_limit: Duration,
-    pub result_limit_bytes: usize,
+    pub node: NodeSettings,
 }
 
-/// One worker: claim, run, record, repeat until shutdown.
-pub async fn run_worker(n: usize, ctx: WorkerContext, mut shutdown: watch::Receiver<bool>) {
-    tracing::debug!(worker = n, "worker started");
+impl WorkerContext {
+    /// How long an idle loop sleeps before asking the database again: work planned by
+    /// other processes is only seen by polling (PostgreSQL); alone on SQLite every
+    /// change is also notified in-process.
+    pub fn idle_poll(&self) -> Duration {
+        match self.store.backend() {
+            Backend::Postgres => Duration::from_millis(200),
+            Backend::Sqlite => Duration::from_secs(1),
+        }
+    }
+}
+
+/// One compute slot: claim a chunk, run it, record it, repeat until shutdown.
+pub async fn run_slot(n: usize, ctx: WorkerContext, mut shutdown: watch::Receiver<bool>) {
+    tracing::debug!(slot = n, "compute slot started");
     loop {
         if *shutdown.borrow() {
             break;
         }
-        match ctx.store.claim_next().await {
-            Ok(Some(row)) => run_one(&ctx, row, shutdown.clone()).await,
+        let claimed = ctx
+            .store
+            .claim_chunk(&ctx.node.id, ctx.node.lease_until(), ctx.node.max_attempts)
+            .await;
+        match claimed {
+            Ok(Some(chunk)) => run_chunk(&ctx, chunk, shutdown.clone()).await,
             Ok(None) => {
                 tokio::select! {
-                    _ = ctx.wake.notified() => {}
-                    _ = tokio::time::sleep(Duration::from_secs(1)) => {}
+                    _ = ctx.chunks_planned.notified() => {}
+                    _ = tokio::time::sleep(ctx.idle_poll()) => {}
                     _ = shutdown.changed() => {}
                 }
             }
             Err(e) => {
-                tracing::error!(worker = n, error = %e, "cannot claim a study");
+                tracing::error!(slot = n, error = %e, "cannot claim a chunk");
                 tokio::time::sleep(Duration::from_secs(1)).await;
             }
         }
     }
-    tracing::debug!(worker = n, "worker stopped");
+    tracing::debug!(slot = n, "compute slot stopped");
 }
 
-async fn run_one(ctx: &WorkerContext, row: StudyRow, mut shutdown: watch::Receiver<bool>) {
-    let id = row.id.clone();
-    ctx.bus.updated(&row);
-    state_change(
-        &id,
-        &row.kind,
-        Status::Queued,
-        Status::Running,
-        row.attempts,
-        None,
-    );
-    let started = Instant::now();
+/// The spec and tasks of a claimed chunk.
+async fn load(ctx: &WorkerContext, chunk: &ChunkRow) -> Result<(StudySpec, Vec<Task>), String> {
+    let row = ctx
+        .store
+        .get(&chunk.study_id)
+        .await
+        .map_err(|e| e.to_string())?
+        .ok_or_else(|| "the study was deleted".to_string())?;
     let spec = serde_json::from_str::<serde_json::Value>(&row.spec)
         .map_err(|e| e.to_string())
-        .and_then(|v| StudySpec::from_value(v).map_err(|e| e.to_string()));
-    let spec = match spec {
-        Ok(s) => s,
-        Err(e) => {
-            let outcome = Outcome::Failed {
-                error: format!("the stored spec is no longer valid: {e}"),
-            };
-            record(ctx, &row, &outcome, started).await;
+        .and_then(|v| StudySpec::from_value(v).map_err(|e| e.to_string()))
+        .map_err(|e| format!("the stored spec is no longer valid: {e}"))?;
+    let tasks: Vec<Task> = serde_json::from_str(&chunk.tasks)
+        .map_err(|e| format!("chunk {}/{}: unreadable tasks: {e}", chunk.batch, chunk.idx))?;
+    Ok((spec, tasks))
+}
+
+/// Run the tasks of a chunk in parallel; `done` counts finished simulations.
+pub fn run_tasks(
+    spec: &StudySpec,
+    tasks: &[Task],
+    cancel: &AtomicBool,
+    done: &AtomicU64,
+) -> Result<Vec<TaskOutput>, StudyError> {
+    // A whole-study task reports its own progress; task outputs count when they finish.
+    let inner = AtomicU64::new(0);
+    let finished = AtomicU64::new(0);
+    let report = || {
+        let d = finished
+            .load(Ordering::Relaxed)
+            .max(inner.load(Ordering::Relaxed));
+        done.fetch_max(d, Ordering::Relaxed);
+    };
+    let progress = |d: u64, _t: u64| {
+        inner.fetch_max(d, Ordering::Relaxed);
+        report();
+    };
+    let rc = RunContext {
+        progress: &progress,
+        cancel,
+    };
+    tasks
+        .par_iter()
+        .map(|task| {
+            rc.check()?;
+            let out = fanout::run_task(spec, task, &rc)?;
+            finished.fetch_add(fanout::task_simulations(spec, task), Ordering::Relaxed);
+            report();
+            Ok(out)
+        })
+        .collect()
+}
+
+async fn run_chunk(ctx: &WorkerContext, chunk: ChunkRow, mut shutdown: watch::Receiver<bool>) {
+    let node = ctx.node.id.clone();
+    let (spec, tasks) = match load(ctx, &chunk).await {
+        Ok(x) => x,
+        Err(error) => {
+            finish_chunk(ctx, &chunk, ChunkOutcome::Failed { error }).await;
             return;
         }
     };
-
-    let flags = ctx.running.register(&id);
+    tracing::debug!(study = %chunk.study_id, batch = chunk.batch, chunk = chunk.idx,
+        tasks = tasks.len(), attempt = chunk.attempts, "chunk started");
+    let flags = ctx.running.register(&chunk.study_id);
     let done = Arc::new(AtomicU64::new(0));
-    let total = Arc::new(AtomicU64::new(spec.total_simulations()));
     let job = {
         let flags = flags.clone();
         let done = done.clone();
-        let total = total.clone();
-        tokio::task::spawn_blocking(move || {
-            let progress = move |d: u64, t: u64| {
-                done.fetch_max(d, Ordering::Relaxed);
-                total.store(t, Ordering::Relaxed);
-            };
-            let rc = RunContext {
-                progress: &progress,
-                cancel: &flags.cancel,
-            };
-            study::run(&spec, &rc)
-        })
+        tokio::task::spawn_blocking(move || run_tasks(&spec, &tasks, &flags.cancel, &done))
     };
     tokio::pin!(job);
-
     let mut tick = tokio::time::interval(PROGRESS_INTERVAL);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    let mut last_progress = (u64::MAX, u64::MAX);
     let mut shutdown_seen = *shutdown.borrow();
     if shutdown_seen {
         flags.stop(StopReason::Shutdown);
@@ -186,27 +263,11 @@ async fn run_one(ctx: &WorkerContext, row: StudyRow, mut shutdown: watch::Receiv
         tokio::select! {
             r = &mut job => break r,
             _ = tick.tick() => {
-                if started.elapsed() > ctx.time_limit {
-                    flags.stop(StopReason::TimeLimit);
-                }
                 let d = done.load(Ordering::Relaxed);
-                let t = total.load(Ordering::Relaxed);
-                match ctx.store.set_progress(&id, d, t).await {
-                    Ok(Liveness::Stop) => flags.stop(StopReason::User),
-                    Ok(Liveness::Continue) => {
-                        if (d, t) != last_progress {
-                            last_progress = (d, t);
-                            ctx.bus.publish(Change::Updated(Snapshot {
-                                id: id.clone(),
-                                status: Status::Running,
-                                done: i64::try_from(d).unwrap_or(i64::MAX),
-                                total: i64::try_from(t).unwrap_or(i64::MAX),
-                                attempts: row.attempts,
-                                error: None,
-                            }));
-                        }
-                    }
-                    Err(e) => tracing::warn!(study = %id, error = %e, "cannot write progress"),
+                match ctx.store.renew_chunk(chunk.seq, &node, ctx.node.lease_until(), d).await {
+                    Ok(Liveness::Continue) => {}
+                    Ok(Liveness::Stop) => flags.stop(StopReason::Lost),
+                    Err(e) => tracing::warn!(study = %chunk.study_id, error = %e, "cannot renew a chunk lease"),
                 }
             }
             r = shutdown.changed(), if !shutdown_seen => {
@@ -217,99 +278,57 @@ async fn run_one(ctx: &WorkerContext, row: StudyRow, mut shutdown: watch::Receiv
             }
         }
     };
-    ctx.running.remove(&id);
-
+    ctx.running.remove(&chunk.study_id, &flags);
     let outcome = match joined {
-        Ok(Ok(value)) => match serde_json::to_string(&value) {
-            Ok(text) if text.len() <= ctx.result_limit_bytes => Outcome::Succeeded { result: text },
-            Ok(text) => Outcome::Failed {
-                error: format!(
-                    "result too large: {} bytes; the limit is {} bytes",
-                    text.len(),
-                    ctx.result_limit_bytes
-                ),
-            },
-            Err(e) => Outcome::Failed {
-                error: format!("result encoding: {e}"),
+        Ok(Ok(outputs)) => match serde_json::to_string(&outputs) {
+            Ok(output) => ChunkOutcome::Done { output },
+            Err(e) => ChunkOutcome::Failed {
+                error: format!("chunk output encoding: {e}"),
             },
         },
-        Ok(Err(StudyError::Cancelled)) => match flags.reason() {
-            StopReason::TimeLimit => Outcome::Failed {
-                error: format!(
-                    "time limit: the study ran longer than {} s",
-                    ctx.time_limit.as_secs_f64()
-                ),
-            },
-            StopReason::Shutdown => {
-                match ctx.store.requeue_interrupted(&id).await {
-                    Ok(true) => {
-                        if let Ok(Some(r)) = ctx.store.get(&id).await {
-                            ctx.bus.updated(&r);
-                        }
-                        state_change(
-                            &id,
-                            &row.kind,
-                            Status::Running,
-                            Status::Queued,
-                            row.attempts,
-                            Some("server shutting down"),
-                        );
+        Ok(Err(StudyError::Cancelled)) => {
+            match flags.reason() {
+                StopReason::Shutdown => {
+                    if let Err(e) = ctx.store.requeue_chunk(chunk.seq, &node).await {
+                        tracing::error!(study = %chunk.study_id, error = %e, "cannot requeue a chunk");
                     }
-                    Ok(false) => {
-                        // Cancel was requested too: record it as cancelled.
-                        record(ctx, &row, &Outcome::Cancelled, started).await;
-                    }
-                    Err(e) => tracing::error!(study = %id, error = %e, "cannot requeue"),
                 }
-                return;
+                // Cancelled, deleted or taken over: the coordinator (or the new owner)
+                // accounts for the chunk; nothing of ours is to be written.
+                _ => tracing::debug!(study = %chunk.study_id, chunk = chunk.idx, "chunk stopped"),
             }
-            _ => Outcome::Cancelled,
-        },
-        Ok(Err(e)) => Outcome::Failed {
+            return;
+        }
+        Ok(Err(e)) => ChunkOutcome::Failed {
             error: e.to_string(),
         },
-        Err(e) => Outcome::Failed {
-            error: format!("the study crashed: {e}"),
+        Err(e) => ChunkOutcome::Failed {
+            error: format!("the chunk crashed: {e}"),
         },
     };
-    record(ctx, &row, &outcome, started).await;
+    finish_chunk(ctx, &chunk, outcome).await;
 }
 
-async fn record(ctx: &WorkerContext, row: &StudyRow, outcome: &Outcome, started: Instant) {
-    let status = match outcome {
-        Outcome::Succeeded { .. } => Status::Succeeded,
-        Outcome::Failed { .. } => Status::Failed,
-        Outcome::Cancelled => Status::Cancelled,
-    };
-    let error = match outcome {
-        Outcome::Failed { error } => Some(error.as_str()),
-        _ => None,
-    };
-    // A failed write must not lose the run: retry a few times before giving up (a restart
-    // then reruns the study, which is still `running` in the database).
+async fn finish_chunk(ctx: &WorkerContext, chunk: &ChunkRow, outcome: ChunkOutcome) {
+    // A failed write must not lose the run: retry a few times (after that the lease
+    // expires and another run takes the chunk over).
     for attempt in 0..5u32 {
-        match ctx.store.finish(&row.id, outcome).await {
-            Ok(Some(updated)) => {
-                ctx.bus.updated(&updated);
-                let secs = started.elapsed().as_secs_f64();
-                ctx.metrics.record_finished(status, secs);
-                state_change(
-                    &row.id,
-                    &row.kind,
-                    Status::Running,
-                    status,
-                    row.attempts,
-                    error,
-                );
-                return;
-            }
-            Ok(None) => {
-                ctx.bus.publish(Change::Deleted(row.id.clone()));
-                tracing::info!(study = %row.id, "study was deleted while running; outcome dropped");
+        match ctx
+            .store
+            .finish_chunk(chunk.seq, &ctx.node.id, &outcome)
+            .await
+        {
+            Ok(written) => {
+                if !written {
+                    tracing::info!(study = %chunk.study_id, chunk = chunk.idx,
+                        "chunk no longer ours (taken over or cancelled); outcome dropped");
+                }
+                ctx.metrics.record_chunk(matches!(outcome, ChunkOutcome::Done { .. }));
+                ctx.chunk_finished.notify_waiters();
                 return;
             }
             Err(e) => {
-                tracing::error!(study = %row.id, error = %e, attempt, "cannot record the outcome");
+                tracing::error!(study = %chunk.study_id, error = %e, attempt, "cannot record a chunk");
                 tokio::time::sleep(Duration::from_millis(200 * (u64::from(attempt) + 1))).await;
             }
         }

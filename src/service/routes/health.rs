@@ -6,7 +6,10 @@ use axum::response::IntoResponse;
 use axum::Json;
 use serde_json::{json, Value};
 
+use crate::service::metrics::Cluster;
 use crate::service::openapi;
+use crate::service::routes::nodes::node_state;
+use crate::service::store::now_ms;
 use crate::service::problem::ApiError;
 use crate::service::AppState;
 
@@ -28,7 +31,23 @@ pub async fn readyz(State(state): State<AppState>) -> Result<Json<Value>, ApiErr
 /// GET /metrics — Prometheus text format.
 pub async fn metrics(State(state): State<AppState>) -> Result<impl IntoResponse, ApiError> {
     let counts = state.store.counts().await?;
-    let text = state.metrics.render(&counts, state.settings.workers);
+    let now = now_ms();
+    let lease = i64::try_from(state.settings.node.lease.as_millis()).unwrap_or(i64::MAX);
+    let mut cluster = Cluster {
+        chunks: state.store.chunk_counts().await?,
+        ..Cluster::default()
+    };
+    for n in state.store.nodes(now - 24 * 3600 * 1000).await? {
+        let st = node_state(&n, now, lease);
+        if st == "alive" {
+            cluster.slots += n.slots;
+        }
+        match cluster.nodes.iter_mut().find(|(s, _)| *s == st) {
+            Some((_, c)) => *c += 1,
+            None => cluster.nodes.push((st, 1)),
+        }
+    }
+    let text = state.metrics.render(&counts, state.settings.workers, &cluster);
     Ok((
         [(
             header::CONTENT_TYPE,

@@ -3,6 +3,7 @@
 pub mod catalog;
 pub mod events;
 pub mod health;
+pub mod nodes;
 pub mod results;
 pub mod studies;
 
@@ -33,6 +34,8 @@ pub const ROUTES: &[(&str, &str)] = &[
     ("GET", "/metrics"),
     ("GET", "/openapi.json"),
     ("GET", "/v1/studies/{id}/plots/{name}.svg"),
+    ("GET", "/v1/nodes"),
+    ("GET", "/v1/studies/{id}/chunks"),
     ("GET", "/"),
     ("GET", "/dashboard/app.js"),
     ("GET", "/dashboard/style.css"),
@@ -49,6 +52,8 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/studies/{id}/result", get(results::result))
         .route("/v1/studies/{id}/events", get(events::events))
         .route("/v1/studies/{id}/cancel", post(studies::cancel))
+        .route("/v1/studies/{id}/chunks", get(nodes::chunks))
+        .route("/v1/nodes", get(nodes::nodes))
         .route("/v1/studies/{id}/plots/{file}", get(plots::plot))
         .route_layer(middleware::from_fn_with_state(
             state.clone(),

@@ -41,6 +41,7 @@ pub struct Links {
     pub result: String,
     pub events: String,
     pub cancel: String,
+    pub chunks: String,
 }
 
 impl Links {
@@ -50,6 +51,7 @@ impl Links {
             result: format!("{base}/result"),
             events: format!("{base}/events"),
             cancel: format!("{base}/cancel"),
+            chunks: format!("{base}/chunks"),
             self_: base,
         }
     }
@@ -68,6 +70,8 @@ pub struct StudyView {
     pub created_at: String,
     pub started_at: Option<String>,
     pub finished_at: Option<String>,
+    /// Id of the node coordinating the study (while running; afterwards the last one).
+    pub node: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub spec: Option<Value>,
     pub links: Links,
@@ -106,6 +110,7 @@ impl StudyView {
             created_at: row.created_at,
             started_at: row.started_at,
             finished_at: row.finished_at,
+            node: row.node_id,
             spec,
         })
     }

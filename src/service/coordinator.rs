@@ -1,0 +1,434 @@
+//! Coordinators: a node's tasks that claim whole studies under a lease, run the study's
+//! driver (the same code as a local run) with an executor that plans each batch of
+//! independent tasks as chunks in the database, wait for any node's compute slots to run
+//! them, and assemble and record the result.
+//!
+//! A coordinator that dies loses its lease; another node takes the study over, reruns the
+//! (deterministic) driver and finds the chunks already planned — the finished ones are
+//! not run again.
+
+use std::sync::atomic::{AtomicI64, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use tokio::runtime::Handle;
+use tokio::sync::{watch, Notify};
+
+use crate::error::StudyError;
+use crate::service::bus::{Change, Snapshot};
+use crate::service::store::{
+    int, BatchState, Liveness, NewChunk, Outcome, Status, StoreError, StudyRow,
+};
+use crate::service::telemetry::state_change;
+use crate::service::worker::{StopReason, WorkerContext, PROGRESS_INTERVAL};
+use crate::spec::StudySpec;
+use crate::study::fanout::{self, Executor, Task, TaskOutput};
+use crate::study::{self, RunContext};
+
+/// How often a coordinator looks at a batch it waits for (sooner when a chunk finishes in
+/// this process).
+const BATCH_POLL: Duration = Duration::from_millis(100);
+
+/// One coordinator: claim a study, coordinate it, record it, repeat until shutdown.
+pub async fn run_coordinator(n: usize, ctx: WorkerContext, mut shutdown: watch::Receiver<bool>) {
+    tracing::debug!(coordinator = n, "coordinator started");
+    loop {
+        if *shutdown.borrow() {
+            break;
+        }
+        let claimed = ctx
+            .store
+            .claim_study(&ctx.node.id, ctx.node.lease_until(), ctx.node.max_attempts)
+            .await;
+        match claimed {
+            Ok(Some(row)) => coordinate(&ctx, row, shutdown.clone()).await,
+            Ok(None) => {
+                tokio::select! {
+                    _ = ctx.wake.notified() => {}
+                    _ = tokio::time::sleep(ctx.idle_poll()) => {}
+                    _ = shutdown.changed() => {}
+                }
+            }
+            Err(e) => {
+                tracing::error!(coordinator = n, error = %e, "cannot claim a study");
+                tokio::time::sleep(Duration::from_secs(1)).await;
+            }
+        }
+    }
+    tracing::debug!(coordinator = n, "coordinator stopped");
+}
+
+/// Digest of a chunk's task list (FNV-1a, 64 bit): a rerun must plan the same chunks.
+fn digest(text: &str) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+/// Consecutive runs of tasks of about `chunk_size` simulations (a task is never split).
+pub fn plan_chunks(
+    spec: &StudySpec,
+    tasks: &[Task],
+    chunk_size: u64,
+) -> Vec<(std::ops::Range<usize>, u64)> {
+    let mut out = Vec::new();
+    let (mut lo, mut sims) = (0, 0u64);
+    for (i, t) in tasks.iter().enumerate() {
+        let s = fanout::task_simulations(spec, t);
+        if i > lo && sims + s > chunk_size.max(1) {
+            out.push((lo..i, sims));
+            lo = i;
+            sims = 0;
+        }
+        sims += s;
+    }
+    if lo < tasks.len() {
+        out.push((lo..tasks.len(), sims));
+    }
+    out
+}
+
+/// The executor a coordinator hands the study driver: batches become chunks any node
+/// runs. Called on a blocking thread; talks to the database through the runtime handle.
+struct ChunkExecutor<'a> {
+    ctx: &'a WorkerContext,
+    spec: &'a StudySpec,
+    study: &'a str,
+    handle: Handle,
+    next_batch: AtomicI64,
+}
+
+impl ChunkExecutor<'_> {
+    /// Run a database call, retrying transient failures for a while.
+    fn db<T, F, Fut>(&self, what: &str, f: F) -> Result<T, StudyError>
+    where
+        F: Fn() -> Fut,
+        Fut: std::future::Future<Output = Result<T, StoreError>>,
+    {
+        let mut last = None;
+        for attempt in 0..6u64 {
+            match self.handle.block_on(f()) {
+                Ok(v) => return Ok(v),
+                Err(e @ StoreError::Corrupt(_)) => {
+                    return Err(StudyError::Remote(format!("{what}: {e}")))
+                }
+                Err(e) => {
+                    tracing::warn!(study = %self.study, error = %e, attempt, "{what}");
+                    last = Some(e);
+                    std::thread::sleep(Duration::from_millis(100 * (attempt + 1)));
+                }
+            }
+        }
+        Err(StudyError::Remote(format!(
+            "{what}: {}",
+            last.map_or_else(String::new, |e| e.to_string())
+        )))
+    }
+
+    fn wait(&self, notify: &Notify) {
+        self.handle.block_on(async {
+            let _ = tokio::time::timeout(BATCH_POLL, notify.notified()).await;
+        });
+    }
+}
+
+impl Executor for ChunkExecutor<'_> {
+    fn execute(&self, tasks: Vec<Task>, ctx: &RunContext) -> Result<Vec<TaskOutput>, StudyError> {
+        let batch = self.next_batch.fetch_add(1, Ordering::SeqCst);
+        if tasks.is_empty() {
+            return Ok(Vec::new());
+        }
+        let ranges = plan_chunks(self.spec, &tasks, self.ctx.node.chunk_size);
+        let mut chunks = Vec::with_capacity(ranges.len());
+        for (idx, (range, simulations)) in ranges.iter().enumerate() {
+            let text = serde_json::to_string(&tasks[range.clone()])
+                .map_err(|e| StudyError::Remote(format!("task encoding: {e}")))?;
+            chunks.push(NewChunk {
+                idx: idx as i64,
+                digest: digest(&text),
+                tasks: text,
+                simulations: *simulations,
+            });
+        }
+        let store = &self.ctx.store;
+        self.db("planning chunks", || {
+            store.ensure_chunks(self.study, batch, &chunks)
+        })?;
+        self.ctx.chunks_planned.notify_waiters();
+        loop {
+            ctx.check()?;
+            let state: BatchState =
+                self.db("reading a batch", || store.batch_state(self.study, batch))?;
+            if let Some((idx, error)) = state.failed {
+                return Err(if error == "cancelled" {
+                    StudyError::Remote(format!("chunk {batch}/{idx} was cancelled"))
+                } else {
+                    StudyError::Remote(error)
+                });
+            }
+            if state.complete() {
+                break;
+            }
+            self.wait(&self.ctx.chunk_finished);
+        }
+        let outputs = self.db("reading chunk outputs", || {
+            store.batch_outputs(self.study, batch)
+        })?;
+        let mut all = Vec::with_capacity(tasks.len());
+        for (idx, text) in outputs {
+            let part: Vec<TaskOutput> = serde_json::from_str(&text).map_err(|e| {
+                StudyError::Remote(format!("chunk {batch}/{idx}: unreadable output: {e}"))
+            })?;
+            all.extend(part);
+        }
+        if all.len() != tasks.len() {
+            return Err(StudyError::Remote(format!(
+                "batch {batch}: {} outputs for {} tasks",
+                all.len(),
+                tasks.len()
+            )));
+        }
+        Ok(all)
+    }
+}
+
+async fn coordinate(ctx: &WorkerContext, row: StudyRow, mut shutdown: watch::Receiver<bool>) {
+    let id = row.id.clone();
+    let node = ctx.node.id.clone();
+    ctx.bus.updated(&row);
+    state_change(
+        &id,
+        &row.kind,
+        Status::Queued,
+        Status::Running,
+        row.attempts,
+        None,
+    );
+    let started = Instant::now();
+    let spec = serde_json::from_str::<serde_json::Value>(&row.spec)
+        .map_err(|e| e.to_string())
+        .and_then(|v| StudySpec::from_value(v).map_err(|e| e.to_string()));
+    let spec = match spec {
+        Ok(s) => s,
+        Err(e) => {
+            let outcome = Outcome::Failed {
+                error: format!("the stored spec is no longer valid: {e}"),
+            };
+            record(ctx, &row, &outcome, started).await;
+            return;
+        }
+    };
+    let total = spec.total_simulations();
+    let flags = ctx.running.register(&id);
+    let job = {
+        let flags = flags.clone();
+        let ctx = ctx.clone();
+        let id = id.clone();
+        let handle = Handle::current();
+        tokio::task::spawn_blocking(move || {
+            let exec = ChunkExecutor {
+                ctx: &ctx,
+                spec: &spec,
+                study: &id,
+                handle,
+                next_batch: AtomicI64::new(0),
+            };
+            // Progress is counted from the chunks, wherever they run.
+            let progress = |_: u64, _: u64| {};
+            let rc = RunContext {
+                progress: &progress,
+                cancel: &flags.cancel,
+            };
+            study::run_with(&spec, &rc, &exec)
+        })
+    };
+    tokio::pin!(job);
+
+    let mut tick = tokio::time::interval(PROGRESS_INTERVAL);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let done = AtomicU64::new(0);
+    let mut last_progress = u64::MAX;
+    let mut shutdown_seen = *shutdown.borrow();
+    if shutdown_seen {
+        flags.stop(StopReason::Shutdown);
+    }
+    let joined = loop {
+        tokio::select! {
+            r = &mut job => break r,
+            _ = tick.tick() => {
+                if started.elapsed() > ctx.node.time_limit {
+                    flags.stop(StopReason::TimeLimit);
+                }
+                if let Ok(n) = ctx.store.chunk_progress(&id).await {
+                    // A chunk taken over restarts from zero: never show progress going back.
+                    done.fetch_max(n.min(total), Ordering::Relaxed);
+                }
+                let d = done.load(Ordering::Relaxed);
+                match ctx.store.renew_study(&id, &node, ctx.node.lease_until(), d, total).await {
+                    Ok(Liveness::Stop) => {
+                        // Cancel requested, deleted, or (lease lost) taken over.
+                        let still_ours = matches!(ctx.store.get(&id).await,
+                            Ok(Some(r)) if r.node_id.as_deref() == Some(&node));
+                        flags.stop(if still_ours { StopReason::User } else { StopReason::Lost });
+                    }
+                    Ok(Liveness::Continue) => {
+                        if d != last_progress {
+                            last_progress = d;
+                            ctx.bus.publish(Change::Updated(Snapshot {
+                                id: id.clone(),
+                                status: Status::Running,
+                                done: int(d),
+                                total: int(total),
+                                attempts: row.attempts,
+                                error: None,
+                            }));
+                        }
+                    }
+                    Err(e) => tracing::warn!(study = %id, error = %e, "cannot renew a study lease"),
+                }
+            }
+            r = shutdown.changed(), if !shutdown_seen => {
+                if r.is_err() || *shutdown.borrow() {
+                    shutdown_seen = true;
+                    flags.stop(StopReason::Shutdown);
+                }
+            }
+        }
+    };
+    ctx.running.remove(&id, &flags);
+
+    let outcome = match joined {
+        Ok(Ok(value)) => match serde_json::to_string(&value) {
+            Ok(text) if text.len() <= ctx.node.result_limit_bytes => {
+                Outcome::Succeeded { result: text }
+            }
+            Ok(text) => Outcome::Failed {
+                error: format!(
+                    "result too large: {} bytes; the limit is {} bytes",
+                    text.len(),
+                    ctx.node.result_limit_bytes
+                ),
+            },
+            Err(e) => Outcome::Failed {
+                error: format!("result encoding: {e}"),
+            },
+        },
+        Ok(Err(StudyError::Cancelled)) => match flags.reason() {
+            StopReason::TimeLimit => Outcome::Failed {
+                error: format!(
+                    "time limit: the study ran longer than {} s",
+                    ctx.node.time_limit.as_secs_f64()
+                ),
+            },
+            StopReason::Shutdown => {
+                match ctx.store.requeue_interrupted(&id, &node).await {
+                    Ok(true) => {
+                        if let Ok(Some(r)) = ctx.store.get(&id).await {
+                            ctx.bus.updated(&r);
+                        }
+                        state_change(
+                            &id,
+                            &row.kind,
+                            Status::Running,
+                            Status::Queued,
+                            row.attempts,
+                            Some("node shutting down"),
+                        );
+                    }
+                    Ok(false) => {
+                        // Cancel was requested too: record it as cancelled.
+                        record(ctx, &row, &Outcome::Cancelled, started).await;
+                    }
+                    Err(e) => tracing::error!(study = %id, error = %e, "cannot requeue"),
+                }
+                return;
+            }
+            StopReason::Lost => {
+                tracing::warn!(study = %id, "lease lost: another node coordinates the study now");
+                return;
+            }
+            _ => Outcome::Cancelled,
+        },
+        Ok(Err(e)) => Outcome::Failed {
+            error: e.to_string(),
+        },
+        Err(e) => Outcome::Failed {
+            error: format!("the study crashed: {e}"),
+        },
+    };
+    record(ctx, &row, &outcome, started).await;
+}
+
+async fn record(ctx: &WorkerContext, row: &StudyRow, outcome: &Outcome, started: Instant) {
+    let status = match outcome {
+        Outcome::Succeeded { .. } => Status::Succeeded,
+        Outcome::Failed { .. } => Status::Failed,
+        Outcome::Cancelled => Status::Cancelled,
+    };
+    let error = match outcome {
+        Outcome::Failed { error } => Some(error.as_str()),
+        _ => None,
+    };
+    // A failed write must not lose the run: retry a few times before giving up (the lease
+    // then expires and another run redoes the assembly from the stored chunks).
+    for attempt in 0..5u32 {
+        match ctx.store.finish(&row.id, &ctx.node.id, outcome).await {
+            Ok(Some(updated)) => {
+                ctx.bus.updated(&updated);
+                let secs = started.elapsed().as_secs_f64();
+                ctx.metrics.record_finished(status, secs);
+                state_change(
+                    &row.id,
+                    &row.kind,
+                    Status::Running,
+                    status,
+                    row.attempts,
+                    error,
+                );
+                return;
+            }
+            Ok(None) => {
+                match ctx.store.get(&row.id).await {
+                    Ok(None) => {
+                        ctx.bus.publish(Change::Deleted(row.id.clone()));
+                        tracing::info!(study = %row.id, "study was deleted while running; outcome dropped");
+                    }
+                    _ => tracing::warn!(study = %row.id, "study no longer ours; outcome dropped"),
+                }
+                return;
+            }
+            Err(e) => {
+                tracing::error!(study = %row.id, error = %e, attempt, "cannot record the outcome");
+                tokio::time::sleep(Duration::from_millis(200 * (u64::from(attempt) + 1))).await;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chunks_hold_about_chunk_size_simulations_and_never_split_a_task() {
+        let spec = StudySpec::from_value(serde_json::json!({
+            "kind": "sweep", "model": "mcm", "speeds_mph": {"from": 10, "to": 20, "step": 1}
+        }))
+        .unwrap();
+        let tasks: Vec<Task> = (0..11)
+            .map(|speed| Task::Point {
+                variant: fanout::Variant::Base,
+                speed,
+            })
+            .collect();
+        let plan = plan_chunks(&spec, &tasks, 4);
+        let sizes: Vec<u64> = plan.iter().map(|p| p.1).collect();
+        assert_eq!(sizes, vec![4, 4, 3]);
+        assert_eq!(plan[2].0, 8..11);
+        assert_eq!(plan_chunks(&spec, &tasks, 0).len(), 11);
+        assert_eq!(digest("abc"), digest("abc"));
+        assert_ne!(digest("abc"), digest("abd"));
+    }
+}

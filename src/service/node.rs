@@ -1,0 +1,109 @@
+//! A node of the cluster: its identity in the `nodes` table, its heartbeat, and the
+//! housekeeping every worker node does (failing work whose leases expired with no
+//! attempts left). `rockstudy serve` and `rockstudy worker` both run one.
+
+use std::time::Duration;
+
+use tokio::sync::watch;
+use tokio::task::JoinSet;
+
+use crate::service::coordinator;
+use crate::service::store::{NodeInfo, Status, Store, StoreError};
+use crate::service::telemetry::state_change;
+use crate::service::worker::{self, WorkerContext};
+
+/// Who this process is.
+pub fn identity(name: Option<&str>, role: &str, slots: usize) -> NodeInfo {
+    let host = hostname();
+    let pid = std::process::id();
+    NodeInfo {
+        id: uuid::Uuid::new_v4().to_string(),
+        name: name
+            .map(str::to_string)
+            .unwrap_or_else(|| format!("{host}:{pid}")),
+        host,
+        pid,
+        role: role.to_string(),
+        slots,
+        version: env!("CARGO_PKG_VERSION").to_string(),
+    }
+}
+
+fn hostname() -> String {
+    std::env::var("HOSTNAME")
+        .ok()
+        .or_else(|| std::fs::read_to_string("/etc/hostname").ok())
+        .map(|h| h.trim().to_string())
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "localhost".into())
+}
+
+/// How often a node heartbeats: a third of the lease, so two beats may be missed before
+/// the node counts as lost.
+pub fn heartbeat_interval(lease: Duration) -> Duration {
+    (lease / 3).clamp(Duration::from_millis(100), Duration::from_secs(5))
+}
+
+/// Register the node (retrying while the database is unreachable at start is the
+/// caller's business: it fails the start).
+pub async fn register(store: &Store, info: &NodeInfo) -> Result<(), StoreError> {
+    store.register_node(info).await
+}
+
+/// Spawn the node's work: `slots` compute slots, as many coordinators, and the heartbeat.
+pub fn spawn(
+    set: &mut JoinSet<()>,
+    ctx: &WorkerContext,
+    slots: usize,
+    shutdown: &watch::Receiver<bool>,
+) {
+    for n in 0..slots {
+        set.spawn(worker::run_slot(n, ctx.clone(), shutdown.clone()));
+        set.spawn(coordinator::run_coordinator(
+            n,
+            ctx.clone(),
+            shutdown.clone(),
+        ));
+    }
+    set.spawn(heartbeat(ctx.clone(), slots > 0, shutdown.clone()));
+}
+
+/// Heartbeat until shutdown, then mark the node stopped. Worker nodes also fail the work
+/// whose leases expired with no attempts left.
+async fn heartbeat(ctx: WorkerContext, reap: bool, mut shutdown: watch::Receiver<bool>) {
+    let every = heartbeat_interval(ctx.node.lease);
+    loop {
+        if let Err(e) = ctx.store.node_heartbeat(&ctx.node.id).await {
+            tracing::warn!(error = %e, "cannot write the node heartbeat");
+        }
+        if reap {
+            match ctx.store.fail_exhausted(ctx.node.max_attempts).await {
+                Ok(rows) => {
+                    for r in rows {
+                        ctx.bus.updated(&r);
+                        state_change(
+                            &r.id,
+                            &r.kind,
+                            Status::Running,
+                            Status::Failed,
+                            r.attempts,
+                            r.error.as_deref(),
+                        );
+                    }
+                }
+                Err(e) => tracing::warn!(error = %e, "cannot check expired leases"),
+            }
+        }
+        tokio::select! {
+            _ = tokio::time::sleep(every) => {}
+            r = shutdown.changed() => {
+                if r.is_err() || *shutdown.borrow() {
+                    break;
+                }
+            }
+        }
+    }
+    if let Err(e) = ctx.store.node_stopped(&ctx.node.id).await {
+        tracing::warn!(error = %e, "cannot mark the node stopped");
+    }
+}

@@ -1,0 +1,332 @@
+//! Chunks: the pieces of a fanned-out study that any node may claim.
+//!
+//! A coordinator writes the chunks of one batch (`ensure_chunks`, idempotent so a node
+//! taking the study over after its coordinator died finds the finished ones), compute
+//! slots on every node claim them under a lease, renew it with their progress, and finish
+//! them; every write of a claimed chunk is fenced by the claiming node, so a node whose
+//! lease was taken over cannot overwrite the new owner's work.
+
+use serde::Serialize;
+use sqlx::FromRow;
+
+use super::{int, now, now_ms, reader, writer, Liveness, Store, StoreError};
+
+/// A chunk to be stored.
+#[derive(Debug, Clone)]
+pub struct NewChunk {
+    pub idx: i64,
+    /// JSON array of the chunk's tasks.
+    pub tasks: String,
+    /// Digest of `tasks`: a rerun of the study must plan the same chunks.
+    pub digest: String,
+    pub simulations: u64,
+}
+
+/// A claimed chunk: what a compute slot needs to run it.
+#[derive(Debug, Clone, FromRow)]
+pub struct ChunkRow {
+    pub seq: i64,
+    pub study_id: String,
+    pub batch: i64,
+    pub idx: i64,
+    pub tasks: String,
+    pub simulations: i64,
+    pub attempts: i64,
+}
+
+/// A chunk as the API shows it (no tasks, no output).
+#[derive(Debug, Clone, FromRow, Serialize)]
+pub struct ChunkInfo {
+    pub batch: i64,
+    #[serde(rename = "index")]
+    pub idx: i64,
+    pub status: String,
+    pub simulations: i64,
+    #[serde(rename = "done")]
+    pub progress_done: i64,
+    pub attempts: i64,
+    #[serde(rename = "node")]
+    pub node_id: Option<String>,
+    #[serde(skip)]
+    pub lease_expires_ms: Option<i64>,
+    pub error: Option<String>,
+    pub created_at: String,
+    pub started_at: Option<String>,
+    pub finished_at: Option<String>,
+}
+
+/// How a chunk run ended.
+#[derive(Debug, Clone)]
+pub enum ChunkOutcome {
+    /// JSON array of the task outputs.
+    Done { output: String },
+    Failed { error: String },
+}
+
+/// Where one batch of a study stands.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct BatchState {
+    pub total: i64,
+    pub done: i64,
+    /// The first failed or cancelled chunk: (index, error).
+    pub failed: Option<(i64, String)>,
+}
+
+impl BatchState {
+    pub fn complete(&self) -> bool {
+        self.total > 0 && self.done == self.total
+    }
+}
+
+const CLAIMED: &str = "seq, study_id, batch, idx, tasks, simulations, attempts";
+
+impl Store {
+    /// Store the chunks of batch `batch` of `study` unless they exist; an existing chunk
+    /// must carry the same digest (a deterministic study plans the same tasks on every
+    /// run). Returns the number of chunks created.
+    pub async fn ensure_chunks(
+        &self,
+        study: &str,
+        batch: i64,
+        chunks: &[NewChunk],
+    ) -> Result<u64, StoreError> {
+        writer!(self, |db| {
+            let mut tx = db.begin().await?;
+            let mut created = 0;
+            for c in chunks {
+                created += sqlx::query(
+                    "INSERT INTO chunks (study_id, batch, idx, status, tasks, digest, simulations, created_at) \
+                     VALUES ($1, $2, $3, 'queued', $4, $5, $6, $7) \
+                     ON CONFLICT (study_id, batch, idx) DO NOTHING",
+                )
+                .bind(study)
+                .bind(batch)
+                .bind(c.idx)
+                .bind(&c.tasks)
+                .bind(&c.digest)
+                .bind(int(c.simulations))
+                .bind(now())
+                .execute(&mut *tx)
+                .await?
+                .rows_affected();
+            }
+            if created < chunks.len() as u64 {
+                let stored: Vec<(i64, String)> = sqlx::query_as(
+                    "SELECT idx, digest FROM chunks WHERE study_id = $1 AND batch = $2 ORDER BY idx",
+                )
+                .bind(study)
+                .bind(batch)
+                .fetch_all(&mut *tx)
+                .await?;
+                let mismatch = chunks.iter().find(|c| {
+                    !stored
+                        .iter()
+                        .any(|(i, d)| *i == c.idx && *d == c.digest)
+                });
+                if stored.len() != chunks.len() || mismatch.is_some() {
+                    return Err(StoreError::Corrupt(format!(
+                        "batch {batch} of study {study} was planned differently before \
+                         ({} stored chunks, {} planned now)",
+                        stored.len(),
+                        chunks.len()
+                    )));
+                }
+            }
+            tx.commit().await?;
+            Ok(created)
+        })
+    }
+
+    /// Atomically take the oldest chunk that is queued, or running under an expired
+    /// lease and not out of attempts, for `node` until `lease_until_ms`.
+    pub async fn claim_chunk(
+        &self,
+        node: &str,
+        lease_until_ms: i64,
+        max_attempts: u32,
+    ) -> Result<Option<ChunkRow>, StoreError> {
+        let q = format!(
+            "UPDATE chunks SET status = 'running', attempts = attempts + 1, started_at = $1, \
+                 progress_done = 0, node_id = $2, lease_expires_ms = $3 \
+             WHERE seq = (SELECT seq FROM chunks \
+                 WHERE status = 'queued' \
+                    OR (status = 'running' AND lease_expires_ms < $4 AND attempts < $5) \
+                 ORDER BY seq LIMIT 1{}) \
+             RETURNING {CLAIMED}",
+            self.backend().claim_lock()
+        );
+        Ok(writer!(self, |db| sqlx::query_as(&q)
+            .bind(now())
+            .bind(node)
+            .bind(lease_until_ms)
+            .bind(now_ms())
+            .bind(i64::from(max_attempts))
+            .fetch_optional(db)
+            .await?))
+    }
+
+    /// Heartbeat of a claimed chunk: extend the lease, write the progress. `Stop` when
+    /// the chunk is no longer `node`'s (taken over, cancelled, deleted) or its study was
+    /// asked to cancel.
+    pub async fn renew_chunk(
+        &self,
+        seq: i64,
+        node: &str,
+        lease_until_ms: i64,
+        done: u64,
+    ) -> Result<Liveness, StoreError> {
+        let row: Option<(Option<bool>,)> = writer!(self, |db| sqlx::query_as(
+            "UPDATE chunks SET progress_done = $1, lease_expires_ms = $2 \
+             WHERE seq = $3 AND status = 'running' AND node_id = $4 \
+             RETURNING (SELECT s.cancel_requested FROM studies s WHERE s.id = chunks.study_id)",
+        )
+        .bind(int(done))
+        .bind(lease_until_ms)
+        .bind(seq)
+        .bind(node)
+        .fetch_optional(db)
+        .await?);
+        Ok(match row {
+            Some((Some(false),)) => Liveness::Continue,
+            _ => Liveness::Stop,
+        })
+    }
+
+    /// Record the end of `node`'s run of a chunk; false when it is no longer `node`'s
+    /// (the outcome is dropped: exactly one run completes a chunk).
+    pub async fn finish_chunk(
+        &self,
+        seq: i64,
+        node: &str,
+        outcome: &ChunkOutcome,
+    ) -> Result<bool, StoreError> {
+        let (status, output, error) = match outcome {
+            ChunkOutcome::Done { output } => ("done", Some(output.as_str()), None),
+            ChunkOutcome::Failed { error } => ("failed", None, Some(error.as_str())),
+        };
+        let r = writer!(self, |db| sqlx::query(
+            "UPDATE chunks SET status = $1, output = $2, error = $3, finished_at = $4, \
+                 lease_expires_ms = NULL, \
+                 progress_done = CASE WHEN $1 = 'done' THEN simulations ELSE progress_done END \
+             WHERE seq = $5 AND status = 'running' AND node_id = $6",
+        )
+        .bind(status)
+        .bind(output)
+        .bind(error)
+        .bind(now())
+        .bind(seq)
+        .bind(node)
+        .execute(db)
+        .await?
+        .rows_affected());
+        Ok(r > 0)
+    }
+
+    /// Graceful stop interrupted `node`'s run of a chunk: back to the queue, the attempt
+    /// not counted.
+    pub async fn requeue_chunk(&self, seq: i64, node: &str) -> Result<bool, StoreError> {
+        let r = writer!(self, |db| sqlx::query(
+            "UPDATE chunks SET status = 'queued', progress_done = 0, lease_expires_ms = NULL, \
+                 attempts = CASE WHEN attempts > 0 THEN attempts - 1 ELSE 0 END \
+             WHERE seq = $1 AND status = 'running' AND node_id = $2",
+        )
+        .bind(seq)
+        .bind(node)
+        .execute(db)
+        .await?
+        .rows_affected());
+        Ok(r > 0)
+    }
+
+    /// Where batch `batch` of `study` stands.
+    pub async fn batch_state(&self, study: &str, batch: i64) -> Result<BatchState, StoreError> {
+        let rows: Vec<(String, i64)> = reader!(self, |db| sqlx::query_as(
+            "SELECT status, COUNT(*) FROM chunks WHERE study_id = $1 AND batch = $2 GROUP BY status",
+        )
+        .bind(study)
+        .bind(batch)
+        .fetch_all(db)
+        .await?);
+        let mut state = BatchState::default();
+        let mut bad = false;
+        for (status, n) in rows {
+            state.total += n;
+            match status.as_str() {
+                "done" => state.done += n,
+                "failed" | "cancelled" => bad = true,
+                _ => {}
+            }
+        }
+        if bad {
+            let first: Option<(i64, Option<String>, String)> = reader!(self, |db| {
+                sqlx::query_as(
+                    "SELECT idx, error, status FROM chunks \
+                     WHERE study_id = $1 AND batch = $2 AND status IN ('failed', 'cancelled') \
+                     ORDER BY idx LIMIT 1",
+                )
+                .bind(study)
+                .bind(batch)
+                .fetch_optional(db)
+                .await?
+            });
+            state.failed = first.map(|(i, e, s)| (i, e.unwrap_or(s)));
+        }
+        Ok(state)
+    }
+
+    /// Outputs of the chunks of a batch, by index (only finished chunks).
+    pub async fn batch_outputs(
+        &self,
+        study: &str,
+        batch: i64,
+    ) -> Result<Vec<(i64, String)>, StoreError> {
+        let rows: Vec<(i64, Option<String>)> = reader!(self, |db| sqlx::query_as(
+            "SELECT idx, output FROM chunks \
+             WHERE study_id = $1 AND batch = $2 AND status = 'done' ORDER BY idx",
+        )
+        .bind(study)
+        .bind(batch)
+        .fetch_all(db)
+        .await?);
+        rows.into_iter()
+            .map(|(i, o)| {
+                o.map(|o| (i, o)).ok_or_else(|| {
+                    StoreError::Corrupt(format!("chunk {batch}/{i} of {study} has no output"))
+                })
+            })
+            .collect()
+    }
+
+    /// Simulations finished in the chunks of `study` (done chunks and the progress of
+    /// running ones).
+    pub async fn chunk_progress(&self, study: &str) -> Result<u64, StoreError> {
+        let (n,): (i64,) = reader!(self, |db| sqlx::query_as(
+            "SELECT CAST(COALESCE(SUM(progress_done), 0) AS BIGINT) FROM chunks WHERE study_id = $1",
+        )
+        .bind(study)
+        .fetch_one(db)
+        .await?);
+        Ok(u64::try_from(n).unwrap_or(0))
+    }
+
+    /// The chunks of a study, in plan order.
+    pub async fn chunks_of(&self, study: &str) -> Result<Vec<ChunkInfo>, StoreError> {
+        Ok(reader!(self, |db| sqlx::query_as(
+            "SELECT batch, idx, status, simulations, progress_done, attempts, node_id, \
+                 lease_expires_ms, error, created_at, started_at, finished_at \
+             FROM chunks WHERE study_id = $1 ORDER BY batch, idx",
+        )
+        .bind(study)
+        .fetch_all(db)
+        .await?))
+    }
+
+    /// Number of chunks in each state.
+    pub async fn chunk_counts(&self) -> Result<Vec<(String, i64)>, StoreError> {
+        Ok(reader!(self, |db| sqlx::query_as(
+            "SELECT status, COUNT(*) FROM chunks GROUP BY status ORDER BY status"
+        )
+        .fetch_all(db)
+        .await?))
+    }
+}

@@ -1,0 +1,1072 @@
+//! The durable study queue: SQLite (embedded default) or PostgreSQL (shared by many nodes).
+//!
+//! One `Store` type over either backend, chosen by the database URL. The SQL is written once
+//! (`$n` placeholders, which both engines accept) and each method's body is compiled for
+//! both pools by the `writer!`/`reader!` macros; the only dialect switch is the claim's
+//! `FOR UPDATE SKIP LOCKED` on PostgreSQL. Timestamps shown to users are RFC 3339 text;
+//! lease deadlines are Unix milliseconds of the node that writes them.
+//!
+//! SQLite: WAL journal, `synchronous = NORMAL`, a busy timeout, and every write through a
+//! pool of exactly one connection, so writes are serialized in-process and "database is
+//! locked" cannot reach a client; reads go through a separate pool and never block the
+//! writer. PostgreSQL: one pool; concurrent claims by many nodes skip each other's locked
+//! rows.
+
+mod chunks;
+mod nodes;
+
+pub use chunks::{BatchState, ChunkInfo, ChunkOutcome, ChunkRow, NewChunk};
+pub use nodes::{NodeInfo, NodeRow};
+
+use std::collections::HashMap;
+use std::str::FromStr;
+use std::time::Duration;
+
+use chrono::{SecondsFormat, Utc};
+use serde::{Deserialize, Serialize};
+use sqlx::postgres::{PgConnectOptions, PgPoolOptions};
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::{FromRow, PgPool, SqlitePool};
+use uuid::Uuid;
+
+/// Lifecycle state of a study.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Status {
+    Queued,
+    Running,
+    Succeeded,
+    Failed,
+    Cancelled,
+}
+
+impl Status {
+    pub const ALL: [Status; 5] = [
+        Status::Queued,
+        Status::Running,
+        Status::Succeeded,
+        Status::Failed,
+        Status::Cancelled,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Status::Queued => "queued",
+            Status::Running => "running",
+            Status::Succeeded => "succeeded",
+            Status::Failed => "failed",
+            Status::Cancelled => "cancelled",
+        }
+    }
+
+    pub fn is_terminal(self) -> bool {
+        matches!(self, Status::Succeeded | Status::Failed | Status::Cancelled)
+    }
+}
+
+impl std::fmt::Display for Status {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl FromStr for Status {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Status::ALL
+            .into_iter()
+            .find(|st| st.as_str() == s)
+            .ok_or_else(|| {
+                format!(
+                    "unknown status `{s}`; one of {}",
+                    Status::ALL.map(|s| s.as_str()).join(", ")
+                )
+            })
+    }
+}
+
+/// Errors of the store.
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("database error: {0}")]
+    Db(#[from] sqlx::Error),
+    #[error("migration failed: {0}")]
+    Migrate(#[from] sqlx::migrate::MigrateError),
+    #[error("corrupt row: {0}")]
+    Corrupt(String),
+}
+
+/// One row of `studies`.
+#[derive(Debug, Clone, FromRow)]
+pub struct StudyRow {
+    pub seq: i64,
+    pub id: String,
+    pub kind: String,
+    pub status: String,
+    pub spec: String,
+    pub idempotency_key: Option<String>,
+    pub progress_done: i64,
+    pub progress_total: i64,
+    pub attempts: i64,
+    pub error: Option<String>,
+    pub cancel_requested: bool,
+    pub created_at: String,
+    pub started_at: Option<String>,
+    pub finished_at: Option<String>,
+    /// The node coordinating the study while it runs (kept afterwards: the last one).
+    pub node_id: Option<String>,
+    pub lease_expires_ms: Option<i64>,
+}
+
+impl StudyRow {
+    pub fn status(&self) -> Result<Status, StoreError> {
+        self.status.parse().map_err(StoreError::Corrupt)
+    }
+}
+
+/// A validated submission.
+#[derive(Debug, Clone)]
+pub struct NewStudy {
+    pub kind: String,
+    pub spec: serde_json::Value,
+    pub total: u64,
+    pub idempotency_key: Option<String>,
+}
+
+/// What `insert` did.
+#[derive(Debug)]
+pub enum Inserted {
+    Created(StudyRow),
+    /// A study with this idempotency key exists already.
+    Existing(StudyRow),
+    /// The queue holds `queue_limit` studies already.
+    QueueFull,
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outcome {
+    Succeeded { result: String },
+    Failed { error: String },
+    Cancelled,
+}
+
+/// Filters of the list endpoint.
+#[derive(Debug, Clone, Default)]
+pub struct ListFilter {
+    pub status: Option<Status>,
+    pub kind: Option<String>,
+    /// Only rows with `seq` below this (the cursor of the previous page).
+    pub before_seq: Option<i64>,
+    pub limit: i64,
+}
+
+/// Progress write-back result: whether the study should stop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Liveness {
+    Continue,
+    /// Cancel was requested, or the row is gone (deleted).
+    Stop,
+}
+
+pub fn now() -> String {
+    Utc::now().to_rfc3339_opts(SecondsFormat::Millis, true)
+}
+
+/// Wall clock in Unix milliseconds (lease deadlines, heartbeats).
+pub fn now_ms() -> i64 {
+    Utc::now().timestamp_millis()
+}
+
+/// `i64` of a count (saturating; counts never come near the limit).
+pub(crate) fn int(n: u64) -> i64 {
+    i64::try_from(n).unwrap_or(i64::MAX)
+}
+
+const COLUMNS: &str = "seq, id, kind, status, spec, idempotency_key, progress_done, \
+     progress_total, attempts, error, cancel_requested, created_at, started_at, finished_at, \
+     node_id, lease_expires_ms";
+
+/// The database engine behind a [`Store`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    Sqlite,
+    Postgres,
+}
+
+impl Backend {
+    /// The engine a `--db` value names: `postgres://` / `postgresql://` URLs are
+    /// PostgreSQL, anything else (a path or a `sqlite:` URL) is SQLite.
+    pub fn of(db: &str) -> Self {
+        if db.starts_with("postgres://") || db.starts_with("postgresql://") {
+            Backend::Postgres
+        } else {
+            Backend::Sqlite
+        }
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Backend::Sqlite => "sqlite",
+            Backend::Postgres => "postgres",
+        }
+    }
+
+    /// Row lock of a claim: concurrent claimers on PostgreSQL skip rows another
+    /// transaction holds; SQLite has one writer, so its claims cannot interleave.
+    fn claim_lock(self) -> &'static str {
+        match self {
+            Backend::Sqlite => "",
+            Backend::Postgres => " FOR UPDATE SKIP LOCKED",
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+enum Pools {
+    Sqlite {
+        writer: SqlitePool,
+        reader: SqlitePool,
+    },
+    Postgres(PgPool),
+}
+
+/// Bind `$db` to the pool for writes and evaluate `$body` (compiled once per backend).
+macro_rules! writer {
+    ($store:expr, |$db:ident| $body:expr) => {
+        match &$store.pools {
+            $crate::service::store::Pools::Sqlite { writer, .. } => {
+                let $db = writer;
+                $body
+            }
+            $crate::service::store::Pools::Postgres(pool) => {
+                let $db = pool;
+                $body
+            }
+        }
+    };
+}
+
+/// Bind `$db` to the pool for reads and evaluate `$body` (compiled once per backend).
+macro_rules! reader {
+    ($store:expr, |$db:ident| $body:expr) => {
+        match &$store.pools {
+            $crate::service::store::Pools::Sqlite { reader, .. } => {
+                let $db = reader;
+                $body
+            }
+            $crate::service::store::Pools::Postgres(pool) => {
+                let $db = pool;
+                $body
+            }
+        }
+    };
+}
+
+pub(crate) use {reader, writer};
+
+/// Handle on the database.
+#[derive(Debug, Clone)]
+pub struct Store {
+    pools: Pools,
+}
+
+impl Store {
+    /// Open and migrate the database `db`: a SQLite file path or `sqlite:` URL (created if
+    /// needed), or a `postgres://` URL (the database must exist).
+    pub async fn connect(db: &str) -> Result<Self, StoreError> {
+        match Backend::of(db) {
+            Backend::Sqlite => Self::connect_sqlite(db).await,
+            Backend::Postgres => Self::connect_postgres(db).await,
+        }
+    }
+
+    async fn connect_sqlite(db: &str) -> Result<Self, StoreError> {
+        let options = if db.starts_with("sqlite:") {
+            SqliteConnectOptions::from_str(db)?
+        } else {
+            SqliteConnectOptions::new().filename(db)
+        };
+        let options = options
+            .create_if_missing(true)
+            .journal_mode(SqliteJournalMode::Wal)
+            .synchronous(SqliteSynchronous::Normal)
+            .busy_timeout(Duration::from_secs(10))
+            .foreign_keys(true);
+        let writer = SqlitePoolOptions::new()
+            .max_connections(1)
+            .min_connections(1)
+            .acquire_timeout(Duration::from_secs(30))
+            .connect_with(options.clone())
+            .await?;
+        sqlx::migrate!("./migrations/sqlite").run(&writer).await?;
+        let reader = SqlitePoolOptions::new()
+            .max_connections(4)
+            .acquire_timeout(Duration::from_secs(30))
+            .connect_with(options)
+            .await?;
+        Ok(Self {
+            pools: Pools::Sqlite { writer, reader },
+        })
+    }
+
+    async fn connect_postgres(db: &str) -> Result<Self, StoreError> {
+        let options = PgConnectOptions::from_str(db)?;
+        let pool = PgPoolOptions::new()
+            .max_connections(8)
+            .acquire_timeout(Duration::from_secs(30))
+            .connect_with(options)
+            .await?;
+        // Migrations take an advisory lock: nodes starting together migrate once.
+        sqlx::migrate!("./migrations/postgres").run(&pool).await?;
+        Ok(Self {
+            pools: Pools::Postgres(pool),
+        })
+    }
+
+    pub fn backend(&self) -> Backend {
+        match self.pools {
+            Pools::Sqlite { .. } => Backend::Sqlite,
+            Pools::Postgres(_) => Backend::Postgres,
+        }
+    }
+
+    pub async fn close(&self) {
+        match &self.pools {
+            Pools::Sqlite { writer, reader } => {
+                reader.close().await;
+                writer.close().await;
+            }
+            Pools::Postgres(pool) => pool.close().await,
+        }
+    }
+
+    /// The database answers (both pools on SQLite).
+    pub async fn ping(&self) -> Result<(), StoreError> {
+        reader!(self, |db| sqlx::query("SELECT 1").execute(db).await?.rows_affected());
+        writer!(self, |db| sqlx::query("SELECT 1").execute(db).await?.rows_affected());
+        Ok(())
+    }
+
+    /// Commit a new queued study (or find the one with the same idempotency key).
+    pub async fn insert(&self, new: NewStudy, queue_limit: u64) -> Result<Inserted, StoreError> {
+        let select_key = format!("SELECT {COLUMNS} FROM studies WHERE idempotency_key = $1");
+        let insert = format!(
+            "INSERT INTO studies (id, kind, status, spec, idempotency_key, progress_total, created_at) \
+             VALUES ($1, $2, 'queued', $3, $4, $5, $6) \
+             ON CONFLICT (idempotency_key) DO NOTHING RETURNING {COLUMNS}"
+        );
+        writer!(self, |db| {
+            let mut tx = db.begin().await?;
+            if let Some(key) = &new.idempotency_key {
+                let existing: Option<StudyRow> = sqlx::query_as(&select_key)
+                    .bind(key)
+                    .fetch_optional(&mut *tx)
+                    .await?;
+                if let Some(row) = existing {
+                    return Ok(Inserted::Existing(row));
+                }
+            }
+            let (queued,): (i64,) =
+                sqlx::query_as("SELECT COUNT(*) FROM studies WHERE status = 'queued'")
+                    .fetch_one(&mut *tx)
+                    .await?;
+            if queued as u64 >= queue_limit {
+                return Ok(Inserted::QueueFull);
+            }
+            let row: Option<StudyRow> = sqlx::query_as(&insert)
+                .bind(Uuid::new_v4().to_string())
+                .bind(&new.kind)
+                .bind(new.spec.to_string())
+                .bind(&new.idempotency_key)
+                .bind(int(new.total))
+                .bind(now())
+                .fetch_optional(&mut *tx)
+                .await?;
+            tx.commit().await?;
+            match row {
+                Some(row) => Ok(Inserted::Created(row)),
+                // Another API node committed the same key between our check and insert.
+                None => {
+                    let row: StudyRow = sqlx::query_as(&select_key)
+                        .bind(&new.idempotency_key)
+                        .fetch_one(db)
+                        .await?;
+                    Ok(Inserted::Existing(row))
+                }
+            }
+        })
+    }
+
+    pub async fn get(&self, id: &str) -> Result<Option<StudyRow>, StoreError> {
+        let q = format!("SELECT {COLUMNS} FROM studies WHERE id = $1");
+        Ok(reader!(self, |db| sqlx::query_as(&q)
+            .bind(id)
+            .fetch_optional(db)
+            .await?))
+    }
+
+    /// Newest first.
+    pub async fn list(&self, f: &ListFilter) -> Result<Vec<StudyRow>, StoreError> {
+        let q = format!(
+            "SELECT {COLUMNS} FROM studies \
+             WHERE ($1 IS NULL OR status = $1) AND ($2 IS NULL OR kind = $2) \
+                 AND ($3 IS NULL OR seq < $3) \
+             ORDER BY seq DESC LIMIT $4"
+        );
+        Ok(reader!(self, |db| sqlx::query_as(&q)
+            .bind(f.status.map(Status::as_str))
+            .bind(&f.kind)
+            .bind(f.before_seq)
+            .bind(f.limit)
+            .fetch_all(db)
+            .await?))
+    }
+
+    pub async fn result(&self, id: &str) -> Result<Option<String>, StoreError> {
+        let row: Option<(String,)> = reader!(self, |db| sqlx::query_as(
+            "SELECT body FROM results WHERE study_id = $1"
+        )
+        .bind(id)
+        .fetch_optional(db)
+        .await?);
+        Ok(row.map(|r| r.0))
+    }
+
+    /// Atomically take the oldest study that is queued, or running under a lease that
+    /// expired (its node stopped heartbeating) and not out of attempts: it becomes
+    /// `running` under `node`'s lease until `lease_until_ms`, counting the attempt.
+    pub async fn claim_study(
+        &self,
+        node: &str,
+        lease_until_ms: i64,
+        max_attempts: u32,
+    ) -> Result<Option<StudyRow>, StoreError> {
+        let q = format!(
+            "UPDATE studies SET status = 'running', attempts = attempts + 1, started_at = $1, \
+                 progress_done = 0, node_id = $2, lease_expires_ms = $3 \
+             WHERE seq = (SELECT seq FROM studies \
+                 WHERE status = 'queued' \
+                    OR (status = 'running' AND lease_expires_ms < $4 AND attempts < $5 \
+                        AND cancel_requested = FALSE) \
+                 ORDER BY seq LIMIT 1{}) \
+             RETURNING {COLUMNS}",
+            self.backend().claim_lock()
+        );
+        Ok(writer!(self, |db| sqlx::query_as(&q)
+            .bind(now())
+            .bind(node)
+            .bind(lease_until_ms)
+            .bind(now_ms())
+            .bind(i64::from(max_attempts))
+            .fetch_optional(db)
+            .await?))
+    }
+
+    /// Heartbeat of a coordinated study: extend `node`'s lease and write the progress.
+    /// `Stop` when cancel was requested, or the study is gone or no longer `node`'s.
+    pub async fn renew_study(
+        &self,
+        id: &str,
+        node: &str,
+        lease_until_ms: i64,
+        done: u64,
+        total: u64,
+    ) -> Result<Liveness, StoreError> {
+        let row: Option<(bool,)> = writer!(self, |db| sqlx::query_as(
+            "UPDATE studies SET progress_done = $1, progress_total = $2, lease_expires_ms = $3 \
+             WHERE id = $4 AND status = 'running' AND node_id = $5 RETURNING cancel_requested",
+        )
+        .bind(int(done))
+        .bind(int(total))
+        .bind(lease_until_ms)
+        .bind(id)
+        .bind(node)
+        .fetch_optional(db)
+        .await?);
+        Ok(match row {
+            Some((false,)) => Liveness::Continue,
+            _ => Liveness::Stop,
+        })
+    }
+
+    /// Record the end of `node`'s run: state, error and result in one transaction; chunks
+    /// still waiting are cancelled and stored chunk outputs dropped (the result holds
+    /// them). Returns the updated row, or `None` when the study is no longer running under
+    /// `node` (deleted, or taken over after the lease expired).
+    pub async fn finish(
+        &self,
+        id: &str,
+        node: &str,
+        outcome: &Outcome,
+    ) -> Result<Option<StudyRow>, StoreError> {
+        let (status, error) = match outcome {
+            Outcome::Succeeded { .. } => (Status::Succeeded, None),
+            Outcome::Failed { error } => (Status::Failed, Some(error.clone())),
+            Outcome::Cancelled => (Status::Cancelled, None),
+        };
+        let update = format!(
+            "UPDATE studies SET status = $1, error = $2, finished_at = $3, lease_expires_ms = NULL, \
+                 progress_done = CASE WHEN $4 THEN progress_total ELSE progress_done END \
+             WHERE id = $5 AND status = 'running' AND node_id = $6 RETURNING {COLUMNS}"
+        );
+        writer!(self, |db| {
+            let mut tx = db.begin().await?;
+            let row: Option<StudyRow> = sqlx::query_as(&update)
+                .bind(status.as_str())
+                .bind(error)
+                .bind(now())
+                .bind(status == Status::Succeeded)
+                .bind(id)
+                .bind(node)
+                .fetch_optional(&mut *tx)
+                .await?;
+            if row.is_none() {
+                tx.rollback().await?;
+                return Ok(None);
+            }
+            if let Outcome::Succeeded { result } = outcome {
+                sqlx::query(
+                    "INSERT INTO results (study_id, body) VALUES ($1, $2) \
+                     ON CONFLICT (study_id) DO UPDATE SET body = excluded.body",
+                )
+                .bind(id)
+                .bind(result)
+                .execute(&mut *tx)
+                .await?;
+            }
+            sqlx::query(
+                "UPDATE chunks SET status = 'cancelled', finished_at = $1, lease_expires_ms = NULL \
+                 WHERE study_id = $2 AND status IN ('queued', 'running')",
+            )
+            .bind(now())
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+            sqlx::query("UPDATE chunks SET output = NULL WHERE study_id = $1")
+                .bind(id)
+                .execute(&mut *tx)
+                .await?;
+            tx.commit().await?;
+            Ok(row)
+        })
+    }
+
+    /// Cancel: a queued study ends at once, a running one is flagged (its coordinator
+    /// ends it). Returns the row after the change (unchanged when already terminal) and
+    /// whether a queued study was ended, or `None` for an unknown id.
+    pub async fn request_cancel(&self, id: &str) -> Result<Option<(StudyRow, bool)>, StoreError> {
+        let select = format!("SELECT {COLUMNS} FROM studies WHERE id = $1");
+        writer!(self, |db| {
+            let mut tx = db.begin().await?;
+            let ended = sqlx::query(
+                "UPDATE studies SET status = 'cancelled', finished_at = $1, cancel_requested = TRUE \
+                 WHERE id = $2 AND status = 'queued'",
+            )
+            .bind(now())
+            .bind(id)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected()
+                > 0;
+            if ended {
+                // A study requeued after an interruption may have chunks waiting.
+                sqlx::query(
+                    "UPDATE chunks SET status = 'cancelled', finished_at = $1 \
+                     WHERE study_id = $2 AND status IN ('queued', 'running')",
+                )
+                .bind(now())
+                .bind(id)
+                .execute(&mut *tx)
+                .await?;
+            }
+            sqlx::query(
+                "UPDATE studies SET cancel_requested = TRUE WHERE id = $1 AND status = 'running'",
+            )
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+            let row: Option<StudyRow> = sqlx::query_as(&select)
+                .bind(id)
+                .fetch_optional(&mut *tx)
+                .await?;
+            tx.commit().await?;
+            Ok(row.map(|r| (r, ended)))
+        })
+    }
+
+    /// Delete a study, its result and its chunks; true when it existed.
+    pub async fn delete(&self, id: &str) -> Result<bool, StoreError> {
+        let r = writer!(self, |db| sqlx::query("DELETE FROM studies WHERE id = $1")
+            .bind(id)
+            .execute(db)
+            .await?
+            .rows_affected());
+        Ok(r > 0)
+    }
+
+    /// Single-node start (SQLite: one server per file): everything left `running` by a
+    /// dead process is released — studies go back to the queue (attempts kept) or fail
+    /// when out of attempts, chunks go back to the queue. Returns (requeued, failed)
+    /// studies. Never called on PostgreSQL, where other nodes may be alive: there a dead
+    /// node's work is taken over when its leases expire.
+    pub async fn recover(&self, max_attempts: u32) -> Result<(u64, u64), StoreError> {
+        writer!(self, |db| {
+            let mut tx = db.begin().await?;
+            sqlx::query(
+                "UPDATE studies SET status = 'cancelled', finished_at = $1, lease_expires_ms = NULL \
+                 WHERE status = 'running' AND cancel_requested = TRUE",
+            )
+            .bind(now())
+            .execute(&mut *tx)
+            .await?;
+            let failed = sqlx::query(
+                "UPDATE studies SET status = 'failed', finished_at = $1, lease_expires_ms = NULL, \
+                     error = 'gave up after ' || attempts || ' attempts: the server stopped while the study was running' \
+                 WHERE status = 'running' AND attempts >= $2",
+            )
+            .bind(now())
+            .bind(i64::from(max_attempts))
+            .execute(&mut *tx)
+            .await?
+            .rows_affected();
+            let requeued = sqlx::query(
+                "UPDATE studies SET status = 'queued', started_at = NULL, progress_done = 0, \
+                     lease_expires_ms = NULL \
+                 WHERE status = 'running'",
+            )
+            .execute(&mut *tx)
+            .await?
+            .rows_affected();
+            sqlx::query(
+                "UPDATE chunks SET status = 'cancelled', finished_at = $1, lease_expires_ms = NULL \
+                 WHERE status IN ('queued', 'running') \
+                   AND study_id IN (SELECT id FROM studies WHERE status IN ('succeeded', 'failed', 'cancelled'))",
+            )
+            .bind(now())
+            .execute(&mut *tx)
+            .await?;
+            sqlx::query(
+                "UPDATE chunks SET status = 'queued', progress_done = 0, lease_expires_ms = NULL \
+                 WHERE status = 'running'",
+            )
+            .execute(&mut *tx)
+            .await?;
+            tx.commit().await?;
+            Ok((requeued, failed))
+        })
+    }
+
+    /// Studies and chunks whose lease expired with no attempt left fail (the study with
+    /// the reason). Any node may run this; it returns the studies it failed.
+    pub async fn fail_exhausted(&self, max_attempts: u32) -> Result<Vec<StudyRow>, StoreError> {
+        let q = format!(
+            "UPDATE studies SET status = 'failed', finished_at = $1, lease_expires_ms = NULL, \
+                 error = 'gave up after ' || attempts || ' attempts: node ' || COALESCE(node_id, '?') \
+                     || ' stopped heartbeating while coordinating the study' \
+             WHERE status = 'running' AND lease_expires_ms < $2 AND attempts >= $3 \
+             RETURNING {COLUMNS}"
+        );
+        let cancel_chunks = "UPDATE chunks SET status = 'cancelled', finished_at = $1, \
+                 lease_expires_ms = NULL \
+             WHERE study_id = $2 AND status IN ('queued', 'running')";
+        writer!(self, |db| {
+            let mut tx = db.begin().await?;
+            let t = now_ms();
+            sqlx::query(
+                "UPDATE chunks SET status = 'failed', finished_at = $1, lease_expires_ms = NULL, \
+                     error = 'gave up after ' || attempts || ' attempts: node ' || COALESCE(node_id, '?') \
+                         || ' stopped heartbeating while running the chunk' \
+                 WHERE status = 'running' AND lease_expires_ms < $2 AND attempts >= $3",
+            )
+            .bind(now())
+            .bind(t)
+            .bind(i64::from(max_attempts))
+            .execute(&mut *tx)
+            .await?;
+            let rows: Vec<StudyRow> = sqlx::query_as(&q)
+                .bind(now())
+                .bind(t)
+                .bind(i64::from(max_attempts))
+                .fetch_all(&mut *tx)
+                .await?;
+            for r in &rows {
+                sqlx::query(cancel_chunks)
+                    .bind(now())
+                    .bind(&r.id)
+                    .execute(&mut *tx)
+                    .await?;
+            }
+            tx.commit().await?;
+            Ok(rows)
+        })
+    }
+
+    /// Graceful stop interrupted `node`'s run: put the study back without counting the
+    /// attempt (its chunks stay: finished ones are reused by the next run).
+    pub async fn requeue_interrupted(&self, id: &str, node: &str) -> Result<bool, StoreError> {
+        let r = writer!(self, |db| sqlx::query(
+            "UPDATE studies SET status = 'queued', \
+                 attempts = CASE WHEN attempts > 0 THEN attempts - 1 ELSE 0 END, \
+                 started_at = NULL, progress_done = 0, lease_expires_ms = NULL \
+             WHERE id = $1 AND status = 'running' AND node_id = $2 AND cancel_requested = FALSE",
+        )
+        .bind(id)
+        .bind(node)
+        .execute(db)
+        .await?
+        .rows_affected());
+        Ok(r > 0)
+    }
+
+    /// Number of studies in each state.
+    pub async fn counts(&self) -> Result<HashMap<Status, i64>, StoreError> {
+        let rows: Vec<(String, i64)> = reader!(self, |db| sqlx::query_as(
+            "SELECT status, COUNT(*) FROM studies GROUP BY status"
+        )
+        .fetch_all(db)
+        .await?);
+        let mut m: HashMap<Status, i64> = Status::ALL.into_iter().map(|s| (s, 0)).collect();
+        for (s, n) in rows {
+            let st: Status = s.parse().map_err(StoreError::Corrupt)?;
+            m.insert(st, n);
+        }
+        Ok(m)
+    }
+}
+
+/// A scratch PostgreSQL database for tests: created fresh on the server named by
+/// `ROCKSTUDY_TEST_PG` (default: the local trust-auth server), dropped on `cleanup`.
+#[doc(hidden)]
+pub mod testing {
+    use sqlx::{Connection, PgConnection};
+
+    /// The server tests use.
+    pub fn server_url() -> String {
+        std::env::var("ROCKSTUDY_TEST_PG")
+            .unwrap_or_else(|_| "postgres://postgres@127.0.0.1:5432/postgres".into())
+    }
+
+    /// A new empty database; its URL. `None` (with a note on stderr) when no server
+    /// answers — unless `CI` is set, where that is a failure.
+    pub async fn scratch_database() -> Option<String> {
+        let server = server_url();
+        let mut conn = match PgConnection::connect(&server).await {
+            Ok(c) => c,
+            Err(e) => {
+                assert!(
+                    std::env::var_os("CI").is_none(),
+                    "PostgreSQL at {server} is required in CI: {e}"
+                );
+                eprintln!("skipping: no PostgreSQL at {server}: {e}");
+                return None;
+            }
+        };
+        let name = format!("rockstudy_test_{}", uuid::Uuid::new_v4().simple());
+        sqlx::query(&format!("CREATE DATABASE {name}"))
+            .execute(&mut conn)
+            .await
+            .expect("create scratch database");
+        let base = server.rsplit_once('/').map_or(server.as_str(), |(b, _)| b);
+        Some(format!("{base}/{name}"))
+    }
+
+    /// Drop a scratch database (best effort; leftovers are named `rockstudy_test_*`).
+    pub async fn cleanup(url: &str) {
+        let server = server_url();
+        let Some((_, name)) = url.rsplit_once('/') else {
+            return;
+        };
+        if let Ok(mut conn) = PgConnection::connect(&server).await {
+            let _ = sqlx::query(&format!("DROP DATABASE IF EXISTS {name} WITH (FORCE)"))
+                .execute(&mut conn)
+                .await;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A store on each backend (PostgreSQL only when a server answers).
+    async fn stores() -> Vec<(Store, Box<dyn std::any::Any>, Option<String>)> {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("with space?#.db").display().to_string();
+        let mut v: Vec<(Store, Box<dyn std::any::Any>, Option<String>)> =
+            vec![(Store::connect(&path).await.unwrap(), Box::new(dir), None)];
+        if let Some(url) = testing::scratch_database().await {
+            v.push((Store::connect(&url).await.unwrap(), Box::new(()), Some(url)));
+        }
+        v
+    }
+
+    async fn done(v: Vec<(Store, Box<dyn std::any::Any>, Option<String>)>) {
+        for (s, _, url) in v {
+            s.close().await;
+            if let Some(u) = url {
+                testing::cleanup(&u).await;
+            }
+        }
+    }
+
+    fn new(key: Option<&str>) -> NewStudy {
+        NewStudy {
+            kind: "simulate".into(),
+            spec: serde_json::json!({"kind":"simulate","speed_mph":15}),
+            total: 1,
+            idempotency_key: key.map(str::to_string),
+        }
+    }
+
+    fn lease() -> i64 {
+        now_ms() + 30_000
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn concurrent_claims_never_hand_out_a_study_twice() {
+        let all_stores = stores().await;
+        for (s, ..) in &all_stores {
+            for _ in 0..50 {
+                assert!(matches!(
+                    s.insert(new(None), 1000).await.unwrap(),
+                    Inserted::Created(_)
+                ));
+            }
+            let mut tasks = Vec::new();
+            for n in 0..8 {
+                let s = s.clone();
+                tasks.push(tokio::spawn(async move {
+                    let mut got = Vec::new();
+                    while let Some(r) = s.claim_study(&format!("n{n}"), lease(), 3).await.unwrap() {
+                        got.push(r.id);
+                    }
+                    got
+                }));
+            }
+            let mut all = Vec::new();
+            for t in tasks {
+                all.extend(t.await.unwrap());
+            }
+            let n = all.len();
+            all.sort();
+            all.dedup();
+            assert_eq!((n, all.len()), (50, 50), "{:?}", s.backend());
+        }
+        done(all_stores).await;
+    }
+
+    #[tokio::test]
+    async fn recovery_requeues_running_studies_and_fails_those_out_of_attempts() {
+        let all = stores().await;
+        for (s, ..) in &all {
+            s.insert(new(None), 10).await.unwrap();
+            s.insert(new(None), 10).await.unwrap();
+            let a = s.claim_study("n", lease(), 3).await.unwrap().unwrap();
+            assert_eq!(s.recover(3).await.unwrap(), (1, 0));
+            let a2 = s.claim_study("n", lease(), 3).await.unwrap().unwrap();
+            assert_eq!((a2.id.as_str(), a2.attempts), (a.id.as_str(), 2));
+            assert_eq!(s.recover(2).await.unwrap(), (0, 1));
+            let row = s.get(&a.id).await.unwrap().unwrap();
+            assert_eq!(row.status().unwrap(), Status::Failed);
+            assert!(row.error.unwrap().contains("gave up after 2 attempts"));
+        }
+        done(all).await;
+    }
+
+    #[tokio::test]
+    async fn an_expired_lease_is_taken_over_and_the_old_owner_is_fenced_off() {
+        let all = stores().await;
+        for (s, ..) in &all {
+            s.insert(new(None), 10).await.unwrap();
+            let a = s.claim_study("old", now_ms() - 1, 3).await.unwrap().unwrap();
+            let b = s.claim_study("new", lease(), 3).await.unwrap().unwrap();
+            assert_eq!((a.id.as_str(), b.attempts), (b.id.as_str(), 2));
+            assert_eq!(b.node_id.as_deref(), Some("new"));
+            assert_eq!(
+                s.renew_study(&a.id, "old", lease(), 1, 1).await.unwrap(),
+                Liveness::Stop
+            );
+            let result = Outcome::Succeeded { result: "{}".into() };
+            assert!(s.finish(&a.id, "old", &result).await.unwrap().is_none());
+            assert_eq!(
+                s.renew_study(&a.id, "new", lease(), 1, 1).await.unwrap(),
+                Liveness::Continue
+            );
+            assert!(s.finish(&a.id, "new", &result).await.unwrap().is_some());
+            // Out of attempts: an expired lease is not taken over but failed.
+            s.insert(new(None), 10).await.unwrap();
+            let c = s.claim_study("x", now_ms() - 1, 1).await.unwrap().unwrap();
+            assert!(s.claim_study("y", lease(), 1).await.unwrap().is_none());
+            let failed = s.fail_exhausted(1).await.unwrap();
+            assert_eq!(failed.len(), 1);
+            assert_eq!(failed[0].id, c.id);
+            assert!(failed[0].error.as_deref().unwrap().contains("node x stopped"));
+        }
+        done(all).await;
+    }
+
+    #[tokio::test]
+    async fn chunks_are_claimed_once_renewed_fenced_and_reused() {
+        let all = stores().await;
+        for (s, ..) in &all {
+            s.insert(new(None), 10).await.unwrap();
+            let st = s.claim_study("c", lease(), 3).await.unwrap().unwrap();
+            let plan: Vec<NewChunk> = (0..3)
+                .map(|i| NewChunk {
+                    idx: i,
+                    tasks: format!("[{i}]"),
+                    digest: format!("d{i}"),
+                    simulations: 2,
+                })
+                .collect();
+            assert_eq!(s.ensure_chunks(&st.id, 0, &plan).await.unwrap(), 3);
+            // A rerun plans the same chunks: nothing new; a different plan is refused.
+            assert_eq!(s.ensure_chunks(&st.id, 0, &plan).await.unwrap(), 0);
+            let mut other = plan.clone();
+            other[1].digest = "changed".into();
+            assert!(s.ensure_chunks(&st.id, 0, &other).await.is_err());
+
+            let c0 = s.claim_chunk("w1", lease(), 3).await.unwrap().unwrap();
+            let c1 = s.claim_chunk("w2", now_ms() - 1, 3).await.unwrap().unwrap();
+            assert_eq!((c0.idx, c1.idx), (0, 1));
+            assert_eq!(
+                s.renew_chunk(c0.seq, "w1", lease(), 1).await.unwrap(),
+                Liveness::Continue
+            );
+            // c1's lease expired: w3 takes it over, w2 can no longer finish it.
+            let c1b = s.claim_chunk("w3", lease(), 3).await.unwrap().unwrap();
+            assert_eq!((c1b.seq, c1b.attempts), (c1.seq, 2));
+            let out = |o: &str| ChunkOutcome::Done { output: o.into() };
+            assert!(!s.finish_chunk(c1.seq, "w2", &out("[\"stale\"]")).await.unwrap());
+            assert!(s.finish_chunk(c1b.seq, "w3", &out("[\"b\"]")).await.unwrap());
+            assert!(s.finish_chunk(c0.seq, "w1", &out("[\"a\"]")).await.unwrap());
+            let state = s.batch_state(&st.id, 0).await.unwrap();
+            assert_eq!((state.total, state.done, state.complete()), (3, 2, false));
+            assert_eq!(s.chunk_progress(&st.id).await.unwrap(), 4);
+            let c2 = s.claim_chunk("w1", lease(), 3).await.unwrap().unwrap();
+            assert!(s.requeue_chunk(c2.seq, "w1").await.unwrap());
+            let c2 = s.claim_chunk("w1", lease(), 3).await.unwrap().unwrap();
+            assert_eq!(c2.attempts, 1);
+            assert!(s.finish_chunk(c2.seq, "w1", &out("[\"c\"]")).await.unwrap());
+            assert!(s.batch_state(&st.id, 0).await.unwrap().complete());
+            let outs = s.batch_outputs(&st.id, 0).await.unwrap();
+            assert_eq!(
+                outs,
+                vec![
+                    (0, "[\"a\"]".to_string()),
+                    (1, "[\"b\"]".to_string()),
+                    (2, "[\"c\"]".to_string())
+                ]
+            );
+            let info = s.chunks_of(&st.id).await.unwrap();
+            assert_eq!(info[1].node_id.as_deref(), Some("w3"));
+            // Cancel reaches a running chunk through its heartbeat.
+            s.ensure_chunks(&st.id, 1, &plan[..1]).await.unwrap();
+            let c = s.claim_chunk("w1", lease(), 3).await.unwrap().unwrap();
+            s.request_cancel(&st.id).await.unwrap();
+            assert_eq!(
+                s.renew_chunk(c.seq, "w1", lease(), 0).await.unwrap(),
+                Liveness::Stop
+            );
+            // Ending the study cancels waiting chunks and drops stored outputs.
+            s.finish(&st.id, "c", &Outcome::Cancelled).await.unwrap().unwrap();
+            assert!(s.batch_outputs(&st.id, 0).await.is_err());
+            assert_eq!(
+                s.batch_state(&st.id, 1).await.unwrap().failed.map(|f| f.0),
+                Some(0)
+            );
+            assert!(s.delete(&st.id).await.unwrap());
+            assert!(s.chunks_of(&st.id).await.unwrap().is_empty());
+        }
+        done(all).await;
+    }
+
+    #[tokio::test]
+    async fn nodes_register_heartbeat_and_show_their_work() {
+        let all = stores().await;
+        for (s, ..) in &all {
+            let info = NodeInfo {
+                id: "node-1".into(),
+                name: "w".into(),
+                host: "h".into(),
+                pid: 7,
+                role: "worker".into(),
+                slots: 2,
+                version: "0".into(),
+            };
+            s.register_node(&info).await.unwrap();
+            s.node_heartbeat("node-1").await.unwrap();
+            s.insert(new(None), 10).await.unwrap();
+            let st = s.claim_study("node-1", lease(), 3).await.unwrap().unwrap();
+            let nodes = s.nodes(now_ms() - 60_000).await.unwrap();
+            assert_eq!(nodes.len(), 1);
+            assert_eq!(nodes[0].studies, vec![st.id.clone()]);
+            s.node_stopped("node-1").await.unwrap();
+            assert!(s.nodes(now_ms() - 60_000).await.unwrap()[0]
+                .stopped_at
+                .is_some());
+        }
+        done(all).await;
+    }
+
+    #[tokio::test]
+    async fn idempotency_keys_and_the_queue_limit() {
+        let all = stores().await;
+        for (s, ..) in &all {
+            let Inserted::Created(a) = s.insert(new(Some("k")), 2).await.unwrap() else {
+                panic!()
+            };
+            let Inserted::Existing(b) = s.insert(new(Some("k")), 2).await.unwrap() else {
+                panic!()
+            };
+            assert_eq!(a.id, b.id);
+            s.insert(new(None), 2).await.unwrap();
+            assert!(matches!(
+                s.insert(new(None), 2).await.unwrap(),
+                Inserted::QueueFull
+            ));
+        }
+        done(all).await;
+    }
+
+    #[tokio::test]
+    async fn the_result_and_the_state_are_written_together() {
+        let all = stores().await;
+        for (s, ..) in &all {
+            s.insert(new(None), 10).await.unwrap();
+            let r = s.claim_study("n", lease(), 3).await.unwrap().unwrap();
+            let done = s
+                .finish(
+                    &r.id,
+                    "n",
+                    &Outcome::Succeeded {
+                        result: "{\"kind\":\"simulate\"}".into(),
+                    },
+                )
+                .await
+                .unwrap()
+                .unwrap();
+            assert_eq!(done.status().unwrap(), Status::Succeeded);
+            assert_eq!(done.progress_done, done.progress_total);
+            assert!(s.result(&r.id).await.unwrap().is_some());
+            // A second finish (the study is no longer running) changes nothing.
+            assert!(s
+                .finish(&r.id, "n", &Outcome::Cancelled)
+                .await
+                .unwrap()
+                .is_none());
+            assert!(s.delete(&r.id).await.unwrap());
+            assert!(s.result(&r.id).await.unwrap().is_none());
+            let filter = ListFilter {
+                status: Some(Status::Queued),
+                kind: Some("simulate".into()),
+                before_seq: Some(1_000_000),
+                limit: 10,
+            };
+            assert!(s.list(&filter).await.unwrap().is_empty());
+        }
+        done(all).await;
+    }
+}
