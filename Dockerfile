@@ -23,6 +23,9 @@ USER rockstudy:rockstudy
 WORKDIR /data
 VOLUME ["/data"]
 EXPOSE 8080
+# Roles: the default CMD is a single-node service on SQLite in /data; for scale-out run
+# `serve --db postgres://… --workers 0` (API) or `worker --db postgres://…` (compute, with
+# `docker run --no-healthcheck`: workers serve no /healthz). See docs/SERVICE.md.
 # Set ROCKSTUDY_TOKEN (or mount a file and set ROCKSTUDY_TOKEN_FILE) at `docker run`:
 # the service listens on all interfaces inside the container.
 ENV RUST_LOG=info \

@@ -334,7 +334,7 @@ async fn coordinate(ctx: &WorkerContext, row: StudyRow, mut shutdown: watch::Rec
                             Status::Running,
                             Status::Queued,
                             row.attempts,
-                            Some("node shutting down"),
+                            Some("server shutting down"),
                         );
                     }
                     Ok(false) => {

@@ -27,6 +27,8 @@ pub struct Options {
     pub extra: Vec<String>,
     /// Reuse this data directory (restart tests).
     pub dir: Option<Arc<TempDir>>,
+    /// A database URL (PostgreSQL) instead of the SQLite file in `dir`.
+    pub db: Option<String>,
 }
 
 pub struct TestServer {
@@ -48,6 +50,10 @@ impl TestServer {
             .clone()
             .unwrap_or_else(|| Arc::new(tempfile::tempdir().expect("tempdir")));
         let db = dir.path().join("rockstudy.db");
+        let db_arg = opts
+            .db
+            .clone()
+            .unwrap_or_else(|| db.display().to_string());
         let log = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
@@ -58,7 +64,7 @@ impl TestServer {
             .arg("--addr")
             .arg("127.0.0.1:0")
             .arg("--db")
-            .arg(&db)
+            .arg(&db_arg)
             .arg("--workers")
             .arg(opts.workers.unwrap_or(2).to_string())
             .args(&opts.extra)
@@ -236,6 +242,84 @@ impl Drop for TestServer {
         let _ = self.child.wait();
     }
 }
+
+/// A `rockstudy worker` process on a shared database; killed on drop.
+pub struct WorkerProc {
+    child: Child,
+    /// The node id it announced.
+    pub id: String,
+    log: PathBuf,
+}
+
+impl WorkerProc {
+    /// Start a worker with `slots` compute slots and extra flags; waits for its start line.
+    pub async fn spawn(db: &str, dir: &Path, slots: usize, extra: &[&str]) -> Self {
+        let n = WORKERS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let log = dir.join(format!("worker-{n}.log"));
+        let file = std::fs::File::create(&log).expect("worker log");
+        let mut child = Command::new(env!("CARGO_BIN_EXE_rockstudy"))
+            .args(["worker", "--db", db, "--workers", &slots.to_string()])
+            .args(extra)
+            .env("RUST_LOG", "info,rockstudy=debug")
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::from(file))
+            .spawn()
+            .expect("spawn rockstudy worker");
+        let stdout = child.stdout.take().expect("stdout");
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let mut tx = Some(tx);
+            for line in BufReader::new(stdout).lines() {
+                let Ok(line) = line else { break };
+                if let Some(rest) = line.strip_prefix("rockstudy worker ") {
+                    if let (Some(tx), Some(id)) = (tx.take(), rest.split_whitespace().next()) {
+                        let _ = tx.send(id.to_string());
+                    }
+                }
+            }
+        });
+        let log2 = log.clone();
+        let id = tokio::task::spawn_blocking(move || rx.recv_timeout(Duration::from_secs(30)))
+            .await
+            .expect("join")
+            .unwrap_or_else(|_| panic!("worker did not start; log:\n{}", read_log(&log2)));
+        Self { child, id, log }
+    }
+
+    pub fn log(&self) -> String {
+        read_log(&self.log)
+    }
+
+    /// SIGKILL (no goodbye: its leases must expire).
+    pub fn kill9(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
+    /// SIGTERM, then wait for the exit status.
+    pub fn terminate(&mut self) -> std::process::ExitStatus {
+        let pid = self.child.id().to_string();
+        let _ = Command::new("kill").args(["-TERM", &pid]).status();
+        let deadline = Instant::now() + Duration::from_secs(15);
+        loop {
+            if let Ok(Some(s)) = self.child.try_wait() {
+                return s;
+            }
+            assert!(Instant::now() < deadline, "worker did not stop on SIGTERM");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}
+
+impl Drop for WorkerProc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+static WORKERS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
 
 fn dir_path_log(db: &Path) -> PathBuf {
     db.with_file_name("server.log")

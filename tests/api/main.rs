@@ -4,6 +4,7 @@
 mod helpers;
 
 mod auth;
+mod cluster;
 mod cancel;
 mod concurrency;
 mod contract;
@@ -12,3 +13,4 @@ mod load;
 mod malformed;
 mod plots;
 mod recovery;
+mod scale;
