@@ -133,17 +133,17 @@ fn run(path: &str, csv: bool) -> ExitCode {
         Ok(result) => {
             if csv {
                 match rockstudy::study::csv::to_csv(&result) {
-                    Some(t) => print!("{t}"),
+                    Some(t) => out(&t),
                     None => {
                         eprintln!("error: this result has no table");
                         return ExitCode::from(1);
                     }
                 }
             } else {
-                println!(
-                    "{}",
+                out(&format!(
+                    "{}\n",
                     serde_json::to_string_pretty(&result).unwrap_or_default()
-                );
+                ));
             }
             ExitCode::SUCCESS
         }
@@ -159,7 +159,10 @@ fn examples(name: Option<&str>) -> ExitCode {
     match name {
         Some(n) => match all.iter().find(|(k, _)| *k == n) {
             Some((_, v)) => {
-                println!("{}", serde_json::to_string_pretty(v).unwrap_or_default());
+                out(&format!(
+                    "{}\n",
+                    serde_json::to_string_pretty(v).unwrap_or_default()
+                ));
                 ExitCode::SUCCESS
             }
             None => {
@@ -172,9 +175,20 @@ fn examples(name: Option<&str>) -> ExitCode {
         },
         None => {
             for (k, _) in &all {
-                println!("{k}");
+                out(&format!("{k}\n"));
             }
             ExitCode::SUCCESS
+        }
+    }
+}
+
+/// Write to stdout; a closed pipe (`rockstudy run s.json | head`) is not an error.
+fn out(text: &str) {
+    use std::io::Write;
+    let mut stdout = std::io::stdout().lock();
+    if let Err(e) = stdout.write_all(text.as_bytes()).and_then(|()| stdout.flush()) {
+        if e.kind() != std::io::ErrorKind::BrokenPipe {
+            eprintln!("error: cannot write the output: {e}");
         }
     }
 }
