@@ -3,7 +3,6 @@
 //! it reports progress through a callback and stops when the cancel flag is raised.
 
 pub mod csv;
-pub mod fanout;
 pub mod monte_carlo;
 pub mod optimize;
 pub mod sensitivity;
@@ -90,18 +89,6 @@ pub fn run(spec: &StudySpec, ctx: &RunContext) -> Result<serde_json::Value, Stud
         obj.insert("kind".into(), spec.kind().into());
     }
     Ok(value)
-}
-
-/// TEMPORARY shim of the fanned-out run.
-pub fn run_with(
-    spec: &StudySpec,
-    ctx: &RunContext,
-    exec: &dyn fanout::Executor,
-) -> Result<serde_json::Value, StudyError> {
-    match exec.execute(vec![fanout::Task::Whole], ctx)?.pop() {
-        Some(fanout::TaskOutput::Whole(v)) => Ok(v),
-        None => Err(StudyError::Remote("no output".into())),
-    }
 }
 
 /// The example specs shipped under `examples/`, by name (file stem).
