@@ -163,3 +163,52 @@ fn the_same_spec_gives_the_same_result() {
     let spec = json!({"kind": "sweep", "model": "mcm", "speeds_mph": {"from": 14, "to": 18, "step": 1}, "duration_s": 5});
     assert_eq!(run(spec.clone()), run(spec));
 }
+
+/// A remote executor built from the public API only: every task and output crosses JSON.
+struct JsonExecutor<'a>(&'a StudySpec);
+
+impl study::Executor for JsonExecutor<'_> {
+    fn execute(
+        &self,
+        tasks: Vec<study::Task>,
+        ctx: &RunContext,
+    ) -> Result<Vec<study::TaskOutput>, rockstudy::StudyError> {
+        let quiet = |_: u64, _: u64| {};
+        let worker = RunContext {
+            progress: &quiet,
+            cancel: ctx.cancel,
+        };
+        tasks
+            .iter()
+            .map(|t| {
+                let t: study::Task =
+                    serde_json::from_str(&serde_json::to_string(t).unwrap()).unwrap();
+                let out = study::run_task(self.0, &t, &worker)?;
+                Ok(serde_json::from_str(&serde_json::to_string(&out).unwrap()).unwrap())
+            })
+            .collect()
+    }
+}
+
+#[test]
+fn a_study_run_by_a_json_executor_equals_the_in_process_run_bit_for_bit() {
+    let spec = StudySpec::from_value(json!({
+        "kind": "sensitivity", "model": "mcm",
+        "speeds_mph": {"from": 14, "to": 20, "step": 3}, "duration_s": 2,
+        "parameters": {"f_t": [10000.7]},
+        "morris": {"ranges": {"k": [35000, 60000], "c_t": [200, 600]}, "trajectories": 2, "seed": 3}
+    }))
+    .unwrap();
+    let cancel = AtomicBool::new(false);
+    let progress = |_: u64, _: u64| {};
+    let ctx = RunContext {
+        progress: &progress,
+        cancel: &cancel,
+    };
+    let local = study::run(&spec, &ctx).unwrap();
+    let remote = study::run_with(&spec, &ctx, &JsonExecutor(&spec)).unwrap();
+    assert_eq!(
+        serde_json::to_string(&local).unwrap(),
+        serde_json::to_string(&remote).unwrap()
+    );
+}

@@ -1,17 +1,23 @@
 //! Studies: the engineer's questions (one run, speed sweeps, sensitivity, minimax
 //! optimization) built on the simulation core. Every study is pure and deterministic:
 //! it reports progress through a callback and stops when the cancel flag is raised.
+//!
+//! Each study kind is a *driver* that splits the work into batches of independent tasks,
+//! runs them through an [`Executor`] (in process, or spread over a cluster) and assembles
+//! the result from their outputs; see [`fanout`].
 
 pub mod csv;
+pub mod fanout;
 pub mod monte_carlo;
 pub mod optimize;
 pub mod sensitivity;
 pub mod stochastic;
 pub mod sweep;
 
-use std::sync::atomic::AtomicU64;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Mutex;
 
+pub use fanout::{run_task, task_simulations, Executor, LocalExecutor, Task, TaskOutput, Variant};
 pub use optimize::OptimizeSpec;
 pub use sensitivity::SensitivitySpec;
 pub use sweep::SweepSpec;
@@ -41,9 +47,9 @@ impl RunContext<'_> {
     }
 }
 
-/// Counts finished simulations across threads and reports them.
+/// Counts finished simulations across threads and reports them, in increasing order.
 pub(crate) struct Counter<'a> {
-    done: AtomicU64,
+    done: Mutex<u64>,
     total: u64,
     ctx: &'a RunContext<'a>,
 }
@@ -52,15 +58,17 @@ impl<'a> Counter<'a> {
     pub(crate) fn new(ctx: &'a RunContext<'a>, total: u64) -> Self {
         (ctx.progress)(0, total);
         Self {
-            done: AtomicU64::new(0),
+            done: Mutex::new(0),
             total,
             ctx,
         }
     }
 
     pub(crate) fn tick(&self, n: u64) {
-        let d = self.done.fetch_add(n, Ordering::Relaxed) + n;
-        (self.ctx.progress)(d.min(self.total), self.total);
+        // Reporting under the lock keeps the reports in order when threads race.
+        let mut done = fanout::lock(&self.done);
+        *done += n;
+        (self.ctx.progress)((*done).min(self.total), self.total);
     }
 
     pub(crate) fn finish(&self) {
@@ -68,23 +76,19 @@ impl<'a> Counter<'a> {
     }
 }
 
-/// Run a validated study and return its result document.
+/// Run a validated study in process and return its result document.
 pub fn run(spec: &StudySpec, ctx: &RunContext) -> Result<serde_json::Value, StudyError> {
-    let value = match spec {
-        StudySpec::Simulate(s) => {
-            let counter = Counter::new(ctx, 1);
-            let r = crate::simulate::run(s, ctx.cancel)?;
-            counter.finish();
-            serde_json::to_value(r)
-        }
-        StudySpec::Sweep(s) => serde_json::to_value(sweep::run(s, ctx)?),
-        StudySpec::Sensitivity(s) => serde_json::to_value(sensitivity::run(s, ctx)?),
-        StudySpec::Optimize(s) => serde_json::to_value(optimize::run(s, ctx)?),
-        StudySpec::Stochastic(s) => serde_json::to_value(stochastic::run(s, ctx)?),
-        StudySpec::StochasticOptimize(s) => serde_json::to_value(stochastic::optimize(s, ctx)?),
-        StudySpec::MonteCarlo(s) => serde_json::to_value(monte_carlo::run(s, ctx)?),
-    };
-    let mut value = value.map_err(|e| StudyError::Numerical(format!("result encoding: {e}")))?;
+    run_with(spec, ctx, &LocalExecutor { spec })
+}
+
+/// Run a validated study with its tasks executed by `exec`; the result is bit-for-bit the
+/// one [`run`] returns, whatever executor runs the tasks.
+pub fn run_with(
+    spec: &StudySpec,
+    ctx: &RunContext,
+    exec: &dyn Executor,
+) -> Result<serde_json::Value, StudyError> {
+    let mut value = fanout::drive(spec, ctx, exec)?;
     if let Some(obj) = value.as_object_mut() {
         obj.insert("kind".into(), spec.kind().into());
     }

@@ -3,8 +3,9 @@
 //! drive the nonlinear SCM in the time domain; the RMS and Welch PSD of θ_c, with confidence
 //! intervals, are set beside the linearization at the same speed.
 
+use std::sync::atomic::AtomicBool;
+
 use nalgebra::DMatrix;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{StudyError, Validator};
@@ -15,9 +16,10 @@ use crate::model::VehicleModel;
 use crate::params::VehicleParams;
 use crate::rng::Rng;
 use crate::scm::Scm;
-use crate::spec::ModelKind;
+use crate::spec::{ModelKind, StudySpec};
+use crate::study::fanout::{self, Batches, Task, TaskOutput};
 use crate::study::stochastic::{default_speed, scm, TrackPsdSpec};
-use crate::study::{Counter, RunContext};
+use crate::study::RunContext;
 use crate::track::{RailInput, TimeSamples};
 
 /// `kind: "monte_carlo"`.
@@ -256,15 +258,75 @@ fn rail_realization(
     Ok(out)
 }
 
-struct Realization {
-    theta: Vec<f64>,
-    max_abs: f64,
-    lifted: bool,
+/// One realization's response: what the statistics of the study are assembled from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Realization {
+    /// θ_c after the discarded transient, every output step (0.02 s) [rad].
+    pub theta_c_rad: Vec<f64>,
+    /// Max |θ_c| after the discarded transient, over every integration step [rad].
+    pub max_abs_rock_angle_rad: f64,
+    /// Whether a wheel lifted (sampled every output step) after the discarded transient.
+    pub wheel_lift: bool,
 }
 
-/// Run a Monte Carlo study.
+/// Realization number `index` of `spec`: its own seed (the `index + 1`-th draw from the
+/// study seed), its own rail inputs, one RK4 run of the nonlinear SCM.
+pub(crate) fn realization(
+    spec: &MonteCarloSpec,
+    index: usize,
+    cancel: &AtomicBool,
+) -> Result<Realization, StudyError> {
+    let track = spec.track_psd.at_speed(spec.speed_mph);
+    let every = ((DT_OUT / spec.step_s).round() as u64).max(1);
+    let mut seeder = Rng::new(spec.seed);
+    for _ in 0..=index {
+        seeder.next_u64();
+    }
+    let mut rng = Rng::new(seeder.next_u64());
+    // Inputs at half the RK4 step so every stage reads a sample.
+    let samples = rail_realization(&track, 0.5 * spec.step_s, spec.duration_s, &mut rng)?;
+    let input = RailInput::from_time_samples(samples, track.cross_level.omega_c);
+    let mut model = Scm::new(spec.vehicle.clone(), input, spec.friction_width_in_s);
+    let y0 = model.initial_state();
+    let mut theta = Vec::new();
+    let mut step = 0u64;
+    let (mut max_abs, mut lifted) = (0.0f64, false);
+    integrate(
+        &mut model,
+        y0,
+        0.0,
+        spec.duration_s,
+        Scheme::Rk4 { h: spec.step_s },
+        cancel,
+        |t, y, m: &Scm| {
+            if t >= spec.discard_s {
+                if step % every == 0 {
+                    theta.push(y[2]);
+                }
+                max_abs = max_abs.max(y[2].abs());
+                if step % every == 0 {
+                    let e = m.elements(t, y);
+                    lifted |= e.r_r <= 0.0 || e.r_l <= 0.0;
+                }
+            }
+            step += 1;
+        },
+    )?;
+    Ok(Realization {
+        theta_c_rad: theta,
+        max_abs_rock_angle_rad: max_abs,
+        wheel_lift: lifted,
+    })
+}
+
+/// Run a Monte Carlo study in process.
 pub fn run(spec: &MonteCarloSpec, ctx: &RunContext) -> Result<MonteCarloResult, StudyError> {
-    let counter = Counter::new(ctx, spec.total_simulations());
+    fanout::locally(StudySpec::MonteCarlo(spec.clone()), ctx, |b| drive(spec, b))
+}
+
+/// Driver of a Monte Carlo study: the linearization, one batch of realization tasks, and
+/// the statistics over them.
+pub(crate) fn drive(spec: &MonteCarloSpec, b: &Batches) -> Result<MonteCarloResult, StudyError> {
     let track = spec.track_psd.at_speed(spec.speed_mph);
     let lin_opts = LinearizeOptions {
         friction_width_in_s: spec.friction_width_in_s,
@@ -272,60 +334,24 @@ pub fn run(spec: &MonteCarloSpec, ctx: &RunContext) -> Result<MonteCarloResult, 
     };
     let sol = linearize::solve(&spec.vehicle, &track, &lin_opts)
         .map_err(|e| StudyError::Numerical(format!("linearization: {e}")))?;
-    let every = ((DT_OUT / spec.step_s).round() as u64).max(1);
-    let realizations: Vec<Realization> = (0..spec.realizations)
-        .into_par_iter()
-        .map(|i| {
-            ctx.check()?;
-            let mut seeder = Rng::new(spec.seed);
-            for _ in 0..=i {
-                seeder.next_u64();
-            }
-            let mut rng = Rng::new(seeder.next_u64());
-            // Inputs at half the RK4 step so every stage reads a sample.
-            let samples = rail_realization(&track, 0.5 * spec.step_s, spec.duration_s, &mut rng)?;
-            let input = RailInput::from_time_samples(samples, track.cross_level.omega_c);
-            let mut model = Scm::new(spec.vehicle.clone(), input, spec.friction_width_in_s);
-            let y0 = model.initial_state();
-            let mut theta = Vec::new();
-            let mut step = 0u64;
-            let (mut max_abs, mut lifted) = (0.0f64, false);
-            integrate(
-                &mut model,
-                y0,
-                0.0,
-                spec.duration_s,
-                Scheme::Rk4 { h: spec.step_s },
-                ctx.cancel,
-                |t, y, m: &Scm| {
-                    if t >= spec.discard_s {
-                        if step % every == 0 {
-                            theta.push(y[2]);
-                        }
-                        max_abs = max_abs.max(y[2].abs());
-                        if step % every == 0 {
-                            let e = m.elements(t, y);
-                            lifted |= e.r_r <= 0.0 || e.r_l <= 0.0;
-                        }
-                    }
-                    step += 1;
-                },
-            )?;
-            counter.tick(1);
-            Ok(Realization {
-                theta,
-                max_abs,
-                lifted,
-            })
+    let tasks = (0..spec.realizations)
+        .map(|index| Task::Realization { index })
+        .collect();
+    let realizations: Vec<Realization> = b
+        .run(tasks)?
+        .into_iter()
+        .map(|o| match o {
+            TaskOutput::Realization(r) => Ok(r),
+            _ => Err(fanout::unexpected("realization")),
         })
-        .collect::<Result<_, StudyError>>()?;
+        .collect::<Result<_, _>>()?;
     // RMS per realization (about its own mean: the linearization's θ_c fluctuation).
     let vars: Vec<f64> = realizations
         .iter()
         .map(|r| {
-            let n = r.theta.len().max(1) as f64;
-            let m = r.theta.iter().sum::<f64>() / n;
-            r.theta.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n
+            let n = r.theta_c_rad.len().max(1) as f64;
+            let m = r.theta_c_rad.iter().sum::<f64>() / n;
+            r.theta_c_rad.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n
         })
         .collect();
     let n = vars.len() as f64;
@@ -348,8 +374,8 @@ pub fn run(spec: &MonteCarloSpec, ctx: &RunContext) -> Result<MonteCarloResult, 
     let mut segments = 0usize;
     for r in &realizations {
         let mut start = 0;
-        while start + seg <= r.theta.len() {
-            let x = &r.theta[start..start + seg];
+        while start + seg <= r.theta_c_rad.len() {
+            let x = &r.theta_c_rad[start..start + seg];
             let m = x.iter().sum::<f64>() / seg as f64;
             for (k, a) in acc.iter_mut().enumerate().skip(1) {
                 let (mut re, mut im) = (0.0, 0.0);
@@ -384,7 +410,6 @@ pub fn run(spec: &MonteCarloSpec, ctx: &RunContext) -> Result<MonteCarloResult, 
         .psd(&[2], &omegas)
         .map_err(|e| StudyError::Numerical(e.to_string()))?;
     let scale = PsdConvention::OneSidedPerRadS.scale_from_seed();
-    counter.finish();
     Ok(MonteCarloResult {
         speed_mph: spec.speed_mph,
         realizations: spec.realizations,
@@ -410,7 +435,10 @@ pub fn run(spec: &MonteCarloSpec, ctx: &RunContext) -> Result<MonteCarloResult, 
         },
         per_realization_rms_rad: vars.iter().map(|v| v.sqrt()).collect(),
         linearization_converged: sol.converged,
-        max_abs_rock_angle_rad: realizations.iter().map(|r| r.max_abs).fold(0.0, f64::max),
-        wheel_lift_fraction: realizations.iter().filter(|r| r.lifted).count() as f64 / n,
+        max_abs_rock_angle_rad: realizations
+            .iter()
+            .map(|r| r.max_abs_rock_angle_rad)
+            .fold(0.0, f64::max),
+        wheel_lift_fraction: realizations.iter().filter(|r| r.wheel_lift).count() as f64 / n,
     })
 }

@@ -4,16 +4,16 @@
 
 use std::collections::BTreeMap;
 
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{StudyError, Validator};
 use crate::minimax::{self, OptMethod, OptOptions};
 use crate::params::VehicleParams;
-use crate::spec::{default_duration, CriteriaSpec, ModelKind, SolverSpec};
+use crate::spec::{default_duration, CriteriaSpec, ModelKind, SolverSpec, StudySpec};
+use crate::study::fanout::{self, Batches, Variant};
 use crate::study::sensitivity::{apply_param, check_param_name, param_value};
-use crate::study::sweep::{self, SpeedRange, SweepMode, SweepPoint, SweepSpec};
-use crate::study::{Counter, RunContext};
+use crate::study::sweep::{SpeedRange, SweepMode, SweepPoint, SweepSpec};
+use crate::study::RunContext;
 use crate::track::TrackSpec;
 
 /// What is minimized (the max over the speed range of a measure).
@@ -208,7 +208,23 @@ impl OptimizeSpec {
         d.into_iter().collect()
     }
 
-    fn sweep(&self, vehicle: VehicleParams, track: TrackSpec) -> SweepSpec {
+    /// Vehicle and track with the design variables `vars` (from [`Self::design_vars`]) set
+    /// to `x`.
+    pub(crate) fn with_design(
+        &self,
+        vars: &[(String, [f64; 2])],
+        x: &[f64],
+    ) -> (VehicleParams, TrackSpec) {
+        let mut veh = self.vehicle.clone();
+        let mut tr = self.track.clone();
+        for ((name, _), v) in vars.iter().zip(x) {
+            apply_param(&mut veh, &mut tr, name, *v);
+        }
+        (veh, tr)
+    }
+
+    /// The transient sweep of this study with `vehicle` and `track`.
+    pub(crate) fn sweep(&self, vehicle: VehicleParams, track: TrackSpec) -> SweepSpec {
         SweepSpec {
             model: self.model,
             mode: SweepMode::Transient,
@@ -352,25 +368,21 @@ pub struct OptimizeResult {
     pub after: Vec<SweepPoint>,
 }
 
-/// Run an optimization.
+/// Run an optimization in process.
 pub fn run(spec: &OptimizeSpec, ctx: &RunContext) -> Result<OptimizeResult, StudyError> {
+    fanout::locally(StudySpec::Optimize(spec.clone()), ctx, |b| drive(spec, b))
+}
+
+/// Driver of an optimization: a batch per objective call holding the sweeps of its
+/// feasible trial points (the `before` sweep rides along with the first), then the
+/// `after` sweep.
+pub(crate) fn drive(spec: &OptimizeSpec, b: &Batches) -> Result<OptimizeResult, StudyError> {
     let vars = spec.design_vars();
-    let counter = Counter::new(ctx, spec.total_simulations());
-    let with = |x: &[f64]| {
-        let mut veh = spec.vehicle.clone();
-        let mut tr = spec.track.clone();
-        for ((name, _), v) in vars.iter().zip(x) {
-            apply_param(&mut veh, &mut tr, name, *v);
-        }
-        (veh, tr)
+    let n = spec.speeds_mph.len();
+    let feasible = |x: &[f64]| {
+        let (veh, _) = spec.with_design(&vars, x);
+        spec.constraints.iter().all(|c| c.satisfied(&veh))
     };
-    let feasible = |veh: &VehicleParams| spec.constraints.iter().all(|c| c.satisfied(veh));
-    let before = sweep::transient_points(
-        &spec.sweep(spec.vehicle.clone(), spec.track.clone()),
-        ctx,
-        &counter,
-    )?;
-    let baseline_objective = spec.objective.of(&before);
     let x0: Vec<f64> = vars
         .iter()
         .map(|(n, [lo, hi])| param_value(&spec.vehicle, &spec.track, n).clamp(*lo, *hi))
@@ -381,6 +393,7 @@ pub fn run(spec: &OptimizeSpec, ctx: &RunContext) -> Result<OptimizeResult, Stud
         initial_step: spec.initial_step,
         tolerance: spec.tolerance,
     };
+    let mut before: Option<Vec<SweepPoint>> = None;
     let mut feasible_log: Vec<bool> = Vec::new();
     let result = minimax::minimize(
         spec.method,
@@ -390,27 +403,54 @@ pub fn run(spec: &OptimizeSpec, ctx: &RunContext) -> Result<OptimizeResult, Stud
         spec.seed,
         &opts,
         |points: &[Vec<f64>]| {
-            // Independent trial points of one iteration run in parallel, each a parallel sweep.
-            let out: Vec<(f64, bool)> = points
-                .par_iter()
-                .map(|x| {
-                    let (veh, tr) = with(x);
-                    if !feasible(&veh) {
-                        // Explicit constraint: an infeasible design is never simulated.
-                        counter.tick(spec.speeds_mph.len() as u64);
-                        return Ok((f64::INFINITY, false));
-                    }
-                    let pts = sweep::transient_points(&spec.sweep(veh, tr), ctx, &counter)?;
-                    Ok((spec.objective.of(&pts), true))
-                })
-                .collect::<Result<_, StudyError>>()?;
-            feasible_log.extend(out.iter().map(|o| o.1));
-            Ok::<_, StudyError>(out.into_iter().map(|o| o.0).collect())
+            let ok: Vec<bool> = points.iter().map(|x| feasible(x)).collect();
+            // Explicit constraint: an infeasible design is never simulated, but its sweep
+            // counts as done.
+            let skipped = ok.iter().filter(|f| !**f).count() as u64;
+            b.skip(skipped * n as u64);
+            // The independent trial points of one call (and, the first time, the `before`
+            // sweep) make one batch.
+            let mut variants = Vec::new();
+            if before.is_none() {
+                variants.push(Variant::Base);
+            }
+            variants.extend(
+                points
+                    .iter()
+                    .zip(&ok)
+                    .filter(|(_, f)| **f)
+                    .map(|(x, _)| Variant::Design { x: x.clone() }),
+            );
+            let tasks = variants
+                .iter()
+                .flat_map(|v| fanout::sweep_tasks(v, n))
+                .collect();
+            let mut sweeps = fanout::sweeps(b.run(tasks)?, n)?.into_iter();
+            let mut next = || sweeps.next().ok_or_else(|| fanout::unexpected("point"));
+            if before.is_none() {
+                before = Some(next()?);
+            }
+            let mut values = Vec::with_capacity(points.len());
+            for &f in &ok {
+                values.push(if f {
+                    spec.objective.of(&next()?)
+                } else {
+                    f64::INFINITY
+                });
+            }
+            feasible_log.extend(ok);
+            Ok::<_, StudyError>(values)
         },
     )?;
+    let before = match before {
+        Some(p) => p,
+        // The objective was never called: `before` gets a batch of its own.
+        None => fanout::one_sweep(b.run(fanout::sweep_tasks(&Variant::Base, n).collect())?, n)?,
+    };
+    let baseline_objective = spec.objective.of(&before);
     let best_x = result.best_x.clone();
-    let (veh, tr) = with(&best_x);
-    let after = sweep::transient_points(&spec.sweep(veh, tr), ctx, &counter)?;
+    let after_tasks = fanout::sweep_tasks(&Variant::Design { x: best_x.clone() }, n).collect();
+    let after = fanout::one_sweep(b.run(after_tasks)?, n)?;
     let names: Vec<&String> = vars.iter().map(|(n, _)| n).collect();
     let to_map = |x: &[f64]| -> BTreeMap<String, f64> {
         names
@@ -437,7 +477,6 @@ pub fn run(spec: &OptimizeSpec, ctx: &RunContext) -> Result<OptimizeResult, Stud
     } else {
         0.0
     };
-    counter.finish();
     Ok(OptimizeResult {
         method: spec.method,
         objective_measure: spec.objective,

@@ -3,14 +3,14 @@
 
 use std::collections::BTreeMap;
 
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{StudyError, Validator};
 use crate::params::{VehicleParams, PARAM_NAMES};
-use crate::spec::{default_duration, CriteriaSpec, ModelKind, SolverSpec};
+use crate::spec::{default_duration, CriteriaSpec, ModelKind, SolverSpec, StudySpec};
+use crate::study::fanout::{self, Batches, Variant};
 use crate::study::sweep::{self, Peak, SpeedRange, SweepMode, SweepPoint, SweepSpec};
-use crate::study::{Counter, RunContext};
+use crate::study::RunContext;
 use crate::track::TrackSpec;
 
 /// Track parameters a study may vary besides the vehicle's.
@@ -105,7 +105,8 @@ pub struct SensitivitySpec {
 }
 
 impl SensitivitySpec {
-    fn sweep(&self, vehicle: VehicleParams, track: TrackSpec) -> SweepSpec {
+    /// The transient sweep of this study with `vehicle` and `track`.
+    pub(crate) fn sweep(&self, vehicle: VehicleParams, track: TrackSpec) -> SweepSpec {
         SweepSpec {
             model: self.model,
             mode: SweepMode::Transient,
@@ -194,6 +195,17 @@ impl SensitivitySpec {
         }
     }
 
+    /// Vehicle and track at Morris unit-cube point `u` (one coordinate per range, in name
+    /// order).
+    pub(crate) fn morris_point(&self, m: &MorrisSpec, u: &[f64]) -> (VehicleParams, TrackSpec) {
+        let mut veh = self.vehicle.clone();
+        let mut tr = self.track.clone();
+        for ((name, [lo, hi]), ui) in m.ranges.iter().zip(u) {
+            apply_param(&mut veh, &mut tr, name, lo + ui * (hi - lo));
+        }
+        (veh, tr)
+    }
+
     pub fn total_simulations(&self) -> u64 {
         let n = self.speeds_mph.len() as u64;
         let oat: u64 = self.parameters.values().map(|v| v.len() as u64).sum();
@@ -270,31 +282,44 @@ pub struct Baseline {
     pub points: Vec<SweepPoint>,
 }
 
-/// Run a sensitivity study.
+/// Run a sensitivity study in process.
 pub fn run(spec: &SensitivitySpec, ctx: &RunContext) -> Result<SensitivityResult, StudyError> {
-    let counter = Counter::new(ctx, spec.total_simulations());
-    let base_sweep = spec.sweep(spec.vehicle.clone(), spec.track.clone());
-    let base_points = sweep::transient_points(&base_sweep, ctx, &counter)?;
-    let base_peak = sweep::peak(&base_points);
-    let base = base_peak.max_abs_rock_angle_rad;
-    // Every (parameter, value) sweep is independent: run them all in parallel.
+    fanout::locally(StudySpec::Sensitivity(spec.clone()), ctx, |b| {
+        drive(spec, b)
+    })
+}
+
+/// Driver of a sensitivity study: one batch holding the baseline sweep, every (parameter,
+/// value) sweep and every Morris trajectory point's sweep, all independent.
+pub(crate) fn drive(spec: &SensitivitySpec, b: &Batches) -> Result<SensitivityResult, StudyError> {
+    let n = spec.speeds_mph.len();
     let jobs: Vec<(String, f64)> = spec
         .parameters
         .iter()
         .flat_map(|(n, vals)| vals.iter().map(move |v| (n.clone(), *v)))
         .collect();
-    let results: Vec<Vec<SweepPoint>> = jobs
-        .par_iter()
-        .map(|(name, value)| {
-            let mut veh = spec.vehicle.clone();
-            let mut tr = spec.track.clone();
-            apply_param(&mut veh, &mut tr, name, *value);
-            sweep::transient_points(&spec.sweep(veh, tr), ctx, &counter)
-        })
-        .collect::<Result<_, _>>()?;
+    let design = spec.morris.as_ref().map(morris_design);
+    let mut variants = vec![Variant::Base];
+    variants.extend(jobs.iter().map(|(name, value)| Variant::Param {
+        name: name.clone(),
+        value: *value,
+    }));
+    if let Some(d) = &design {
+        variants.extend(d.points.iter().map(|u| Variant::Morris { u: u.clone() }));
+    }
+    let tasks = variants
+        .iter()
+        .flat_map(|v| fanout::sweep_tasks(v, n))
+        .collect();
+    let mut sweeps = fanout::sweeps(b.run(tasks)?, n)?.into_iter();
+    let mut next = || sweeps.next().ok_or_else(|| fanout::unexpected("point"));
+    let base_points = next()?;
+    let base_peak = sweep::peak(&base_points);
+    let base = base_peak.max_abs_rock_angle_rad;
     let mut parameters: Vec<ParameterResult> = Vec::new();
     let mut rows = Vec::new();
-    for ((name, value), points) in jobs.into_iter().zip(results) {
+    for (name, value) in jobs {
+        let points = next()?;
         let peak = sweep::peak(&points);
         let change_pct = 100.0 * (peak.max_abs_rock_angle_rad - base) / base.max(1e-12);
         rows.push(Row {
@@ -319,11 +344,17 @@ pub fn run(spec: &SensitivitySpec, ctx: &RunContext) -> Result<SensitivityResult
             }),
         }
     }
-    let morris = match &spec.morris {
-        Some(m) => Some(morris(spec, m, ctx, &counter)?),
-        None => None,
+    let morris = match (&spec.morris, design) {
+        (Some(m), Some(d)) => {
+            let peaks = d
+                .points
+                .iter()
+                .map(|_| Ok(sweep::peak(&next()?).max_abs_rock_angle_deg))
+                .collect::<Result<Vec<f64>, StudyError>>()?;
+            Some(morris_effects(m, &d, &peaks))
+        }
+        _ => None,
     };
-    counter.finish();
     Ok(SensitivityResult {
         baseline: Baseline {
             peak: base_peak,
@@ -336,19 +367,22 @@ pub fn run(spec: &SensitivitySpec, ctx: &RunContext) -> Result<SensitivityResult
 }
 
 /// Morris (1991) one-at-a-time trajectories on a p-level grid with Δ = p / (2(p − 1)).
-fn morris(
-    spec: &SensitivitySpec,
-    m: &MorrisSpec,
-    ctx: &RunContext,
-    counter: &Counter,
-) -> Result<MorrisResult, StudyError> {
-    let names: Vec<&String> = m.ranges.keys().collect();
-    let k = names.len();
+struct MorrisDesign {
+    /// Every trajectory's k + 1 points in the unit cube, trajectory after trajectory.
+    points: Vec<Vec<f64>>,
+    /// Per trajectory, the order in which the coordinates are stepped.
+    orders: Vec<Vec<usize>>,
+    delta: f64,
+}
+
+/// The trajectories of `m` (deterministic in its seed).
+fn morris_design(m: &MorrisSpec) -> MorrisDesign {
+    let k = m.ranges.len();
     let p = m.levels;
     let delta = p as f64 / (2.0 * (p as f64 - 1.0));
     let mut rng = crate::rng::Rng::new(m.seed ^ 0x0005_EED0_FA11);
-    // Build every trajectory's points in the unit cube first (deterministic), then run.
-    let mut designs: Vec<(Vec<Vec<f64>>, Vec<usize>)> = Vec::new();
+    let mut points = Vec::with_capacity(m.trajectories * (k + 1));
+    let mut orders = Vec::with_capacity(m.trajectories);
     for _ in 0..m.trajectories {
         let mut x: Vec<f64> = (0..k)
             .map(|_| rng.below(p / 2) as f64 / (p as f64 - 1.0))
@@ -358,34 +392,28 @@ fn morris(
             let j = rng.below(i + 1);
             order.swap(i, j);
         }
-        let mut pts = vec![x.clone()];
+        points.push(x.clone());
         for &i in &order {
             x[i] += delta;
-            pts.push(x.clone());
+            points.push(x.clone());
         }
-        designs.push((pts, order));
+        orders.push(order);
     }
-    let to_params = |u: &[f64]| {
-        let mut veh = spec.vehicle.clone();
-        let mut tr = spec.track.clone();
-        for (i, name) in names.iter().enumerate() {
-            let [lo, hi] = m.ranges[*name];
-            apply_param(&mut veh, &mut tr, name, lo + u[i] * (hi - lo));
-        }
-        (veh, tr)
-    };
-    let flat: Vec<Vec<f64>> = designs.iter().flat_map(|(pts, _)| pts.clone()).collect();
-    let peaks: Vec<f64> = flat
-        .par_iter()
-        .map(|u| {
-            let (veh, tr) = to_params(u);
-            let pts = sweep::transient_points(&spec.sweep(veh, tr), ctx, counter)?;
-            Ok(sweep::peak(&pts).max_abs_rock_angle_deg)
-        })
-        .collect::<Result<_, StudyError>>()?;
+    MorrisDesign {
+        points,
+        orders,
+        delta,
+    }
+}
+
+/// Elementary effects from the peak angle [deg] at every design point.
+fn morris_effects(m: &MorrisSpec, d: &MorrisDesign, peaks: &[f64]) -> MorrisResult {
+    let names: Vec<&String> = m.ranges.keys().collect();
+    let k = names.len();
+    let delta = d.delta;
     let mut effects: Vec<Vec<f64>> = vec![Vec::new(); k];
     let mut offset = 0;
-    for (_, order) in &designs {
+    for order in &d.orders {
         for (step, &i) in order.iter().enumerate() {
             let ee = (peaks[offset + step + 1] - peaks[offset + step]) / delta;
             effects[i].push(ee);
@@ -413,10 +441,10 @@ fn morris(
         })
         .collect();
     out.sort_by(|a, b| b.mu_star.total_cmp(&a.mu_star));
-    Ok(MorrisResult {
+    MorrisResult {
         trajectories: m.trajectories,
-        levels: p,
+        levels: m.levels,
         seed: m.seed,
         effects: out,
-    })
+    }
 }

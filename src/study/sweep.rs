@@ -1,13 +1,15 @@
 //! Speed sweeps (Figs. 4.10, 5.11, 6.2–6.8): transient (each speed from rest, in parallel)
 //! and steady state (continuation up then down the speed range, with jump detection).
 
-use rayon::prelude::*;
+use std::sync::atomic::AtomicBool;
+
 use serde::{Deserialize, Serialize};
 
 use crate::error::{StudyError, Validator};
 use crate::params::VehicleParams;
 use crate::simulate::{self, ModelState, SimulateResult};
-use crate::spec::{default_duration, CriteriaSpec, ModelKind, SimulateSpec, SolverSpec};
+use crate::spec::{default_duration, CriteriaSpec, ModelKind, SimulateSpec, SolverSpec, StudySpec};
+use crate::study::fanout::{self, Batches, Variant};
 use crate::study::{Counter, RunContext};
 use crate::track::TrackSpec;
 
@@ -208,7 +210,7 @@ impl SweepSpec {
 }
 
 /// One speed of a sweep.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SweepPoint {
     pub speed_mph: f64,
     pub omega_rad_s: f64,
@@ -320,72 +322,75 @@ pub fn peak(points: &[SweepPoint]) -> Peak {
     }
 }
 
-/// Transient sweep points (each speed from rest), in parallel; ticks `counter` per speed.
-pub(crate) fn transient_points(
+/// One transient point: the run at `speed_mph` from the spec's start state.
+pub(crate) fn point(
     spec: &SweepSpec,
-    ctx: &RunContext,
-    counter: &Counter,
-) -> Result<Vec<SweepPoint>, StudyError> {
-    spec.speeds_mph
-        .speeds()
-        .par_iter()
-        .map(|&v| {
-            ctx.check()?;
-            let r = simulate::run(&spec.run_spec(v), ctx.cancel)?;
-            counter.tick(1);
-            Ok(SweepPoint::from_run(&r))
-        })
-        .collect()
+    speed_mph: f64,
+    cancel: &AtomicBool,
+) -> Result<SweepPoint, StudyError> {
+    Ok(SweepPoint::from_run(&simulate::run(
+        &spec.run_spec(speed_mph),
+        cancel,
+    )?))
 }
 
-/// Run a sweep.
+/// Run a sweep in process.
 pub fn run(spec: &SweepSpec, ctx: &RunContext) -> Result<SweepResult, StudyError> {
-    let counter = Counter::new(ctx, spec.total_simulations());
-    let result = match spec.mode {
+    match spec.mode {
         SweepMode::Transient => {
-            let points = transient_points(spec, ctx, &counter)?;
-            SweepResult {
-                model: spec.model,
-                mode: spec.mode,
-                peak: peak(&points),
-                points,
-                branches: None,
-                jumps: vec![],
-                hysteresis_mph: None,
-            }
+            fanout::locally(StudySpec::Sweep(spec.clone()), ctx, |b| transient(spec, b))
         }
-        SweepMode::SteadyState => {
-            let speeds = spec.speeds_mph.speeds();
-            let (up, state) = continuation(spec, &speeds, None, ctx, &counter)?;
-            let down_speeds: Vec<f64> = speeds.iter().rev().copied().collect();
-            let (mut down, _) = continuation(spec, &down_speeds, state, ctx, &counter)?;
-            down.reverse();
-            let mut jumps = detect_jumps("up", &up, &spec.steady);
-            let mut down_jumps = detect_jumps("down", &down, &spec.steady);
-            for j in &mut down_jumps {
-                // Report down-branch jumps in the direction of travel (decreasing speed).
-                std::mem::swap(&mut j.from_speed_mph, &mut j.to_speed_mph);
-                std::mem::swap(&mut j.from_omega_rad_s, &mut j.to_omega_rad_s);
-                std::mem::swap(&mut j.from_deg, &mut j.to_deg);
-            }
-            jumps.extend(down_jumps);
-            let hysteresis_mph = hysteresis(&up, &down, &spec.steady);
-            SweepResult {
-                model: spec.model,
-                mode: spec.mode,
-                peak: peak(
-                    up.iter()
-                        .chain(down.iter())
-                        .cloned()
-                        .collect::<Vec<_>>()
-                        .as_slice(),
-                ),
-                points: up.clone(),
-                branches: Some(Branches { up, down }),
-                jumps,
-                hysteresis_mph,
-            }
-        }
+        SweepMode::SteadyState => steady_state(spec, ctx),
+    }
+}
+
+/// Driver of a transient sweep: one batch, a point task per speed (each from rest).
+pub(crate) fn transient(spec: &SweepSpec, b: &Batches) -> Result<SweepResult, StudyError> {
+    let n = spec.speeds_mph.len();
+    let points = fanout::one_sweep(b.run(fanout::sweep_tasks(&Variant::Base, n).collect())?, n)?;
+    Ok(SweepResult {
+        model: spec.model,
+        mode: spec.mode,
+        peak: peak(&points),
+        points,
+        branches: None,
+        jumps: vec![],
+        hysteresis_mph: None,
+    })
+}
+
+/// A steady-state sweep, in one piece: continuation up, then down the speed range.
+pub(crate) fn steady_state(spec: &SweepSpec, ctx: &RunContext) -> Result<SweepResult, StudyError> {
+    let counter = Counter::new(ctx, spec.total_simulations());
+    let speeds = spec.speeds_mph.speeds();
+    let (up, state) = continuation(spec, &speeds, None, ctx, &counter)?;
+    let down_speeds: Vec<f64> = speeds.iter().rev().copied().collect();
+    let (mut down, _) = continuation(spec, &down_speeds, state, ctx, &counter)?;
+    down.reverse();
+    let mut jumps = detect_jumps("up", &up, &spec.steady);
+    let mut down_jumps = detect_jumps("down", &down, &spec.steady);
+    for j in &mut down_jumps {
+        // Report down-branch jumps in the direction of travel (decreasing speed).
+        std::mem::swap(&mut j.from_speed_mph, &mut j.to_speed_mph);
+        std::mem::swap(&mut j.from_omega_rad_s, &mut j.to_omega_rad_s);
+        std::mem::swap(&mut j.from_deg, &mut j.to_deg);
+    }
+    jumps.extend(down_jumps);
+    let hysteresis_mph = hysteresis(&up, &down, &spec.steady);
+    let result = SweepResult {
+        model: spec.model,
+        mode: spec.mode,
+        peak: peak(
+            up.iter()
+                .chain(down.iter())
+                .cloned()
+                .collect::<Vec<_>>()
+                .as_slice(),
+        ),
+        points: up.clone(),
+        branches: Some(Branches { up, down }),
+        jumps,
+        hysteresis_mph,
     };
     counter.finish();
     Ok(result)

@@ -1,0 +1,759 @@
+//! Studies as batches of independent tasks, so that any node of a cluster can run a share
+//! of a study and the assembled result is bit-for-bit that of a single-process run.
+//!
+//! Every study kind is a *driver*: it builds batches of [`Task`]s, hands each batch to an
+//! [`Executor`] and assembles its result from the [`TaskOutput`]s. A task names its work
+//! relative to the study spec (a speed index, a parameter value, a realization number), so
+//! it stays small; the node that runs it has the spec and calls [`run_task`].
+//!
+//! Tasks and outputs are plain serde types. Their f64 values survive a JSON round trip
+//! exactly because serde_json is built with `float_roundtrip`; non-finite floats would not
+//! (JSON has no NaN), which is why [`run_task`] refuses to return them in point and
+//! realization outputs (they cannot occur: the integrator stops on a non-finite state).
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Mutex, MutexGuard, PoisonError};
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{FieldError, SpecError, StudyError};
+use crate::spec::StudySpec;
+use crate::study::monte_carlo::{self, Realization};
+use crate::study::sweep::{self, SweepMode, SweepPoint, SweepSpec};
+use crate::study::{optimize, sensitivity, stochastic, Counter, RunContext};
+
+/// Which vehicle and track a [`Task::Point`] simulates, relative to the study spec.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Variant {
+    /// The spec's own vehicle and track (a sweep, a sensitivity baseline, an
+    /// optimization's `before` sweep).
+    Base,
+    /// Sensitivity: the base with parameter `name` set to `value`, one of the values the
+    /// spec lists for it.
+    Param { name: String, value: f64 },
+    /// Sensitivity: a point of a Morris trajectory in the unit cube of `morris.ranges`
+    /// (one coordinate per range, in name order).
+    Morris { u: Vec<f64> },
+    /// Optimization: the base with the design variables (in
+    /// [`OptimizeSpec::design_vars`](super::OptimizeSpec::design_vars) order) set to `x`.
+    Design { x: Vec<f64> },
+}
+
+/// One independent unit of work of a study.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "task", rename_all = "snake_case")]
+pub enum Task {
+    /// One transient simulation at speed index `speed` (into the study's speed list) of a
+    /// vehicle/track variant of the study.
+    Point { variant: Variant, speed: usize },
+    /// Monte Carlo realization number `index`.
+    Realization { index: usize },
+    /// The whole study in one piece: what the simulate, stochastic and
+    /// stochastic_optimize studies and the steady-state sweep (its continuation is
+    /// sequential) are made of. Valid for every kind.
+    Whole,
+}
+
+/// What a [`Task`] produced, in the same shape whichever node ran it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "output", content = "value", rename_all = "snake_case")]
+pub enum TaskOutput {
+    /// Of [`Task::Point`]; its floats are always finite.
+    Point(SweepPoint),
+    /// Of [`Task::Realization`]; its floats are always finite.
+    Realization(Realization),
+    /// Of [`Task::Whole`]: the study's result document without its `kind` (non-finite
+    /// values are already `null` in it).
+    Whole(serde_json::Value),
+}
+
+/// Runs a batch of independent tasks and returns their outputs in the same order.
+///
+/// **Drivers are deterministic.** A study's driver is a pure function of its spec and of
+/// the outputs it has been given: the same spec always produces the same sequence of
+/// batches, each with the same tasks in the same order. Batches are sent one at a time, in
+/// order (empty ones are never sent), so `b`, the number of `execute` calls before, names a
+/// batch. A node that takes over a half-finished study may therefore rerun the driver and
+/// answer task `i` of batch `b` with an output stored earlier under (`b`, `i`). An executor must
+/// return exactly what [`run_task`] returns for each task (a JSON round trip is exact).
+///
+/// **Progress.** `ctx.progress` takes (done, total) simulations *of this batch*, `total`
+/// being the sum of [`task_simulations`] over its tasks; report as tasks finish, in
+/// increasing order. The driver turns that into the study's progress, and counts the whole
+/// batch as done when `execute` returns, so reporting nothing is allowed. `ctx.cancel` is
+/// the study's cancel flag: stop early and return [`StudyError::Cancelled`].
+pub trait Executor: Sync {
+    fn execute(&self, tasks: Vec<Task>, ctx: &RunContext) -> Result<Vec<TaskOutput>, StudyError>;
+}
+
+/// How many simulations a task stands for (the unit of the study's progress).
+pub fn task_simulations(spec: &StudySpec, task: &Task) -> u64 {
+    match task {
+        Task::Point { .. } | Task::Realization { .. } => 1,
+        Task::Whole => spec.total_simulations(),
+    }
+}
+
+/// Run one task of `spec` (what a worker node calls). Only a [`Task::Whole`] reports
+/// progress through `ctx.progress`, as the study itself would; the others are one
+/// simulation each and are counted by the executor.
+///
+/// # Errors
+///
+/// The simulation's error, [`StudyError::Cancelled`], or [`StudyError::Spec`] (field
+/// `task`) for a task that does not belong to `spec`.
+pub fn run_task(spec: &StudySpec, task: &Task, ctx: &RunContext) -> Result<TaskOutput, StudyError> {
+    match task {
+        Task::Point { variant, speed } => {
+            ctx.check()?;
+            let sweep = point_sweep(spec, variant)?;
+            let speeds = sweep.speeds_mph.speeds();
+            let v = *speeds.get(*speed).ok_or_else(|| {
+                foreign(format!(
+                    "speed index {speed} is out of range: the study has {} speeds",
+                    speeds.len()
+                ))
+            })?;
+            let p = sweep::point(&sweep, v, ctx.cancel)?;
+            finite(&point_floats(&p), "point")?;
+            Ok(TaskOutput::Point(p))
+        }
+        Task::Realization { index } => match spec {
+            StudySpec::MonteCarlo(s) if *index < s.realizations => {
+                ctx.check()?;
+                let r = monte_carlo::realization(s, *index, ctx.cancel)?;
+                finite(&r.theta_c_rad, "realization")?;
+                finite(&[r.max_abs_rock_angle_rad], "realization")?;
+                Ok(TaskOutput::Realization(r))
+            }
+            StudySpec::MonteCarlo(s) => Err(foreign(format!(
+                "realization {index} is out of range: the study has {}",
+                s.realizations
+            ))),
+            _ => Err(foreign(format!(
+                "a realization task does not belong to a `{}` study",
+                spec.kind()
+            ))),
+        },
+        Task::Whole => Ok(TaskOutput::Whole(whole(spec, ctx)?)),
+    }
+}
+
+/// In-process executor: the tasks of a batch run in parallel on the rayon pool; progress
+/// is reported per finished task (and live within a [`Task::Whole`]). Nothing is encoded.
+pub struct LocalExecutor<'a> {
+    pub spec: &'a StudySpec,
+}
+
+impl Executor for LocalExecutor<'_> {
+    fn execute(&self, tasks: Vec<Task>, ctx: &RunContext) -> Result<Vec<TaskOutput>, StudyError> {
+        let total: u64 = tasks.iter().map(|t| task_simulations(self.spec, t)).sum();
+        let done = Mutex::new(0u64);
+        // Moves one task's share of the batch progress up to `d`; reporting under the lock
+        // keeps the batch's reports in increasing order.
+        let advance = |reported: &AtomicU64, d: u64| {
+            let mut batch = lock(&done);
+            let prev = reported.load(Ordering::Relaxed);
+            if d > prev {
+                reported.store(d, Ordering::Relaxed);
+                *batch += d - prev;
+                (ctx.progress)(*batch, total);
+            }
+        };
+        tasks
+            .par_iter()
+            .map(|task| {
+                let n = task_simulations(self.spec, task);
+                let reported = AtomicU64::new(0);
+                let inner = |d: u64, _: u64| advance(&reported, d.min(n));
+                let task_ctx = RunContext {
+                    progress: &inner,
+                    cancel: ctx.cancel,
+                };
+                let out = run_task(self.spec, task, &task_ctx)?;
+                advance(&reported, n);
+                Ok(out)
+            })
+            .collect()
+    }
+}
+
+/// The batches of one running driver and the study's progress over them, which stays exact
+/// and monotone across batches, skipped work and the executor's own reports.
+pub(crate) struct Batches<'a> {
+    spec: &'a StudySpec,
+    exec: &'a dyn Executor,
+    ctx: &'a RunContext<'a>,
+    total: u64,
+    /// Simulations reported done so far.
+    done: Mutex<u64>,
+}
+
+impl<'a> Batches<'a> {
+    /// Reports (0, total) and returns the batch runner of `spec`.
+    pub(crate) fn start(
+        spec: &'a StudySpec,
+        exec: &'a dyn Executor,
+        ctx: &'a RunContext<'a>,
+    ) -> Self {
+        let total = spec.total_simulations();
+        (ctx.progress)(0, total);
+        Self {
+            spec,
+            exec,
+            ctx,
+            total,
+            done: Mutex::new(0),
+        }
+    }
+
+    /// Run one batch; one output per task, in task order.
+    pub(crate) fn run(&self, tasks: Vec<Task>) -> Result<Vec<TaskOutput>, StudyError> {
+        if tasks.is_empty() {
+            return Ok(vec![]);
+        }
+        let count = tasks.len();
+        let batch_total: u64 = tasks.iter().map(|t| task_simulations(self.spec, t)).sum();
+        let base = *lock(&self.done);
+        let report = |d: u64, _: u64| self.report_at(base + d.min(batch_total));
+        let batch_ctx = RunContext {
+            progress: &report,
+            cancel: self.ctx.cancel,
+        };
+        let outputs = self.exec.execute(tasks, &batch_ctx)?;
+        if outputs.len() != count {
+            return Err(StudyError::Numerical(format!(
+                "the executor returned {} outputs for {count} tasks",
+                outputs.len()
+            )));
+        }
+        self.report_at(base + batch_total);
+        Ok(outputs)
+    }
+
+    /// Count `n` simulations that were decided without running them.
+    pub(crate) fn skip(&self, n: u64) {
+        self.raise(|done| done + n);
+    }
+
+    /// Reports (total, total).
+    pub(crate) fn finish(&self) {
+        let mut done = lock(&self.done);
+        *done = self.total;
+        (self.ctx.progress)(self.total, self.total);
+    }
+
+    fn report_at(&self, d: u64) {
+        self.raise(|_| d);
+    }
+
+    /// Move the progress up to `to(done)` (capped at the total); never backwards.
+    fn raise(&self, to: impl FnOnce(u64) -> u64) {
+        let mut done = lock(&self.done);
+        let d = to(*done).min(self.total);
+        if d > *done {
+            *done = d;
+            (self.ctx.progress)(d, self.total);
+        }
+    }
+}
+
+/// Run `spec`'s driver with `exec` and return the result document (without `kind`).
+pub(crate) fn drive(
+    spec: &StudySpec,
+    ctx: &RunContext,
+    exec: &dyn Executor,
+) -> Result<serde_json::Value, StudyError> {
+    let b = Batches::start(spec, exec, ctx);
+    let value = match spec {
+        StudySpec::Sweep(s) if s.mode == SweepMode::Transient => encode(sweep::transient(s, &b)?)?,
+        StudySpec::Sensitivity(s) => encode(sensitivity::drive(s, &b)?)?,
+        StudySpec::Optimize(s) => encode(optimize::drive(s, &b)?)?,
+        StudySpec::MonteCarlo(s) => encode(monte_carlo::drive(s, &b)?)?,
+        // Sequential (steady-state continuation, minimization over cheap evaluations) or a
+        // single run: one task. `whole` must not come back here for these kinds.
+        StudySpec::Simulate(_)
+        | StudySpec::Sweep(_)
+        | StudySpec::Stochastic(_)
+        | StudySpec::StochasticOptimize(_) => match b.run(vec![Task::Whole])?.pop() {
+            Some(TaskOutput::Whole(v)) => v,
+            _ => return Err(unexpected("whole")),
+        },
+    };
+    b.finish();
+    Ok(value)
+}
+
+/// Run a typed driver in process (the typed `run` functions of the study modules).
+pub(crate) fn locally<T>(
+    spec: StudySpec,
+    ctx: &RunContext,
+    driver: impl FnOnce(&Batches) -> Result<T, StudyError>,
+) -> Result<T, StudyError> {
+    let exec = LocalExecutor { spec: &spec };
+    let b = Batches::start(&spec, &exec, ctx);
+    let out = driver(&b)?;
+    b.finish();
+    Ok(out)
+}
+
+/// The result document of a [`Task::Whole`].
+fn whole(spec: &StudySpec, ctx: &RunContext) -> Result<serde_json::Value, StudyError> {
+    match spec {
+        StudySpec::Simulate(s) => {
+            let counter = Counter::new(ctx, 1);
+            let r = crate::simulate::run(s, ctx.cancel)?;
+            counter.finish();
+            encode(r)
+        }
+        StudySpec::Sweep(s) if s.mode == SweepMode::SteadyState => {
+            encode(sweep::steady_state(s, ctx)?)
+        }
+        StudySpec::Stochastic(s) => encode(stochastic::run(s, ctx)?),
+        StudySpec::StochasticOptimize(s) => encode(stochastic::optimize(s, ctx)?),
+        // The kinds that fan out, run here in one piece (their drivers send no Whole task).
+        StudySpec::Sweep(_)
+        | StudySpec::Sensitivity(_)
+        | StudySpec::Optimize(_)
+        | StudySpec::MonteCarlo(_) => drive(spec, ctx, &LocalExecutor { spec }),
+    }
+}
+
+/// The transient sweep a point task of `variant` belongs to.
+fn point_sweep(spec: &StudySpec, variant: &Variant) -> Result<SweepSpec, StudyError> {
+    let wrong = || {
+        foreign(format!(
+            "a point task of variant {variant:?} does not belong to this `{}` study",
+            spec.kind()
+        ))
+    };
+    match (spec, variant) {
+        (StudySpec::Sweep(s), Variant::Base) if s.mode == SweepMode::Transient => Ok(s.clone()),
+        (StudySpec::Sensitivity(s), Variant::Base) => {
+            Ok(s.sweep(s.vehicle.clone(), s.track.clone()))
+        }
+        (StudySpec::Sensitivity(s), Variant::Param { name, value }) => {
+            if !s.parameters.get(name).is_some_and(|vs| vs.contains(value)) {
+                return Err(wrong());
+            }
+            let (mut veh, mut tr) = (s.vehicle.clone(), s.track.clone());
+            sensitivity::apply_param(&mut veh, &mut tr, name, *value);
+            Ok(s.sweep(veh, tr))
+        }
+        (StudySpec::Sensitivity(s), Variant::Morris { u }) => match &s.morris {
+            Some(m) if u.len() == m.ranges.len() && u.iter().all(|x| x.is_finite()) => {
+                let (veh, tr) = s.morris_point(m, u);
+                Ok(s.sweep(veh, tr))
+            }
+            _ => Err(wrong()),
+        },
+        (StudySpec::Optimize(s), Variant::Base) => Ok(s.sweep(s.vehicle.clone(), s.track.clone())),
+        (StudySpec::Optimize(s), Variant::Design { x }) => {
+            let vars = s.design_vars();
+            if x.len() != vars.len() || !x.iter().all(|v| v.is_finite()) {
+                return Err(wrong());
+            }
+            let (veh, tr) = s.with_design(&vars, x);
+            Ok(s.sweep(veh, tr))
+        }
+        _ => Err(wrong()),
+    }
+}
+
+/// Point tasks of one transient sweep of `variant`: one per speed, in speed order.
+pub(crate) fn sweep_tasks(variant: &Variant, speeds: usize) -> impl Iterator<Item = Task> + '_ {
+    (0..speeds).map(move |speed| Task::Point {
+        variant: variant.clone(),
+        speed,
+    })
+}
+
+/// The consecutive sweeps of a batch of point tasks, `speeds` points each.
+pub(crate) fn sweeps(
+    outputs: Vec<TaskOutput>,
+    speeds: usize,
+) -> Result<Vec<Vec<SweepPoint>>, StudyError> {
+    if speeds == 0 || outputs.len() % speeds != 0 {
+        return Err(unexpected("point"));
+    }
+    let mut all = Vec::with_capacity(outputs.len() / speeds);
+    let mut current = Vec::with_capacity(speeds);
+    for o in outputs {
+        match o {
+            TaskOutput::Point(p) => current.push(p),
+            _ => return Err(unexpected("point")),
+        }
+        if current.len() == speeds {
+            all.push(std::mem::replace(&mut current, Vec::with_capacity(speeds)));
+        }
+    }
+    Ok(all)
+}
+
+/// The single sweep of a batch of point tasks.
+pub(crate) fn one_sweep(
+    outputs: Vec<TaskOutput>,
+    speeds: usize,
+) -> Result<Vec<SweepPoint>, StudyError> {
+    sweeps(outputs, speeds)?
+        .pop()
+        .ok_or_else(|| unexpected("point"))
+}
+
+/// An executor's output of the wrong kind.
+pub(crate) fn unexpected(expected: &str) -> StudyError {
+    StudyError::Numerical(format!(
+        "the executor returned an output that is not the {expected} output of its task"
+    ))
+}
+
+/// A task that does not belong to the spec it was run with.
+fn foreign(message: String) -> StudyError {
+    StudyError::Spec(SpecError::Invalid(vec![FieldError::new("task", message)]))
+}
+
+fn finite(values: &[f64], what: &str) -> Result<(), StudyError> {
+    if values.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(StudyError::Numerical(format!(
+            "a {what} output has a non-finite value"
+        )))
+    }
+}
+
+fn point_floats(p: &SweepPoint) -> [f64; 8] {
+    [
+        p.speed_mph,
+        p.omega_rad_s,
+        p.max_abs_rock_angle_deg,
+        p.max_abs_rock_angle_rad,
+        p.peak_to_peak_rock_angle_deg,
+        p.max_side_bearing_force_lbf,
+        p.max_centre_plate_force_lbf,
+        p.min_wheel_load_fraction,
+    ]
+}
+
+fn encode<T: Serialize>(result: T) -> Result<serde_json::Value, StudyError> {
+    serde_json::to_value(result).map_err(|e| StudyError::Numerical(format!("result encoding: {e}")))
+}
+
+/// A lock that survives a panicking progress callback (the count stays meaningful).
+pub(crate) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::atomic::AtomicBool;
+
+    use serde_json::json;
+
+    use super::*;
+    use crate::study::{run, run_with};
+
+    /// A stand-in for a cluster: splits every batch into chunks of `chunk` tasks, runs the
+    /// chunks last first, and sends every task and output through JSON text; records the
+    /// tasks of every batch as sent.
+    struct ChunkedJsonExecutor<'a> {
+        spec: &'a StudySpec,
+        chunk: usize,
+        batches: Mutex<Vec<Vec<String>>>,
+    }
+
+    impl<'a> ChunkedJsonExecutor<'a> {
+        fn new(spec: &'a StudySpec, chunk: usize) -> Self {
+            Self {
+                spec,
+                chunk,
+                batches: Mutex::new(vec![]),
+            }
+        }
+    }
+
+    fn wire<T: Serialize>(v: &T) -> Result<String, StudyError> {
+        serde_json::to_string(v).map_err(|e| StudyError::Numerical(e.to_string()))
+    }
+
+    fn unwire<T: serde::de::DeserializeOwned>(s: &str) -> Result<T, StudyError> {
+        serde_json::from_str(s).map_err(|e| StudyError::Numerical(format!("{e}: {s}")))
+    }
+
+    impl Executor for ChunkedJsonExecutor<'_> {
+        fn execute(
+            &self,
+            tasks: Vec<Task>,
+            ctx: &RunContext,
+        ) -> Result<Vec<TaskOutput>, StudyError> {
+            let sent: Vec<String> = tasks.iter().map(wire).collect::<Result<_, _>>()?;
+            lock(&self.batches).push(sent.clone());
+            let total: u64 = tasks.iter().map(|t| task_simulations(self.spec, t)).sum();
+            let mut outputs: Vec<Option<TaskOutput>> = vec![None; tasks.len()];
+            let mut done = 0;
+            // A worker node reports nothing back until its chunk is done.
+            let quiet = |_: u64, _: u64| {};
+            let worker = RunContext {
+                progress: &quiet,
+                cancel: ctx.cancel,
+            };
+            let chunks: Vec<(usize, &[String])> = sent.chunks(self.chunk).enumerate().collect();
+            for (c, chunk) in chunks.into_iter().rev() {
+                for (j, text) in chunk.iter().enumerate() {
+                    let task: Task = unwire(text)?;
+                    let out = wire(&run_task(self.spec, &task, &worker)?)?;
+                    outputs[c * self.chunk + j] = Some(unwire(&out)?);
+                    done += task_simulations(self.spec, &task);
+                }
+                (ctx.progress)(done, total);
+            }
+            outputs
+                .into_iter()
+                .map(|o| o.ok_or_else(|| unexpected("any")))
+                .collect()
+        }
+    }
+
+    /// Runs `spec` in process and chunked through JSON, asserts the results are the same
+    /// bit for bit and the chunked progress is exact and monotone; returns the result and
+    /// the batches.
+    fn same_either_way(
+        spec: serde_json::Value,
+        chunk: usize,
+    ) -> (serde_json::Value, Vec<Vec<String>>) {
+        let spec = StudySpec::from_value(spec).expect("valid spec");
+        let cancel = AtomicBool::new(false);
+        let quiet = |_: u64, _: u64| {};
+        let ctx = RunContext {
+            progress: &quiet,
+            cancel: &cancel,
+        };
+        let local = run(&spec, &ctx).expect("runs in process");
+        let seen = Mutex::new(vec![]);
+        let record = |d: u64, t: u64| lock(&seen).push((d, t));
+        let exec = ChunkedJsonExecutor::new(&spec, chunk);
+        let chunked = run_with(
+            &spec,
+            &RunContext {
+                progress: &record,
+                cancel: &cancel,
+            },
+            &exec,
+        )
+        .expect("runs chunked");
+        let (a, b) = (
+            serde_json::to_string(&local).expect("encodes"),
+            serde_json::to_string(&chunked).expect("encodes"),
+        );
+        assert!(a == b, "{}: results differ\n{a}\n{b}", spec.kind());
+        assert_progress_exact(&lock(&seen), spec.total_simulations());
+        let batches = lock(&exec.batches).clone();
+        assert!(!batches.is_empty());
+        (local, batches)
+    }
+
+    fn assert_progress_exact(seen: &[(u64, u64)], total: u64) {
+        assert!(seen.iter().all(|&(_, t)| t == total), "{seen:?}");
+        assert!(seen.windows(2).all(|w| w[0].0 <= w[1].0), "{seen:?}");
+        assert_eq!(seen.first().map(|s| s.0), Some(0));
+        assert_eq!(seen.last().map(|s| s.0), Some(total));
+    }
+
+    fn small_optimize() -> serde_json::Value {
+        // The constraint makes the soft half of `k` infeasible (static deflection 2.65 in
+        // at the base k = 45200).
+        json!({"kind": "optimize", "model": "mcm", "design": {"k": [25000, 60000], "f_t": [6000, 13000]},
+               "speeds_mph": {"from": 14, "to": 20, "step": 3}, "duration_s": 2,
+               "method": "pattern_search", "max_evaluations": 8,
+               "constraints": [{"quantity": "static_deflection_in", "max": 2.7}]})
+    }
+
+    fn small_sensitivity() -> serde_json::Value {
+        json!({"kind": "sensitivity", "model": "mcm", "speeds_mph": {"from": 14, "to": 20, "step": 3},
+               "duration_s": 2, "parameters": {"k": [40000, 50000.3], "cross_level_in": [0.5]},
+               "morris": {"ranges": {"k": [35000, 60000], "f_t": [6000, 12000]},
+                          "trajectories": 2, "levels": 4, "seed": 7}})
+    }
+
+    #[test]
+    fn a_transient_sweep_assembled_from_json_chunks_is_bit_identical() {
+        let (_, batches) = same_either_way(
+            json!({"kind": "sweep", "model": "mcm", "speeds_mph": {"from": 12, "to": 20, "step": 2}, "duration_s": 3}),
+            2,
+        );
+        assert_eq!(batches.len(), 1);
+        assert_eq!(batches[0].len(), 5);
+    }
+
+    #[test]
+    fn a_sensitivity_study_with_morris_is_one_batch_and_bit_identical() {
+        let (_, batches) = same_either_way(small_sensitivity(), 4);
+        // Baseline, 3 (parameter, value) sweeps and 2 trajectories of 3 points, 3 speeds each.
+        assert_eq!(batches.len(), 1);
+        assert_eq!(batches[0].len(), 3 * (1 + 3 + 2 * 3));
+    }
+
+    #[test]
+    fn an_optimization_assembled_from_json_chunks_is_bit_identical() {
+        let (result, batches) = same_either_way(small_optimize(), 3);
+        assert!(batches.len() >= 3, "{}", batches.len());
+        let history = result["history"].as_array().expect("history");
+        assert!(
+            history.iter().any(|h| h["feasible"] == false),
+            "no skipped design"
+        );
+        let v: serde_json::Value = serde_json::from_str(&batches[0][0]).expect("json");
+        assert_eq!(
+            v,
+            json!({"task": "point", "variant": {"kind": "base"}, "speed": 0})
+        );
+    }
+
+    #[test]
+    fn a_multistart_nelder_mead_optimization_is_bit_identical() {
+        let (result, _) = same_either_way(
+            json!({"kind": "optimize", "model": "mcm", "design": {"k": [25000, 60000], "f_t": [6000, 13000]},
+                   "speeds_mph": {"from": 14, "to": 20, "step": 6}, "duration_s": 2,
+                   "method": "nelder_mead", "max_evaluations": 6, "starts": 2, "seed": 3}),
+            5,
+        );
+        let starts: Vec<&serde_json::Value> = result["history"]
+            .as_array()
+            .expect("history")
+            .iter()
+            .map(|h| &h["start"])
+            .collect();
+        assert!(starts.contains(&&json!(1)), "the second start ran");
+    }
+
+    #[test]
+    fn a_monte_carlo_study_assembled_from_json_chunks_is_bit_identical() {
+        let (_, batches) = same_either_way(
+            json!({"kind": "monte_carlo", "speed_mph": 17, "realizations": 3, "duration_s": 4,
+                   "discard_s": 1, "segment_s": 2, "seed": 5}),
+            2,
+        );
+        assert_eq!(
+            batches,
+            vec![vec![
+                r#"{"task":"realization","index":0}"#.to_string(),
+                r#"{"task":"realization","index":1}"#.to_string(),
+                r#"{"task":"realization","index":2}"#.to_string(),
+            ]]
+        );
+    }
+
+    #[test]
+    fn whole_studies_go_through_json_in_one_piece_bit_identical() {
+        for spec in [
+            json!({"kind": "simulate", "model": "mcm", "speed_mph": 15, "duration_s": 2}),
+            json!({"kind": "sweep", "model": "scm", "mode": "steady_state", "speeds_mph": {"from": 10, "to": 12, "step": 1},
+                   "steady": {"min_duration_s": 1, "max_duration_s": 2}}),
+            json!({"kind": "stochastic", "speeds_mph": {"from": 10, "to": 14, "step": 2}, "frequency": {"points": 20}}),
+            json!({"kind": "stochastic_optimize", "max_evaluations": 5, "frequency": {"points": 20}}),
+        ] {
+            let (_, batches) = same_either_way(spec, 1);
+            assert_eq!(batches, vec![vec![r#"{"task":"whole"}"#.to_string()]]);
+        }
+    }
+
+    #[test]
+    fn a_driver_sends_the_same_batches_every_time() {
+        for spec in [small_optimize(), small_sensitivity()] {
+            let spec = StudySpec::from_value(spec).expect("valid spec");
+            let cancel = AtomicBool::new(false);
+            let quiet = |_: u64, _: u64| {};
+            let ctx = RunContext {
+                progress: &quiet,
+                cancel: &cancel,
+            };
+            let record = |chunk| {
+                let exec = ChunkedJsonExecutor::new(&spec, chunk);
+                run_with(&spec, &ctx, &exec).expect("runs");
+                exec.batches.into_inner().expect("not poisoned")
+            };
+            // Chunking must not matter either: a driver depends on outputs, not on who ran them.
+            assert_eq!(record(2), record(7));
+        }
+    }
+
+    #[test]
+    fn local_progress_is_exact_and_monotone_for_every_kind() {
+        for spec in [
+            small_optimize(),
+            small_sensitivity(),
+            json!({"kind": "monte_carlo", "speed_mph": 17, "realizations": 3, "duration_s": 4,
+                   "discard_s": 1, "segment_s": 2, "seed": 5}),
+            json!({"kind": "stochastic_optimize", "max_evaluations": 5, "frequency": {"points": 20}}),
+            json!({"kind": "simulate", "model": "mcm", "speed_mph": 15, "duration_s": 2}),
+        ] {
+            let spec = StudySpec::from_value(spec).expect("valid spec");
+            let cancel = AtomicBool::new(false);
+            let seen = Mutex::new(vec![]);
+            let record = |d: u64, t: u64| lock(&seen).push((d, t));
+            run(
+                &spec,
+                &RunContext {
+                    progress: &record,
+                    cancel: &cancel,
+                },
+            )
+            .expect("runs");
+            assert_progress_exact(&lock(&seen), spec.total_simulations());
+        }
+    }
+
+    #[test]
+    fn a_task_that_is_not_the_specs_is_refused_naming_the_task() {
+        let spec = StudySpec::from_value(small_sensitivity()).expect("valid spec");
+        let cancel = AtomicBool::new(false);
+        let quiet = |_: u64, _: u64| {};
+        let ctx = RunContext {
+            progress: &quiet,
+            cancel: &cancel,
+        };
+        let param = |value| Task::Point {
+            variant: Variant::Param {
+                name: "k".into(),
+                value,
+            },
+            speed: 0,
+        };
+        assert!(run_task(&spec, &param(40000.0), &ctx).is_ok());
+        for task in [
+            param(41000.0),
+            Task::Point {
+                variant: Variant::Base,
+                speed: 3,
+            },
+            Task::Point {
+                variant: Variant::Morris { u: vec![0.5] },
+                speed: 0,
+            },
+            Task::Point {
+                variant: Variant::Design { x: vec![1.0] },
+                speed: 0,
+            },
+            Task::Realization { index: 0 },
+        ] {
+            match run_task(&spec, &task, &ctx) {
+                Err(StudyError::Spec(e)) => assert_eq!(e.fields()[0].field, "task", "{e}"),
+                other => panic!("{task:?}: {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn a_cancelled_study_stops_before_its_tasks_run() {
+        let spec = StudySpec::from_value(small_sensitivity()).expect("valid spec");
+        let cancel = AtomicBool::new(true);
+        let quiet = |_: u64, _: u64| {};
+        let ctx = RunContext {
+            progress: &quiet,
+            cancel: &cancel,
+        };
+        assert!(matches!(run(&spec, &ctx), Err(StudyError::Cancelled)));
+    }
+}
