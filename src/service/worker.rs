@@ -323,7 +323,8 @@ async fn finish_chunk(ctx: &WorkerContext, chunk: &ChunkRow, outcome: ChunkOutco
                     tracing::info!(study = %chunk.study_id, chunk = chunk.idx,
                         "chunk no longer ours (taken over or cancelled); outcome dropped");
                 }
-                ctx.metrics.record_chunk(matches!(outcome, ChunkOutcome::Done { .. }));
+                ctx.metrics
+                    .record_chunk(matches!(outcome, ChunkOutcome::Done { .. }));
                 ctx.chunk_finished.notify_waiters();
                 return;
             }

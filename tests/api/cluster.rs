@@ -156,9 +156,15 @@ async fn the_full_study_lifecycle_runs_on_postgres() {
     assert_eq!(nodes[0]["state"], "alive");
     assert_eq!(nodes[0]["slots"], 2);
     let metrics = s.get("/metrics").await.text().await.unwrap();
-    assert!(metrics.contains("rockstudy_nodes{state=\"alive\"} 1"), "{metrics}");
+    assert!(
+        metrics.contains("rockstudy_nodes{state=\"alive\"} 1"),
+        "{metrics}"
+    );
     assert!(metrics.contains("rockstudy_cluster_slots 2"), "{metrics}");
-    assert!(metrics.contains("rockstudy_chunks{status=\"done\"}"), "{metrics}");
+    assert!(
+        metrics.contains("rockstudy_chunks{status=\"done\"}"),
+        "{metrics}"
+    );
 }
 
 #[tokio::test]
@@ -179,7 +185,10 @@ async fn three_worker_processes_share_one_large_sweep_and_run_every_chunk_once()
     assert_eq!(st["attempts"], 1);
 
     let parts = chunks(&api, &id).await;
-    let total: u64 = parts.iter().map(|c| c["simulations"].as_u64().unwrap()).sum();
+    let total: u64 = parts
+        .iter()
+        .map(|c| c["simulations"].as_u64().unwrap())
+        .sum();
     assert_eq!(total, 341, "every speed in exactly one chunk");
     assert_eq!(parts.len(), 43);
     for c in &parts {
@@ -219,8 +228,8 @@ async fn three_worker_processes_share_one_large_sweep_and_run_every_chunk_once()
 }
 
 #[tokio::test]
-async fn a_worker_killed_mid_chunk_has_its_chunk_finished_by_another_node_after_its_lease_expires(
-) {
+async fn a_worker_killed_mid_chunk_has_its_chunk_finished_by_another_node_after_its_lease_expires()
+{
     let Some(db) = Scratch::new().await else {
         return;
     };
@@ -313,6 +322,10 @@ async fn sqlite_and_postgres_give_the_same_result_for_the_same_spec() {
         let rb = result(&pg, &b).await;
         assert_eq!(ra.to_string(), rb.to_string(), "{}", spec["kind"]);
         assert_eq!(ra, cli_result(spec), "{}", spec["kind"]);
-        assert!(chunks(&pg, &b).await.len() > 1, "{} was fanned out", spec["kind"]);
+        assert!(
+            chunks(&pg, &b).await.len() > 1,
+            "{} was fanned out",
+            spec["kind"]
+        );
     }
 }

@@ -50,10 +50,7 @@ impl TestServer {
             .clone()
             .unwrap_or_else(|| Arc::new(tempfile::tempdir().expect("tempdir")));
         let db = dir.path().join("rockstudy.db");
-        let db_arg = opts
-            .db
-            .clone()
-            .unwrap_or_else(|| db.display().to_string());
+        let db_arg = opts.db.clone().unwrap_or_else(|| db.display().to_string());
         let log = std::fs::OpenOptions::new()
             .create(true)
             .append(true)

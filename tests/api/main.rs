@@ -4,8 +4,8 @@
 mod helpers;
 
 mod auth;
-mod cluster;
 mod cancel;
+mod cluster;
 mod concurrency;
 mod contract;
 mod lifecycle;

@@ -8,9 +8,9 @@ use serde_json::{json, Value};
 
 use crate::service::metrics::Cluster;
 use crate::service::openapi;
+use crate::service::problem::ApiError;
 use crate::service::routes::nodes::node_state;
 use crate::service::store::now_ms;
-use crate::service::problem::ApiError;
 use crate::service::AppState;
 
 /// GET /healthz — the process is up.
@@ -47,7 +47,9 @@ pub async fn metrics(State(state): State<AppState>) -> Result<impl IntoResponse,
             None => cluster.nodes.push((st, 1)),
         }
     }
-    let text = state.metrics.render(&counts, state.settings.workers, &cluster);
+    let text = state
+        .metrics
+        .render(&counts, state.settings.workers, &cluster);
     Ok((
         [(
             header::CONTENT_TYPE,

@@ -59,8 +59,12 @@ pub struct ChunkInfo {
 #[derive(Debug, Clone)]
 pub enum ChunkOutcome {
     /// JSON array of the task outputs.
-    Done { output: String },
-    Failed { error: String },
+    Done {
+        output: String,
+    },
+    Failed {
+        error: String,
+    },
 }
 
 /// Where one batch of a study stands.
@@ -118,11 +122,9 @@ impl Store {
                 .bind(batch)
                 .fetch_all(&mut *tx)
                 .await?;
-                let mismatch = chunks.iter().find(|c| {
-                    !stored
-                        .iter()
-                        .any(|(i, d)| *i == c.idx && *d == c.digest)
-                });
+                let mismatch = chunks
+                    .iter()
+                    .find(|c| !stored.iter().any(|(i, d)| *i == c.idx && *d == c.digest));
                 if stored.len() != chunks.len() || mismatch.is_some() {
                     return Err(StoreError::Corrupt(format!(
                         "batch {batch} of study {study} was planned differently before \
@@ -240,13 +242,15 @@ impl Store {
 
     /// Where batch `batch` of `study` stands.
     pub async fn batch_state(&self, study: &str, batch: i64) -> Result<BatchState, StoreError> {
-        let rows: Vec<(String, i64)> = reader!(self, |db| sqlx::query_as(
+        let rows: Vec<(String, i64)> = reader!(self, |db| {
+            sqlx::query_as(
             "SELECT status, COUNT(*) FROM chunks WHERE study_id = $1 AND batch = $2 GROUP BY status",
         )
         .bind(study)
         .bind(batch)
         .fetch_all(db)
-        .await?);
+        .await?
+        });
         let mut state = BatchState::default();
         let mut bad = false;
         for (status, n) in rows {
@@ -300,12 +304,14 @@ impl Store {
     /// Simulations finished in the chunks of `study` (done chunks and the progress of
     /// running ones).
     pub async fn chunk_progress(&self, study: &str) -> Result<u64, StoreError> {
-        let (n,): (i64,) = reader!(self, |db| sqlx::query_as(
+        let (n,): (i64,) = reader!(self, |db| {
+            sqlx::query_as(
             "SELECT CAST(COALESCE(SUM(progress_done), 0) AS BIGINT) FROM chunks WHERE study_id = $1",
         )
         .bind(study)
         .fetch_one(db)
-        .await?);
+        .await?
+        });
         Ok(u64::try_from(n).unwrap_or(0))
     }
 

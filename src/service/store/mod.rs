@@ -344,8 +344,14 @@ impl Store {
 
     /// The database answers (both pools on SQLite).
     pub async fn ping(&self) -> Result<(), StoreError> {
-        reader!(self, |db| sqlx::query("SELECT 1").execute(db).await?.rows_affected());
-        writer!(self, |db| sqlx::query("SELECT 1").execute(db).await?.rows_affected());
+        reader!(self, |db| sqlx::query("SELECT 1")
+            .execute(db)
+            .await?
+            .rows_affected());
+        writer!(self, |db| sqlx::query("SELECT 1")
+            .execute(db)
+            .await?
+            .rows_affected());
         Ok(())
     }
 
@@ -474,7 +480,9 @@ impl Store {
         done: u64,
         total: u64,
     ) -> Result<Liveness, StoreError> {
-        let row: Option<(bool,)> = writer!(self, |db| sqlx::query_as(
+        let row: Option<(bool,)> =
+            writer!(self, |db| {
+                sqlx::query_as(
             "UPDATE studies SET progress_done = $1, progress_total = $2, lease_expires_ms = $3 \
              WHERE id = $4 AND status = 'running' AND node_id = $5 RETURNING cancel_requested",
         )
@@ -484,7 +492,8 @@ impl Store {
         .bind(id)
         .bind(node)
         .fetch_optional(db)
-        .await?);
+        .await?
+            });
         Ok(match row {
             Some((false,)) => Liveness::Continue,
             _ => Liveness::Stop,
@@ -880,7 +889,11 @@ mod tests {
         let all = stores().await;
         for (s, ..) in &all {
             s.insert(new(None), 10).await.unwrap();
-            let a = s.claim_study("old", now_ms() - 1, 3).await.unwrap().unwrap();
+            let a = s
+                .claim_study("old", now_ms() - 1, 3)
+                .await
+                .unwrap()
+                .unwrap();
             let b = s.claim_study("new", lease(), 3).await.unwrap().unwrap();
             assert_eq!((a.id.as_str(), b.attempts), (b.id.as_str(), 2));
             assert_eq!(b.node_id.as_deref(), Some("new"));
@@ -888,7 +901,9 @@ mod tests {
                 s.renew_study(&a.id, "old", lease(), 1, 1).await.unwrap(),
                 Liveness::Stop
             );
-            let result = Outcome::Succeeded { result: "{}".into() };
+            let result = Outcome::Succeeded {
+                result: "{}".into(),
+            };
             assert!(s.finish(&a.id, "old", &result).await.unwrap().is_none());
             assert_eq!(
                 s.renew_study(&a.id, "new", lease(), 1, 1).await.unwrap(),
@@ -902,7 +917,11 @@ mod tests {
             let failed = s.fail_exhausted(1).await.unwrap();
             assert_eq!(failed.len(), 1);
             assert_eq!(failed[0].id, c.id);
-            assert!(failed[0].error.as_deref().unwrap().contains("node x stopped"));
+            assert!(failed[0]
+                .error
+                .as_deref()
+                .unwrap()
+                .contains("node x stopped"));
         }
         done(all).await;
     }
@@ -939,8 +958,14 @@ mod tests {
             let c1b = s.claim_chunk("w3", lease(), 3).await.unwrap().unwrap();
             assert_eq!((c1b.seq, c1b.attempts), (c1.seq, 2));
             let out = |o: &str| ChunkOutcome::Done { output: o.into() };
-            assert!(!s.finish_chunk(c1.seq, "w2", &out("[\"stale\"]")).await.unwrap());
-            assert!(s.finish_chunk(c1b.seq, "w3", &out("[\"b\"]")).await.unwrap());
+            assert!(!s
+                .finish_chunk(c1.seq, "w2", &out("[\"stale\"]"))
+                .await
+                .unwrap());
+            assert!(s
+                .finish_chunk(c1b.seq, "w3", &out("[\"b\"]"))
+                .await
+                .unwrap());
             assert!(s.finish_chunk(c0.seq, "w1", &out("[\"a\"]")).await.unwrap());
             let state = s.batch_state(&st.id, 0).await.unwrap();
             assert_eq!((state.total, state.done, state.complete()), (3, 2, false));
@@ -971,7 +996,10 @@ mod tests {
                 Liveness::Stop
             );
             // Ending the study cancels waiting chunks and drops stored outputs.
-            s.finish(&st.id, "c", &Outcome::Cancelled).await.unwrap().unwrap();
+            s.finish(&st.id, "c", &Outcome::Cancelled)
+                .await
+                .unwrap()
+                .unwrap();
             assert!(s.batch_outputs(&st.id, 0).await.is_err());
             assert_eq!(
                 s.batch_state(&st.id, 1).await.unwrap().failed.map(|f| f.0),

@@ -44,7 +44,8 @@ pub struct NodeRow {
 
 impl Store {
     pub async fn register_node(&self, n: &NodeInfo) -> Result<(), StoreError> {
-        writer!(self, |db| sqlx::query(
+        writer!(self, |db| {
+            sqlx::query(
             "INSERT INTO nodes (id, name, host, pid, role, slots, version, started_at, heartbeat_ms) \
              VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9)",
         )
@@ -59,7 +60,8 @@ impl Store {
         .bind(now_ms())
         .execute(db)
         .await?
-        .rows_affected());
+        .rows_affected()
+        });
         Ok(())
     }
 
@@ -90,13 +92,15 @@ impl Store {
 
     /// Nodes heard from since `since_ms`, newest first, with the work each holds.
     pub async fn nodes(&self, since_ms: i64) -> Result<Vec<NodeRow>, StoreError> {
-        let mut rows: Vec<NodeRow> = reader!(self, |db| sqlx::query_as(
+        let mut rows: Vec<NodeRow> = reader!(self, |db| {
+            sqlx::query_as(
             "SELECT id, name, host, pid, role, slots, version, started_at, heartbeat_ms, stopped_at \
              FROM nodes WHERE heartbeat_ms >= $1 ORDER BY started_at DESC, id",
         )
         .bind(since_ms)
         .fetch_all(db)
-        .await?);
+        .await?
+        });
         let studies: Vec<(String, String)> = reader!(self, |db| sqlx::query_as(
             "SELECT node_id, id FROM studies WHERE status = 'running' AND node_id IS NOT NULL \
              ORDER BY seq",
