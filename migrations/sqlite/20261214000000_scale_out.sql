@@ -28,7 +28,8 @@ CREATE TABLE chunks (
     UNIQUE (study_id, batch, idx)
 );
 
-CREATE INDEX chunks_status_seq ON chunks (status, seq);
+-- Claims take chunk 0 of every study before chunk 1 of any (round robin across studies).
+CREATE INDEX chunks_status_idx_seq ON chunks (status, idx, seq);
 
 CREATE TABLE nodes (
     id           TEXT    PRIMARY KEY,

@@ -13,7 +13,11 @@ async fn a_study_running_when_the_server_is_killed_completes_after_restart() {
     let mut s = TestServer::spawn().await;
     let dir = s.dir.clone();
     let id = s.submit_ok(&medium_spec()).await;
+    // A quick study submitted behind the sweep is not starved by the sweep's chunks: it
+    // finishes while the sweep runs, and survives the restart.
     let queued = s.submit_ok(&quick_spec()).await;
+    let q = s.wait_terminal(&queued, Duration::from_secs(20)).await;
+    assert_eq!(q["status"], "succeeded");
     s.wait_for(&id, Duration::from_secs(20), |st| {
         st["status"] == "running" && st["progress"]["done"].as_u64().unwrap_or(0) > 0
     })

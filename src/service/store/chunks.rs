@@ -139,8 +139,10 @@ impl Store {
         })
     }
 
-    /// Atomically take the oldest chunk that is queued, or running under an expired
-    /// lease and not out of attempts, for `node` until `lease_until_ms`.
+    /// Atomically take a chunk that is queued, or running under an expired lease and not
+    /// out of attempts, for `node` until `lease_until_ms`. Chunks are taken by index, then
+    /// age: every study's first chunk before any study's second, so a quick study
+    /// submitted behind a 10⁵-simulation grid is not starved by it (round robin).
     pub async fn claim_chunk(
         &self,
         node: &str,
@@ -153,7 +155,7 @@ impl Store {
              WHERE seq = (SELECT seq FROM chunks \
                  WHERE status = 'queued' \
                     OR (status = 'running' AND lease_expires_ms < $4 AND attempts < $5) \
-                 ORDER BY seq LIMIT 1{}) \
+                 ORDER BY idx, seq LIMIT 1{}) \
              RETURNING {CLAIMED}",
             self.backend().claim_lock()
         );
