@@ -11,7 +11,7 @@ use std::sync::atomic::{AtomicI64, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use tokio::runtime::Handle;
-use tokio::sync::{watch, Notify};
+use tokio::sync::watch;
 
 use crate::error::StudyError;
 use crate::service::bus::{Change, Snapshot};
@@ -24,9 +24,9 @@ use crate::spec::StudySpec;
 use crate::study::fanout::{self, Executor, Task, TaskOutput};
 use crate::study::{self, RunContext};
 
-/// How often a coordinator looks at a batch it waits for (sooner when a chunk finishes in
-/// this process).
-const BATCH_POLL: Duration = Duration::from_millis(100);
+/// How often a coordinator looks at a batch it waits for when no chunk-finished
+/// notification arrives (it wakes at once on one, from this or, on PostgreSQL, any node).
+const BATCH_POLL: Duration = Duration::from_millis(250);
 
 /// One coordinator: claim a study, coordinate it, record it, repeat until shutdown.
 pub async fn run_coordinator(n: usize, ctx: WorkerContext, mut shutdown: watch::Receiver<bool>) {
@@ -35,6 +35,9 @@ pub async fn run_coordinator(n: usize, ctx: WorkerContext, mut shutdown: watch::
         if *shutdown.borrow() {
             break;
         }
+        let submitted = ctx.wake.notified();
+        tokio::pin!(submitted);
+        submitted.as_mut().enable();
         let claimed = ctx
             .store
             .claim_study(&ctx.node.id, ctx.node.lease_until(), ctx.node.max_attempts)
@@ -43,7 +46,7 @@ pub async fn run_coordinator(n: usize, ctx: WorkerContext, mut shutdown: watch::
             Ok(Some(row)) => coordinate(&ctx, row, shutdown.clone()).await,
             Ok(None) => {
                 tokio::select! {
-                    _ = ctx.wake.notified() => {}
+                    _ = submitted => {}
                     _ = tokio::time::sleep(ctx.idle_poll()) => {}
                     _ = shutdown.changed() => {}
                 }
@@ -127,11 +130,6 @@ impl ChunkExecutor<'_> {
         )))
     }
 
-    fn wait(&self, notify: &Notify) {
-        self.handle.block_on(async {
-            let _ = tokio::time::timeout(BATCH_POLL, notify.notified()).await;
-        });
-    }
 }
 
 impl Executor for ChunkExecutor<'_> {
@@ -159,6 +157,10 @@ impl Executor for ChunkExecutor<'_> {
         self.ctx.chunks_planned.notify_waiters();
         loop {
             ctx.check()?;
+            // Registered before reading, so a chunk finishing meanwhile still wakes us.
+            let finished = self.ctx.chunk_finished.notified();
+            tokio::pin!(finished);
+            finished.as_mut().enable();
             let state: BatchState =
                 self.db("reading a batch", || store.batch_state(self.study, batch))?;
             if let Some((idx, error)) = state.failed {
@@ -171,7 +173,9 @@ impl Executor for ChunkExecutor<'_> {
             if state.complete() {
                 break;
             }
-            self.wait(&self.ctx.chunk_finished);
+            self.handle.block_on(async {
+                let _ = tokio::time::timeout(BATCH_POLL, finished).await;
+            });
         }
         let outputs = self.db("reading chunk outputs", || {
             store.batch_outputs(self.study, batch)

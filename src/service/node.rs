@@ -8,7 +8,7 @@ use tokio::sync::watch;
 use tokio::task::JoinSet;
 
 use crate::service::coordinator;
-use crate::service::store::{NodeInfo, Status, Store, StoreError};
+use crate::service::store::{channel, Backend, NodeInfo, Status, Store, StoreError};
 use crate::service::telemetry::state_change;
 use crate::service::worker::{self, WorkerContext};
 
@@ -66,6 +66,47 @@ pub fn spawn(
         ));
     }
     set.spawn(heartbeat(ctx.clone(), slots > 0, shutdown.clone()));
+    if slots > 0 && ctx.store.backend() == Backend::Postgres {
+        set.spawn(listen(ctx.clone(), shutdown.clone()));
+    }
+}
+
+/// Turn other nodes' notifications into in-process wake-ups of idle coordinators, idle
+/// compute slots and coordinators waiting for chunks. Lost notifications (while the
+/// connection is down) only cost a poll interval.
+async fn listen(ctx: WorkerContext, mut shutdown: watch::Receiver<bool>) {
+    loop {
+        let mut listener = loop {
+            match ctx.store.listener().await {
+                Ok(Some(l)) => break l,
+                Ok(None) => return,
+                Err(e) => {
+                    tracing::warn!(error = %e, "cannot LISTEN; polling only, retrying");
+                    tokio::select! {
+                        _ = tokio::time::sleep(Duration::from_secs(5)) => {}
+                        _ = shutdown.changed() => return,
+                    }
+                }
+            }
+        };
+        loop {
+            tokio::select! {
+                n = listener.recv() => match n {
+                    Ok(n) => match n.channel() {
+                        channel::STUDIES => ctx.wake.notify_waiters(),
+                        channel::CHUNKS => ctx.chunks_planned.notify_waiters(),
+                        channel::CHUNK_DONE => ctx.chunk_finished.notify_waiters(),
+                        _ => {}
+                    },
+                    Err(e) => {
+                        tracing::warn!(error = %e, "LISTEN connection lost; reconnecting");
+                        break;
+                    }
+                },
+                _ = shutdown.changed() => return,
+            }
+        }
+    }
 }
 
 /// Heartbeat until shutdown, then mark the node stopped. Worker nodes also fail the work

@@ -141,12 +141,12 @@ pub struct WorkerContext {
 }
 
 impl WorkerContext {
-    /// How long an idle loop sleeps before asking the database again: work planned by
-    /// other processes is only seen by polling (PostgreSQL); alone on SQLite every
-    /// change is also notified in-process.
+    /// How long an idle loop sleeps before asking the database again. New work wakes it
+    /// at once — in memory, and on PostgreSQL through LISTEN/NOTIFY from other nodes —
+    /// so the poll is only the backstop for a lost notification or an expired lease.
     pub fn idle_poll(&self) -> Duration {
         match self.store.backend() {
-            Backend::Postgres => Duration::from_millis(200),
+            Backend::Postgres => Duration::from_millis(500),
             Backend::Sqlite => Duration::from_secs(1),
         }
     }
@@ -159,6 +159,10 @@ pub async fn run_slot(n: usize, ctx: WorkerContext, mut shutdown: watch::Receive
         if *shutdown.borrow() {
             break;
         }
+        // Registered before the claim, so work planned meanwhile still wakes this slot.
+        let planned = ctx.chunks_planned.notified();
+        tokio::pin!(planned);
+        planned.as_mut().enable();
         let claimed = ctx
             .store
             .claim_chunk(&ctx.node.id, ctx.node.lease_until(), ctx.node.max_attempts)
@@ -167,7 +171,7 @@ pub async fn run_slot(n: usize, ctx: WorkerContext, mut shutdown: watch::Receive
             Ok(Some(chunk)) => run_chunk(&ctx, chunk, shutdown.clone()).await,
             Ok(None) => {
                 tokio::select! {
-                    _ = ctx.chunks_planned.notified() => {}
+                    _ = planned => {}
                     _ = tokio::time::sleep(ctx.idle_poll()) => {}
                     _ = shutdown.changed() => {}
                 }

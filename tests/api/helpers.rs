@@ -251,6 +251,17 @@ pub struct WorkerProc {
 impl WorkerProc {
     /// Start a worker with `slots` compute slots and extra flags; waits for its start line.
     pub async fn spawn(db: &str, dir: &Path, slots: usize, extra: &[&str]) -> Self {
+        Self::spawn_env(db, dir, slots, extra, &[]).await
+    }
+
+    /// Like `spawn`, with extra environment variables (e.g. `RAYON_NUM_THREADS`).
+    pub async fn spawn_env(
+        db: &str,
+        dir: &Path,
+        slots: usize,
+        extra: &[&str],
+        env: &[(&str, &str)],
+    ) -> Self {
         let n = WORKERS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         let log = dir.join(format!("worker-{n}.log"));
         let file = std::fs::File::create(&log).expect("worker log");
@@ -258,6 +269,7 @@ impl WorkerProc {
             .args(["worker", "--db", db, "--workers", &slots.to_string()])
             .args(extra)
             .env("RUST_LOG", "info,rockstudy=debug")
+            .envs(env.iter().copied())
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::from(file))

@@ -49,6 +49,15 @@ async fn submit_and_time(api: &TestServer, spec: &Value) -> f64 {
 }
 
 async fn cluster_seconds(spec: &Value, workers: usize, flags: &[&str]) -> Vec<f64> {
+    cluster_seconds_env(spec, workers, flags, &[]).await
+}
+
+async fn cluster_seconds_env(
+    spec: &Value,
+    workers: usize,
+    flags: &[&str],
+    env: &[(&str, &str)],
+) -> Vec<f64> {
     let db = testing::scratch_database()
         .await
         .expect("the scale figures need PostgreSQL");
@@ -60,7 +69,7 @@ async fn cluster_seconds(spec: &Value, workers: usize, flags: &[&str]) -> Vec<f6
     .await;
     let mut procs = Vec::new();
     for _ in 0..workers {
-        procs.push(WorkerProc::spawn(&db, api.dir.path(), 1, flags).await);
+        procs.push(WorkerProc::spawn_env(&db, api.dir.path(), 1, flags, env).await);
     }
     // Let every worker reach its idle poll before the clock starts.
     tokio::time::sleep(Duration::from_millis(500)).await;
@@ -89,6 +98,20 @@ async fn scale_out_figures() {
         let t = cluster_seconds(&big, workers, &["--chunk-size", "8"]).await;
         println!(
             "large sweep, {workers} worker process(es) x 1 slot, chunk 8: median {:.2} s of {t:.2?}",
+            median(t.clone())
+        );
+    }
+    // One core per worker process, as if each were a one-core machine.
+    for workers in [1, 2, 4] {
+        let t = cluster_seconds_env(
+            &big,
+            workers,
+            &["--chunk-size", "8"],
+            &[("RAYON_NUM_THREADS", "1")],
+        )
+        .await;
+        println!(
+            "large sweep, {workers} worker process(es) x 1 slot x 1 rayon thread, chunk 8: median {:.2} s of {t:.2?}",
             median(t.clone())
         );
     }

@@ -9,7 +9,7 @@
 use serde::Serialize;
 use sqlx::FromRow;
 
-use super::{int, now, now_ms, reader, writer, Liveness, Store, StoreError};
+use super::{channel, int, now, now_ms, reader, writer, Liveness, Store, StoreError};
 
 /// A chunk to be stored.
 #[derive(Debug, Clone)]
@@ -89,6 +89,19 @@ impl Store {
     /// must carry the same digest (a deterministic study plans the same tasks on every
     /// run). Returns the number of chunks created.
     pub async fn ensure_chunks(
+        &self,
+        study: &str,
+        batch: i64,
+        chunks: &[NewChunk],
+    ) -> Result<u64, StoreError> {
+        let created = self.insert_chunks(study, batch, chunks).await?;
+        if created > 0 {
+            self.notify(channel::CHUNKS).await;
+        }
+        Ok(created)
+    }
+
+    async fn insert_chunks(
         &self,
         study: &str,
         batch: i64,
@@ -223,6 +236,9 @@ impl Store {
         .execute(db)
         .await?
         .rows_affected());
+        if r > 0 {
+            self.notify(channel::CHUNK_DONE).await;
+        }
         Ok(r > 0)
     }
 
@@ -239,6 +255,9 @@ impl Store {
         .execute(db)
         .await?
         .rows_affected());
+        if r > 0 {
+            self.notify(channel::CHUNKS).await;
+        }
         Ok(r > 0)
     }
 

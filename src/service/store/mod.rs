@@ -266,6 +266,18 @@ macro_rules! reader {
 
 pub(crate) use {reader, writer};
 
+/// PostgreSQL notification channels: nodes LISTEN so idle ones wake at once instead of
+/// at their next poll.
+pub mod channel {
+    /// A study became claimable (submitted, or put back).
+    pub const STUDIES: &str = "rockstudy_studies";
+    /// Chunks became claimable (planned, or put back).
+    pub const CHUNKS: &str = "rockstudy_chunks";
+    /// A chunk finished (its coordinator may go on).
+    pub const CHUNK_DONE: &str = "rockstudy_chunk_done";
+    pub const ALL: [&str; 3] = [STUDIES, CHUNKS, CHUNK_DONE];
+}
+
 /// Handle on the database.
 #[derive(Debug, Clone)]
 pub struct Store {
@@ -325,6 +337,32 @@ impl Store {
         })
     }
 
+    /// Tell listening nodes about new work on `channel` (PostgreSQL; SQLite has one
+    /// process, which notifies in memory). Best effort: polling is the backstop.
+    pub(crate) async fn notify(&self, channel: &str) {
+        if let Pools::Postgres(pool) = &self.pools {
+            if let Err(e) = sqlx::query("SELECT pg_notify($1, '')")
+                .bind(channel)
+                .execute(pool)
+                .await
+            {
+                tracing::debug!(error = %e, channel, "cannot notify");
+            }
+        }
+    }
+
+    /// A listener on every channel of [`channel`] (PostgreSQL only).
+    pub async fn listener(&self) -> Result<Option<sqlx::postgres::PgListener>, StoreError> {
+        match &self.pools {
+            Pools::Postgres(pool) => {
+                let mut l = sqlx::postgres::PgListener::connect_with(pool).await?;
+                l.listen_all(channel::ALL).await?;
+                Ok(Some(l))
+            }
+            Pools::Sqlite { .. } => Ok(None),
+        }
+    }
+
     pub fn backend(&self) -> Backend {
         match self.pools {
             Pools::Sqlite { .. } => Backend::Sqlite,
@@ -357,6 +395,14 @@ impl Store {
 
     /// Commit a new queued study (or find the one with the same idempotency key).
     pub async fn insert(&self, new: NewStudy, queue_limit: u64) -> Result<Inserted, StoreError> {
+        let inserted = self.insert_row(new, queue_limit).await?;
+        if matches!(inserted, Inserted::Created(_)) {
+            self.notify(channel::STUDIES).await;
+        }
+        Ok(inserted)
+    }
+
+    async fn insert_row(&self, new: NewStudy, queue_limit: u64) -> Result<Inserted, StoreError> {
         let select_key = format!("SELECT {COLUMNS} FROM studies WHERE idempotency_key = $1");
         let insert = format!(
             "INSERT INTO studies (id, kind, status, spec, idempotency_key, progress_total, created_at) \
@@ -726,6 +772,9 @@ impl Store {
         .execute(db)
         .await?
         .rows_affected());
+        if r > 0 {
+            self.notify(channel::STUDIES).await;
+        }
         Ok(r > 0)
     }
 
