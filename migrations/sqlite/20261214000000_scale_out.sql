@@ -6,6 +6,18 @@
 ALTER TABLE studies ADD COLUMN node_id TEXT;
 ALTER TABLE studies ADD COLUMN lease_expires_ms INTEGER;
 
+-- One row per planned batch of a study: its digest (a rerun of the study must plan the
+-- same tasks) and how many chunks it was split into (the split may differ between runs;
+-- the first plan stays).
+CREATE TABLE batches (
+    study_id   TEXT    NOT NULL REFERENCES studies (id) ON DELETE CASCADE,
+    batch      INTEGER NOT NULL,
+    digest     TEXT    NOT NULL,
+    chunks     INTEGER NOT NULL,
+    created_at TEXT    NOT NULL,
+    PRIMARY KEY (study_id, batch)
+);
+
 CREATE TABLE chunks (
     seq              INTEGER PRIMARY KEY AUTOINCREMENT,
     study_id         TEXT    NOT NULL REFERENCES studies (id) ON DELETE CASCADE,
@@ -14,7 +26,6 @@ CREATE TABLE chunks (
     status           TEXT    NOT NULL
         CHECK (status IN ('queued', 'running', 'done', 'failed', 'cancelled')),
     tasks            TEXT    NOT NULL,
-    digest           TEXT    NOT NULL,
     simulations      INTEGER NOT NULL,
     progress_done    INTEGER NOT NULL DEFAULT 0,
     attempts         INTEGER NOT NULL DEFAULT 0,

@@ -70,6 +70,15 @@ fn digest(text: &str) -> String {
     format!("{h:016x}")
 }
 
+/// Simulations per chunk for a batch of `sims` simulations: `--chunk-size`, but smaller when
+/// the batch would otherwise give fewer than two chunks per alive compute slot (an
+/// optimization iteration of 70 simulations should not sit on three slots of a
+/// twenty-slot cluster). The split never changes a result, only who computes what.
+pub fn chunk_size(sims: u64, slots: u64, max: u64) -> u64 {
+    let per_slot = sims.div_ceil(2 * slots.max(1));
+    per_slot.clamp(1, max.max(1))
+}
+
 /// Consecutive runs of tasks of about `chunk_size` simulations (a task is never split).
 pub fn plan_chunks(
     spec: &StudySpec,
@@ -129,7 +138,6 @@ impl ChunkExecutor<'_> {
             last.map_or_else(String::new, |e| e.to_string())
         )))
     }
-
 }
 
 impl Executor for ChunkExecutor<'_> {
@@ -138,21 +146,31 @@ impl Executor for ChunkExecutor<'_> {
         if tasks.is_empty() {
             return Ok(Vec::new());
         }
-        let ranges = plan_chunks(self.spec, &tasks, self.ctx.node.chunk_size);
+        let store = &self.ctx.store;
+        let all = serde_json::to_string(&tasks)
+            .map_err(|e| StudyError::Remote(format!("task encoding: {e}")))?;
+        let slots = self.db("counting compute slots", || {
+            store.alive_slots(self.ctx.node.lease)
+        })?;
+        let sims: u64 = tasks
+            .iter()
+            .map(|t| fanout::task_simulations(self.spec, t))
+            .sum();
+        let size = chunk_size(sims, slots, self.ctx.node.chunk_size);
+        let ranges = plan_chunks(self.spec, &tasks, size);
         let mut chunks = Vec::with_capacity(ranges.len());
         for (idx, (range, simulations)) in ranges.iter().enumerate() {
             let text = serde_json::to_string(&tasks[range.clone()])
                 .map_err(|e| StudyError::Remote(format!("task encoding: {e}")))?;
             chunks.push(NewChunk {
                 idx: idx as i64,
-                digest: digest(&text),
                 tasks: text,
                 simulations: *simulations,
             });
         }
-        let store = &self.ctx.store;
+        let digest = digest(&all);
         self.db("planning chunks", || {
-            store.ensure_chunks(self.study, batch, &chunks)
+            store.ensure_batch(self.study, batch, &digest, &chunks)
         })?;
         self.ctx.chunks_planned.notify_waiters();
         loop {
@@ -432,6 +450,11 @@ mod tests {
         assert_eq!(sizes, vec![4, 4, 3]);
         assert_eq!(plan[2].0, 8..11);
         assert_eq!(plan_chunks(&spec, &tasks, 0).len(), 11);
+        assert_eq!(chunk_size(341, 1, 32), 32);
+        assert_eq!(chunk_size(70, 2, 32), 18);
+        assert_eq!(chunk_size(70, 20, 32), 2);
+        assert_eq!(chunk_size(3, 50, 32), 1);
+        assert_eq!(chunk_size(100, 0, 32), 32);
         assert_eq!(digest("abc"), digest("abc"));
         assert_ne!(digest("abc"), digest("abd"));
     }

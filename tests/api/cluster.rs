@@ -105,7 +105,10 @@ async fn the_full_study_lifecycle_runs_on_postgres() {
     assert_eq!(result(&s, &quick).await["kind"], "simulate");
     assert_eq!(result(&s, &sweep).await, cli_result(&spec));
     let parts = chunks(&s, &sweep).await;
-    assert_eq!(parts.len(), 3, "18 speeds in chunks of 6: {parts:?}");
+    // 18 speeds over 2 slots: chunks of min(6, ⌈18 / (2·2)⌉) = 5.
+    assert_eq!(parts.len(), 4, "{parts:?}");
+    let sims: Vec<u64> = parts.iter().map(|c| c["simulations"].as_u64().unwrap()).collect();
+    assert_eq!(sims, vec![5, 5, 5, 3]);
     assert!(parts
         .iter()
         .all(|c| c["status"] == "done" && c["attempts"] == 1));
@@ -266,7 +269,7 @@ async fn a_worker_killed_mid_chunk_has_its_chunk_finished_by_another_node_after_
     assert_eq!(st["attempts"], 2, "B took the coordination over: {st}");
     assert_eq!(st["node"], b.id.as_str());
     let parts = chunks(&api, &id).await;
-    assert_eq!(parts.len(), 2, "24 speeds in chunks of 12");
+    assert_eq!(parts.len(), 2, "24 speeds over 1 slot in chunks of 12");
     let killed = &parts[victim as usize];
     assert_eq!(killed["status"], "done", "{killed}");
     assert_eq!(killed["attempts"], 2, "{killed}");

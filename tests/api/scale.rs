@@ -116,6 +116,25 @@ async fn scale_out_figures() {
         );
     }
 
+    // An optimization: one batch per iteration, so per-batch latency adds up.
+    let ps: Value =
+        serde_json::from_str(include_str!("../../examples/table-6.1-group1-ps.json")).unwrap();
+    let cli = median((0..REPEATS).map(|_| cli_seconds(&ps)).collect());
+    let one = median(cluster_seconds(&ps, 1, &["--chunk-size", "32"]).await);
+    let two = median(
+        cluster_seconds_env(
+            &ps,
+            2,
+            &["--chunk-size", "32"],
+            &[("RAYON_NUM_THREADS", "1")],
+        )
+        .await,
+    );
+    println!(
+        "Group-1 pattern search (table-6.1-group1-ps.json): rockstudy run {cli:.2} s; \
+         1 worker {one:.2} s; 2 workers x 1 rayon thread {two:.2} s"
+    );
+
     // Near-empty runs (0.05 s of simulated time, ~0.1 ms each), one per chunk.
     let tiny = json!({"kind": "sweep", "model": "mcm",
         "speeds_mph": {"from": 5, "to": 25, "step": 0.1}, "duration_s": 0.05});

@@ -1,6 +1,6 @@
 //! Chunks: the pieces of a fanned-out study that any node may claim.
 //!
-//! A coordinator writes the chunks of one batch (`ensure_chunks`, idempotent so a node
+//! A coordinator writes the chunks of one batch (`ensure_batch`, idempotent so a node
 //! taking the study over after its coordinator died finds the finished ones), compute
 //! slots on every node claim them under a lease, renew it with their progress, and finish
 //! them; every write of a claimed chunk is fenced by the claiming node, so a node whose
@@ -17,8 +17,6 @@ pub struct NewChunk {
     pub idx: i64,
     /// JSON array of the chunk's tasks.
     pub tasks: String,
-    /// Digest of `tasks`: a rerun of the study must plan the same chunks.
-    pub digest: String,
     pub simulations: u64,
 }
 
@@ -85,70 +83,80 @@ impl BatchState {
 const CLAIMED: &str = "seq, study_id, batch, idx, tasks, simulations, attempts";
 
 impl Store {
-    /// Store the chunks of batch `batch` of `study` unless they exist; an existing chunk
-    /// must carry the same digest (a deterministic study plans the same tasks on every
-    /// run). Returns the number of chunks created.
-    pub async fn ensure_chunks(
+    /// Store batch `batch` of `study` as `chunks` unless it was planned before; a batch
+    /// planned before must have the same `digest` (of its whole task list: a deterministic
+    /// study plans the same tasks on every run), and keeps its first split into chunks.
+    /// Returns whether the batch was created now.
+    pub async fn ensure_batch(
         &self,
         study: &str,
         batch: i64,
+        digest: &str,
         chunks: &[NewChunk],
-    ) -> Result<u64, StoreError> {
-        let created = self.insert_chunks(study, batch, chunks).await?;
-        if created > 0 {
+    ) -> Result<bool, StoreError> {
+        let created = self.insert_batch(study, batch, digest, chunks).await?;
+        if created {
             self.notify(channel::CHUNKS).await;
         }
         Ok(created)
     }
 
-    async fn insert_chunks(
+    async fn insert_batch(
         &self,
         study: &str,
         batch: i64,
+        digest: &str,
         chunks: &[NewChunk],
-    ) -> Result<u64, StoreError> {
+    ) -> Result<bool, StoreError> {
         writer!(self, |db| {
             let mut tx = db.begin().await?;
-            let mut created = 0;
+            // The batch row decides: a concurrent planner (an old coordinator that lost
+            // its lease) waits on it and then finds the plan made.
+            let created = sqlx::query(
+                "INSERT INTO batches (study_id, batch, digest, chunks, created_at) \
+                 VALUES ($1, $2, $3, $4, $5) ON CONFLICT (study_id, batch) DO NOTHING",
+            )
+            .bind(study)
+            .bind(batch)
+            .bind(digest)
+            .bind(chunks.len() as i64)
+            .bind(now())
+            .execute(&mut *tx)
+            .await?
+            .rows_affected()
+                > 0;
+            if !created {
+                let (stored,): (String,) =
+                    sqlx::query_as("SELECT digest FROM batches WHERE study_id = $1 AND batch = $2")
+                        .bind(study)
+                        .bind(batch)
+                        .fetch_one(&mut *tx)
+                        .await?;
+                if stored != digest {
+                    return Err(StoreError::Corrupt(format!(
+                        "batch {batch} of study {study} was planned with other tasks before \
+                         (digest {stored}, now {digest})"
+                    )));
+                }
+                tx.commit().await?;
+                return Ok(false);
+            }
             for c in chunks {
-                created += sqlx::query(
-                    "INSERT INTO chunks (study_id, batch, idx, status, tasks, digest, simulations, created_at) \
-                     VALUES ($1, $2, $3, 'queued', $4, $5, $6, $7) \
-                     ON CONFLICT (study_id, batch, idx) DO NOTHING",
+                sqlx::query(
+                    "INSERT INTO chunks (study_id, batch, idx, status, tasks, simulations, created_at) \
+                     VALUES ($1, $2, $3, 'queued', $4, $5, $6)",
                 )
                 .bind(study)
                 .bind(batch)
                 .bind(c.idx)
                 .bind(&c.tasks)
-                .bind(&c.digest)
                 .bind(int(c.simulations))
                 .bind(now())
                 .execute(&mut *tx)
-                .await?
-                .rows_affected();
-            }
-            if created < chunks.len() as u64 {
-                let stored: Vec<(i64, String)> = sqlx::query_as(
-                    "SELECT idx, digest FROM chunks WHERE study_id = $1 AND batch = $2 ORDER BY idx",
-                )
-                .bind(study)
-                .bind(batch)
-                .fetch_all(&mut *tx)
                 .await?;
-                let mismatch = chunks
-                    .iter()
-                    .find(|c| !stored.iter().any(|(i, d)| *i == c.idx && *d == c.digest));
-                if stored.len() != chunks.len() || mismatch.is_some() {
-                    return Err(StoreError::Corrupt(format!(
-                        "batch {batch} of study {study} was planned differently before \
-                         ({} stored chunks, {} planned now)",
-                        stored.len(),
-                        chunks.len()
-                    )));
-                }
             }
             tx.commit().await?;
-            Ok(created)
+            Ok(true)
         })
     }
 
@@ -273,6 +281,7 @@ impl Store {
         .await?
         });
         let mut state = BatchState::default();
+        // (A batch always has at least one chunk: the planner never stores empty ones.)
         let mut bad = false;
         for (status, n) in rows {
             state.total += n;

@@ -526,9 +526,8 @@ impl Store {
         done: u64,
         total: u64,
     ) -> Result<Liveness, StoreError> {
-        let row: Option<(bool,)> =
-            writer!(self, |db| {
-                sqlx::query_as(
+        let row: Option<(bool,)> = writer!(self, |db| {
+            sqlx::query_as(
             "UPDATE studies SET progress_done = $1, progress_total = $2, lease_expires_ms = $3 \
              WHERE id = $4 AND status = 'running' AND node_id = $5 RETURNING cancel_requested",
         )
@@ -539,7 +538,7 @@ impl Store {
         .bind(node)
         .fetch_optional(db)
         .await?
-            });
+        });
         Ok(match row {
             Some((false,)) => Liveness::Continue,
             _ => Liveness::Stop,
@@ -985,16 +984,15 @@ mod tests {
                 .map(|i| NewChunk {
                     idx: i,
                     tasks: format!("[{i}]"),
-                    digest: format!("d{i}"),
                     simulations: 2,
                 })
                 .collect();
-            assert_eq!(s.ensure_chunks(&st.id, 0, &plan).await.unwrap(), 3);
-            // A rerun plans the same chunks: nothing new; a different plan is refused.
-            assert_eq!(s.ensure_chunks(&st.id, 0, &plan).await.unwrap(), 0);
-            let mut other = plan.clone();
-            other[1].digest = "changed".into();
-            assert!(s.ensure_chunks(&st.id, 0, &other).await.is_err());
+            assert!(s.ensure_batch(&st.id, 0, "d", &plan).await.unwrap());
+            // A rerun finds the batch planned (even when it would split it otherwise);
+            // other tasks under the same batch number are refused.
+            assert!(!s.ensure_batch(&st.id, 0, "d", &plan[..1]).await.unwrap());
+            assert!(s.ensure_batch(&st.id, 0, "other", &plan).await.is_err());
+            assert_eq!(s.chunks_of(&st.id).await.unwrap().len(), 3);
 
             let c0 = s.claim_chunk("w1", lease(), 3).await.unwrap().unwrap();
             let c1 = s.claim_chunk("w2", now_ms() - 1, 3).await.unwrap().unwrap();
@@ -1037,7 +1035,7 @@ mod tests {
             let info = s.chunks_of(&st.id).await.unwrap();
             assert_eq!(info[1].node_id.as_deref(), Some("w3"));
             // Cancel reaches a running chunk through its heartbeat.
-            s.ensure_chunks(&st.id, 1, &plan[..1]).await.unwrap();
+            s.ensure_batch(&st.id, 1, "d1", &plan[..1]).await.unwrap();
             let c = s.claim_chunk("w1", lease(), 3).await.unwrap().unwrap();
             s.request_cancel(&st.id).await.unwrap();
             assert_eq!(

@@ -90,6 +90,19 @@ impl Store {
         Ok(())
     }
 
+    /// Compute slots of the nodes alive now (heartbeat within `lease`, not stopped).
+    pub async fn alive_slots(&self, lease: std::time::Duration) -> Result<u64, StoreError> {
+        let since = now_ms() - i64::try_from(lease.as_millis()).unwrap_or(i64::MAX / 2);
+        let (n,): (i64,) = reader!(self, |db| sqlx::query_as(
+            "SELECT CAST(COALESCE(SUM(slots), 0) AS BIGINT) FROM nodes \
+             WHERE stopped_at IS NULL AND heartbeat_ms >= $1"
+        )
+        .bind(since)
+        .fetch_one(db)
+        .await?);
+        Ok(u64::try_from(n).unwrap_or(0))
+    }
+
     /// Nodes heard from since `since_ms`, newest first, with the work each holds.
     pub async fn nodes(&self, since_ms: i64) -> Result<Vec<NodeRow>, StoreError> {
         let mut rows: Vec<NodeRow> = reader!(self, |db| {
