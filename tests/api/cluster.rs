@@ -107,7 +107,10 @@ async fn the_full_study_lifecycle_runs_on_postgres() {
     let parts = chunks(&s, &sweep).await;
     // 18 speeds over 2 slots: chunks of min(6, ⌈18 / (2·2)⌉) = 5.
     assert_eq!(parts.len(), 4, "{parts:?}");
-    let sims: Vec<u64> = parts.iter().map(|c| c["simulations"].as_u64().unwrap()).collect();
+    let sims: Vec<u64> = parts
+        .iter()
+        .map(|c| c["simulations"].as_u64().unwrap())
+        .collect();
     assert_eq!(sims, vec![5, 5, 5, 3]);
     assert!(parts
         .iter()
@@ -183,9 +186,19 @@ async fn three_worker_processes_share_one_large_sweep_and_run_every_chunk_once()
     }
     let spec = transient_sweep("scm", 0.05, 10.0);
     let id = api.submit_ok(&spec).await;
+    // The API node computes nothing, yet its event stream follows the workers' progress.
+    let stream = api.get(&format!("/v1/studies/{id}/events")).await;
+    let events =
+        tokio::spawn(
+            async move { tokio::time::timeout(Duration::from_secs(120), stream.text()).await },
+        );
     let st = api.wait_terminal(&id, Duration::from_secs(120)).await;
     assert_eq!(st["status"], "succeeded", "{st}");
     assert_eq!(st["attempts"], 1);
+    let text = events.await.unwrap().expect("stream ended").unwrap();
+    let progress = text.lines().filter(|l| *l == "event: progress").count();
+    assert!(progress >= 1, "{text}");
+    assert!(text.contains("\"status\":\"succeeded\""), "{text}");
 
     let parts = chunks(&api, &id).await;
     let total: u64 = parts

@@ -1017,6 +1017,22 @@ mod tests {
             let state = s.batch_state(&st.id, 0).await.unwrap();
             assert_eq!((state.total, state.done, state.complete()), (3, 2, false));
             assert_eq!(s.chunk_progress(&st.id).await.unwrap(), 4);
+            // Out of attempts (cap 1 here): an expired chunk fails instead of being retried.
+            let c2 = s.claim_chunk("w9", now_ms() - 1, 3).await.unwrap().unwrap();
+            assert!(s.claim_chunk("w1", lease(), 1).await.unwrap().is_none());
+            s.fail_exhausted(1).await.unwrap();
+            let st2 = s.batch_state(&st.id, 0).await.unwrap();
+            let (i, e) = st2.failed.clone().unwrap();
+            assert_eq!(i, c2.idx);
+            assert!(e.contains("gave up after 1 attempts: node w9"), "{e}");
+            writer!(s, |db| sqlx::query(
+                "UPDATE chunks SET status = 'queued', attempts = 0 WHERE seq = $1"
+            )
+            .bind(c2.seq)
+            .execute(db)
+            .await
+            .unwrap()
+            .rows_affected());
             let c2 = s.claim_chunk("w1", lease(), 3).await.unwrap().unwrap();
             assert!(s.requeue_chunk(c2.seq, "w1").await.unwrap());
             let c2 = s.claim_chunk("w1", lease(), 3).await.unwrap().unwrap();
