@@ -27,6 +27,8 @@ CREATE TABLE chunks (
         CHECK (status IN ('queued', 'running', 'done', 'failed', 'cancelled')),
     tasks            TEXT    NOT NULL,
     simulations      INTEGER NOT NULL,
+    -- Virtual time [simulations]: chunks are served in this order (fair queuing).
+    vt               INTEGER NOT NULL,
     progress_done    INTEGER NOT NULL DEFAULT 0,
     attempts         INTEGER NOT NULL DEFAULT 0,
     node_id          TEXT,
@@ -39,8 +41,10 @@ CREATE TABLE chunks (
     UNIQUE (study_id, batch, idx)
 );
 
--- Claims take chunk 0 of every study before chunk 1 of any (round robin across studies).
-CREATE INDEX chunks_status_idx_seq ON chunks (status, idx, seq);
+-- Claims take the smallest virtual time first; planning reads the smallest waiting one
+-- and the largest of all.
+CREATE INDEX chunks_status_vt ON chunks (status, vt, seq);
+CREATE INDEX chunks_vt ON chunks (vt);
 
 CREATE TABLE nodes (
     id           TEXT    PRIMARY KEY,

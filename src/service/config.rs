@@ -131,9 +131,10 @@ impl NodeConfig {
                 "--max-attempts must be at least 1".into(),
             ));
         }
-        if !(args.lease_s.is_finite() && (0.5..=3600.0).contains(&args.lease_s)) {
+        // At least four renewals (every 250 ms) fit in a lease.
+        if !(args.lease_s.is_finite() && (1.0..=3600.0).contains(&args.lease_s)) {
             return Err(ConfigError::Invalid(
-                "--lease-s must be between 0.5 and 3600".into(),
+                "--lease-s must be between 1 and 3600".into(),
             ));
         }
         if !(1..=100_000).contains(&args.chunk_size) {
@@ -321,7 +322,7 @@ mod tests {
         let cli = Cli::parse_from(["x", "--workers", "1"]);
         let e = NodeConfig::resolve("r.db", &cli.serve.node, false).unwrap_err();
         assert!(e.to_string().contains("PostgreSQL"), "{e}");
-        let cli = Cli::parse_from(["x", "--lease-s", "0.1"]);
+        let cli = Cli::parse_from(["x", "--lease-s", "0.9"]);
         assert!(Settings::resolve(cli.serve, None).is_err());
     }
 

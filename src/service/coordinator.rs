@@ -19,7 +19,9 @@ use crate::service::store::{
     int, BatchState, Liveness, NewChunk, Outcome, Status, StoreError, StudyRow,
 };
 use crate::service::telemetry::state_change;
-use crate::service::worker::{StopReason, WorkerContext, PROGRESS_INTERVAL};
+use crate::service::worker::{
+    retry_transient, RunFlags, StopReason, WorkerContext, PROGRESS_INTERVAL,
+};
 use crate::spec::StudySpec;
 use crate::study::fanout::{self, Executor, Task, TaskOutput};
 use crate::study::{self, RunContext};
@@ -108,35 +110,38 @@ struct ChunkExecutor<'a> {
     ctx: &'a WorkerContext,
     spec: &'a StudySpec,
     study: &'a str,
+    attempt: i64,
+    flags: &'a RunFlags,
     handle: Handle,
     next_batch: AtomicI64,
 }
 
 impl ChunkExecutor<'_> {
-    /// Run a database call, retrying transient failures for a while.
+    /// Run a database call, retrying connection failures for up to a lease. A claim that
+    /// is no longer ours, or a database gone for longer, stops the study (the flags say
+    /// why: the coordinator then gives the study back rather than failing it); anything
+    /// else fails it.
     fn db<T, F, Fut>(&self, what: &str, f: F) -> Result<T, StudyError>
     where
         F: Fn() -> Fut,
         Fut: std::future::Future<Output = Result<T, StoreError>>,
     {
-        let mut last = None;
-        for attempt in 0..6u64 {
-            match self.handle.block_on(f()) {
-                Ok(v) => return Ok(v),
-                Err(e @ StoreError::Corrupt(_)) => {
-                    return Err(StudyError::Remote(format!("{what}: {e}")))
-                }
-                Err(e) => {
-                    tracing::warn!(study = %self.study, error = %e, attempt, "{what}");
-                    last = Some(e);
-                    std::thread::sleep(Duration::from_millis(100 * (attempt + 1)));
-                }
+        match self
+            .handle
+            .block_on(retry_transient(what, self.ctx.node.lease, f))
+        {
+            Ok(v) => Ok(v),
+            Err(StoreError::Fenced(_)) => {
+                self.flags.stop(StopReason::Lost);
+                Err(StudyError::Cancelled)
             }
+            Err(e) if e.is_transient() => {
+                tracing::warn!(study = %self.study, error = %e, "{what}: database unreachable");
+                self.flags.stop(StopReason::Unreachable);
+                Err(StudyError::Cancelled)
+            }
+            Err(e) => Err(StudyError::Remote(format!("{what}: {e}"))),
         }
-        Err(StudyError::Remote(format!(
-            "{what}: {}",
-            last.map_or_else(String::new, |e| e.to_string())
-        )))
     }
 }
 
@@ -169,8 +174,9 @@ impl Executor for ChunkExecutor<'_> {
             });
         }
         let digest = digest(&all);
+        let claim = self.ctx.node.claim(self.attempt);
         self.db("planning chunks", || {
-            store.ensure_batch(self.study, batch, &digest, &chunks)
+            store.ensure_batch(self.study, claim, batch, &digest, &chunks)
         })?;
         self.ctx.chunks_planned.notify_waiters();
         loop {
@@ -218,7 +224,7 @@ impl Executor for ChunkExecutor<'_> {
 
 async fn coordinate(ctx: &WorkerContext, row: StudyRow, mut shutdown: watch::Receiver<bool>) {
     let id = row.id.clone();
-    let node = ctx.node.id.clone();
+    let claim = ctx.node.claim(row.attempts);
     ctx.bus.updated(&row);
     state_change(
         &id,
@@ -249,11 +255,14 @@ async fn coordinate(ctx: &WorkerContext, row: StudyRow, mut shutdown: watch::Rec
         let ctx = ctx.clone();
         let id = id.clone();
         let handle = Handle::current();
+        let attempt = row.attempts;
         tokio::task::spawn_blocking(move || {
             let exec = ChunkExecutor {
                 ctx: &ctx,
                 spec: &spec,
                 study: &id,
+                attempt,
+                flags: &flags,
                 handle,
                 next_batch: AtomicI64::new(0),
             };
@@ -263,7 +272,8 @@ async fn coordinate(ctx: &WorkerContext, row: StudyRow, mut shutdown: watch::Rec
                 progress: &progress,
                 cancel: &flags.cancel,
             };
-            study::run_with(&spec, &rc, &exec)
+            // The result is encoded here too, off the runtime (it may be megabytes).
+            study::run_with(&spec, &rc, &exec).map(|value| serde_json::to_string(&value))
         })
     };
     tokio::pin!(job);
@@ -288,13 +298,10 @@ async fn coordinate(ctx: &WorkerContext, row: StudyRow, mut shutdown: watch::Rec
                     done.fetch_max(n.min(total), Ordering::Relaxed);
                 }
                 let d = done.load(Ordering::Relaxed);
-                match ctx.store.renew_study(&id, &node, ctx.node.lease_until(), d, total).await {
-                    Ok(Liveness::Stop) => {
-                        // Cancel requested, deleted, or (lease lost) taken over.
-                        let still_ours = matches!(ctx.store.get(&id).await,
-                            Ok(Some(r)) if r.node_id.as_deref() == Some(&node));
-                        flags.stop(if still_ours { StopReason::User } else { StopReason::Lost });
-                    }
+                match ctx.store.renew_study(&id, claim, ctx.node.lease_until(), d, total).await {
+                    // Cancel requested, deleted, or taken over: stop; recording the
+                    // cancel is fenced, so a claim taken over writes nothing.
+                    Ok(Liveness::Stop) => flags.stop(StopReason::User),
                     Ok(Liveness::Continue) => {
                         if d != last_progress {
                             last_progress = d;
@@ -322,7 +329,7 @@ async fn coordinate(ctx: &WorkerContext, row: StudyRow, mut shutdown: watch::Rec
     ctx.running.remove(&id, &flags);
 
     let outcome = match joined {
-        Ok(Ok(value)) => match serde_json::to_string(&value) {
+        Ok(Ok(encoded)) => match encoded {
             Ok(text) if text.len() <= ctx.node.result_limit_bytes => {
                 Outcome::Succeeded { result: text }
             }
@@ -344,8 +351,12 @@ async fn coordinate(ctx: &WorkerContext, row: StudyRow, mut shutdown: watch::Rec
                     ctx.node.time_limit.as_secs_f64()
                 ),
             },
-            StopReason::Shutdown => {
-                match ctx.store.requeue_interrupted(&id, &node).await {
+            StopReason::Shutdown | StopReason::Unreachable => {
+                let requeued = retry_transient("giving a study back", ctx.node.lease, || {
+                    ctx.store.requeue_interrupted(&id, claim)
+                })
+                .await;
+                match requeued {
                     Ok(true) => {
                         if let Ok(Some(r)) = ctx.store.get(&id).await {
                             ctx.bus.updated(&r);
@@ -356,14 +367,19 @@ async fn coordinate(ctx: &WorkerContext, row: StudyRow, mut shutdown: watch::Rec
                             Status::Running,
                             Status::Queued,
                             row.attempts,
-                            Some("server shutting down"),
+                            Some(if flags.reason() == StopReason::Shutdown {
+                                "server shutting down"
+                            } else {
+                                "database unreachable"
+                            }),
                         );
                     }
                     Ok(false) => {
                         // Cancel was requested too: record it as cancelled.
                         record(ctx, &row, &Outcome::Cancelled, started).await;
                     }
-                    Err(e) => tracing::error!(study = %id, error = %e, "cannot requeue"),
+                    Err(e) => tracing::error!(study = %id, error = %e,
+                        "cannot give the study back; its lease will expire and another claim take it"),
                 }
                 return;
             }
@@ -393,39 +409,36 @@ async fn record(ctx: &WorkerContext, row: &StudyRow, outcome: &Outcome, started:
         Outcome::Failed { error } => Some(error.as_str()),
         _ => None,
     };
-    // A failed write must not lose the run: retry a few times before giving up (the lease
-    // then expires and another run redoes the assembly from the stored chunks).
-    for attempt in 0..5u32 {
-        match ctx.store.finish(&row.id, &ctx.node.id, outcome).await {
-            Ok(Some(updated)) => {
-                ctx.bus.updated(&updated);
-                let secs = started.elapsed().as_secs_f64();
-                ctx.metrics.record_finished(status, secs);
-                state_change(
-                    &row.id,
-                    &row.kind,
-                    Status::Running,
-                    status,
-                    row.attempts,
-                    error,
-                );
-                return;
-            }
-            Ok(None) => {
-                match ctx.store.get(&row.id).await {
-                    Ok(None) => {
-                        ctx.bus.publish(Change::Deleted(row.id.clone()));
-                        tracing::info!(study = %row.id, "study was deleted while running; outcome dropped");
-                    }
-                    _ => tracing::warn!(study = %row.id, "study no longer ours; outcome dropped"),
-                }
-                return;
-            }
-            Err(e) => {
-                tracing::error!(study = %row.id, error = %e, attempt, "cannot record the outcome");
-                tokio::time::sleep(Duration::from_millis(200 * (u64::from(attempt) + 1))).await;
-            }
+    // A failed write must not lose the run: retry while the lease may hold (after that
+    // another claim redoes the assembly from the stored chunks).
+    let claim = ctx.node.claim(row.attempts);
+    let written = retry_transient("recording a study", ctx.node.lease, || {
+        ctx.store.finish(&row.id, claim, outcome)
+    })
+    .await;
+    match written {
+        Ok(Some(updated)) => {
+            ctx.bus.updated(&updated);
+            ctx.metrics
+                .record_finished(status, started.elapsed().as_secs_f64());
+            state_change(
+                &row.id,
+                &row.kind,
+                Status::Running,
+                status,
+                row.attempts,
+                error,
+            );
         }
+        Ok(None) => match ctx.store.get(&row.id).await {
+            Ok(None) => {
+                ctx.bus.publish(Change::Deleted(row.id.clone()));
+                tracing::info!(study = %row.id, "study was deleted while running; outcome dropped");
+            }
+            _ => tracing::warn!(study = %row.id, "study no longer ours; outcome dropped"),
+        },
+        Err(e) => tracing::error!(study = %row.id, error = %e,
+            "cannot record the outcome; the lease will expire and another claim redo it"),
     }
 }
 

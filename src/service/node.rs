@@ -118,15 +118,16 @@ async fn heartbeat(ctx: WorkerContext, reap: bool, mut shutdown: watch::Receiver
             tracing::warn!(error = %e, "cannot write the node heartbeat");
         }
         if reap {
-            match ctx.store.fail_exhausted(ctx.node.max_attempts).await {
+            match ctx.store.reap_expired(ctx.node.max_attempts).await {
                 Ok(rows) => {
                     for r in rows {
                         ctx.bus.updated(&r);
+                        let to = r.status().unwrap_or(Status::Failed);
                         state_change(
                             &r.id,
                             &r.kind,
                             Status::Running,
-                            Status::Failed,
+                            to,
                             r.attempts,
                             r.error.as_deref(),
                         );

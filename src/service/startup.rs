@@ -42,7 +42,7 @@ pub struct Application {
 
 impl Application {
     pub async fn build(settings: Settings) -> Result<Self, StartupError> {
-        let store = Store::connect(&settings.db).await?;
+        let store = Store::connect_sized(&settings.db, pool_size(settings.workers)).await?;
         tracing::info!(db = %settings.database_url, "database open and migrated");
         let metrics = Arc::new(Metrics::new());
         recover(&store, &settings.node, &metrics).await?;
@@ -142,6 +142,12 @@ impl Application {
     }
 }
 
+/// PostgreSQL connections of a node: a coordinator and a compute slot per worker, each
+/// with about one query in flight, the heartbeat, and room for HTTP handlers.
+fn pool_size(workers: usize) -> u32 {
+    u32::try_from(2 * workers + 8).unwrap_or(u32::MAX)
+}
+
 /// What a node's coordinators and compute slots share.
 fn worker_context(
     store: &Store,
@@ -203,7 +209,7 @@ pub async fn run_worker_until(
     cfg: NodeConfig,
     signal: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> Result<(), StartupError> {
-    let store = Store::connect(&cfg.db).await?;
+    let store = Store::connect_sized(&cfg.db, pool_size(cfg.workers)).await?;
     let info = node::identity(cfg.node_name.as_deref(), "worker", cfg.workers);
     node::register(&store, &info).await?;
     tracing::info!(node = %info.id, name = %info.name, slots = cfg.workers,

@@ -13,7 +13,9 @@ use tokio::sync::{watch, Notify};
 use crate::error::StudyError;
 use crate::service::bus::Bus;
 use crate::service::metrics::Metrics;
-use crate::service::store::{now_ms, Backend, ChunkOutcome, ChunkRow, Liveness, Store};
+use crate::service::store::{
+    now_ms, Backend, ChunkOutcome, ChunkRow, Claim, Liveness, Store, StoreError,
+};
 use crate::spec::StudySpec;
 use crate::study::fanout::{self, Task, TaskOutput};
 use crate::study::RunContext;
@@ -30,8 +32,10 @@ pub enum StopReason {
     User = 1,
     TimeLimit = 2,
     Shutdown = 3,
-    /// The lease was lost: another node took the work over.
+    /// The lease was lost: another claim took the work over.
     Lost = 4,
+    /// The database stayed unreachable for a whole lease: the work goes back.
+    Unreachable = 5,
 }
 
 /// The cancel flag a running study or chunk polls, and why it was raised (first reason
@@ -59,6 +63,7 @@ impl RunFlags {
             2 => StopReason::TimeLimit,
             3 => StopReason::Shutdown,
             4 => StopReason::Lost,
+            5 => StopReason::Unreachable,
             _ => StopReason::None,
         }
     }
@@ -121,6 +126,35 @@ pub struct NodeSettings {
 impl NodeSettings {
     pub fn lease_until(&self) -> i64 {
         now_ms() + i64::try_from(self.lease.as_millis()).unwrap_or(i64::MAX / 2)
+    }
+
+    /// The fencing token of work this node claimed with attempt number `attempt`.
+    pub fn claim(&self, attempt: i64) -> Claim<'_> {
+        Claim {
+            node: &self.id,
+            attempt,
+        }
+    }
+}
+
+/// Run a database call, retrying connection failures with back-off for up to `budget`
+/// (a lease: past it the claim has lapsed anyway). Other errors return at once.
+pub async fn retry_transient<T, F, Fut>(what: &str, budget: Duration, f: F) -> Result<T, StoreError>
+where
+    F: Fn() -> Fut,
+    Fut: std::future::Future<Output = Result<T, StoreError>>,
+{
+    let deadline = std::time::Instant::now() + budget;
+    let mut wait = Duration::from_millis(100);
+    loop {
+        match f().await {
+            Err(e) if e.is_transient() && std::time::Instant::now() + wait < deadline => {
+                tracing::warn!(error = %e, "{what}: retrying in {wait:?}");
+                tokio::time::sleep(wait).await;
+                wait = (wait * 2).min(Duration::from_secs(2));
+            }
+            r => return r,
+        }
     }
 }
 
@@ -185,15 +219,34 @@ pub async fn run_slot(n: usize, ctx: WorkerContext, mut shutdown: watch::Receive
     tracing::debug!(slot = n, "compute slot stopped");
 }
 
+/// Why a claimed chunk cannot run.
+enum LoadError {
+    /// The database is unreachable: give the chunk back.
+    Transient(StoreError),
+    /// The chunk itself is unusable: it fails.
+    Bad(String),
+}
+
 /// The spec and tasks of a claimed chunk.
-async fn load(ctx: &WorkerContext, chunk: &ChunkRow) -> Result<(StudySpec, Vec<Task>), String> {
-    let row = ctx
-        .store
-        .get(&chunk.study_id)
-        .await
-        .map_err(|e| e.to_string())?
-        .ok_or_else(|| "the study was deleted".to_string())?;
-    let spec = serde_json::from_str::<serde_json::Value>(&row.spec)
+async fn load(ctx: &WorkerContext, chunk: &ChunkRow) -> Result<(StudySpec, Vec<Task>), LoadError> {
+    let row = retry_transient("reading a chunk's study", ctx.node.lease, || {
+        ctx.store.get(&chunk.study_id)
+    })
+    .await
+    .map_err(|e| {
+        if e.is_transient() {
+            LoadError::Transient(e)
+        } else {
+            LoadError::Bad(e.to_string())
+        }
+    })?
+    .ok_or_else(|| LoadError::Bad("the study was deleted".to_string()))?;
+    load_parts(&row.spec, chunk).map_err(LoadError::Bad)
+}
+
+fn load_parts(spec: &str, chunk: &ChunkRow) -> Result<(StudySpec, Vec<Task>), String> {
+    let row_spec = spec;
+    let spec = serde_json::from_str::<serde_json::Value>(row_spec)
         .map_err(|e| e.to_string())
         .and_then(|v| StudySpec::from_value(v).map_err(|e| e.to_string()))
         .map_err(|e| format!("the stored spec is no longer valid: {e}"))?;
@@ -239,11 +292,16 @@ pub fn run_tasks(
 }
 
 async fn run_chunk(ctx: &WorkerContext, chunk: ChunkRow, mut shutdown: watch::Receiver<bool>) {
-    let node = ctx.node.id.clone();
+    let claim = ctx.node.claim(chunk.attempts);
     let (spec, tasks) = match load(ctx, &chunk).await {
         Ok(x) => x,
-        Err(error) => {
+        Err(LoadError::Bad(error)) => {
             finish_chunk(ctx, &chunk, ChunkOutcome::Failed { error }).await;
+            return;
+        }
+        Err(LoadError::Transient(e)) => {
+            tracing::warn!(study = %chunk.study_id, error = %e, "database unreachable; chunk given back");
+            let _ = ctx.store.requeue_chunk(chunk.seq, claim).await;
             return;
         }
     };
@@ -254,7 +312,13 @@ async fn run_chunk(ctx: &WorkerContext, chunk: ChunkRow, mut shutdown: watch::Re
     let job = {
         let flags = flags.clone();
         let done = done.clone();
-        tokio::task::spawn_blocking(move || run_tasks(&spec, &tasks, &flags.cancel, &done))
+        // The outputs are encoded on the blocking thread too (a whole-study output may be
+        // megabytes).
+        tokio::task::spawn_blocking(move || {
+            run_tasks(&spec, &tasks, &flags.cancel, &done).map(|outputs| {
+                serde_json::to_string(&outputs).map_err(|e| format!("chunk output encoding: {e}"))
+            })
+        })
     };
     tokio::pin!(job);
     let mut tick = tokio::time::interval(PROGRESS_INTERVAL);
@@ -268,7 +332,7 @@ async fn run_chunk(ctx: &WorkerContext, chunk: ChunkRow, mut shutdown: watch::Re
             r = &mut job => break r,
             _ = tick.tick() => {
                 let d = done.load(Ordering::Relaxed);
-                match ctx.store.renew_chunk(chunk.seq, &node, ctx.node.lease_until(), d).await {
+                match ctx.store.renew_chunk(chunk.seq, claim, ctx.node.lease_until(), d).await {
                     Ok(Liveness::Continue) => {}
                     Ok(Liveness::Stop) => flags.stop(StopReason::Lost),
                     Err(e) => tracing::warn!(study = %chunk.study_id, error = %e, "cannot renew a chunk lease"),
@@ -284,16 +348,12 @@ async fn run_chunk(ctx: &WorkerContext, chunk: ChunkRow, mut shutdown: watch::Re
     };
     ctx.running.remove(&chunk.study_id, &flags);
     let outcome = match joined {
-        Ok(Ok(outputs)) => match serde_json::to_string(&outputs) {
-            Ok(output) => ChunkOutcome::Done { output },
-            Err(e) => ChunkOutcome::Failed {
-                error: format!("chunk output encoding: {e}"),
-            },
-        },
+        Ok(Ok(Ok(output))) => ChunkOutcome::Done { output },
+        Ok(Ok(Err(error))) => ChunkOutcome::Failed { error },
         Ok(Err(StudyError::Cancelled)) => {
             match flags.reason() {
                 StopReason::Shutdown => {
-                    if let Err(e) = ctx.store.requeue_chunk(chunk.seq, &node).await {
+                    if let Err(e) = ctx.store.requeue_chunk(chunk.seq, claim).await {
                         tracing::error!(study = %chunk.study_id, error = %e, "cannot requeue a chunk");
                     }
                 }
@@ -314,28 +374,22 @@ async fn run_chunk(ctx: &WorkerContext, chunk: ChunkRow, mut shutdown: watch::Re
 }
 
 async fn finish_chunk(ctx: &WorkerContext, chunk: &ChunkRow, outcome: ChunkOutcome) {
-    // A failed write must not lose the run: retry a few times (after that the lease
-    // expires and another run takes the chunk over).
-    for attempt in 0..5u32 {
-        match ctx
-            .store
-            .finish_chunk(chunk.seq, &ctx.node.id, &outcome)
-            .await
-        {
-            Ok(written) => {
-                if !written {
-                    tracing::info!(study = %chunk.study_id, chunk = chunk.idx,
-                        "chunk no longer ours (taken over or cancelled); outcome dropped");
-                }
-                ctx.metrics
-                    .record_chunk(matches!(outcome, ChunkOutcome::Done { .. }));
-                ctx.chunk_finished.notify_waiters();
-                return;
-            }
-            Err(e) => {
-                tracing::error!(study = %chunk.study_id, error = %e, attempt, "cannot record a chunk");
-                tokio::time::sleep(Duration::from_millis(200 * (u64::from(attempt) + 1))).await;
-            }
+    // A failed write must not lose the run: retry while the lease may still hold (after
+    // that another run takes the chunk over).
+    let claim = ctx.node.claim(chunk.attempts);
+    let written = retry_transient("recording a chunk", ctx.node.lease, || {
+        ctx.store.finish_chunk(chunk.seq, claim, &outcome)
+    })
+    .await;
+    match written {
+        Ok(true) => {
+            ctx.metrics
+                .record_chunk(matches!(outcome, ChunkOutcome::Done { .. }));
+            ctx.chunk_finished.notify_waiters();
         }
+        Ok(false) => tracing::info!(study = %chunk.study_id, chunk = chunk.idx,
+            "chunk no longer ours (taken over or cancelled); outcome dropped"),
+        Err(e) => tracing::error!(study = %chunk.study_id, error = %e,
+            "cannot record a chunk; its lease will expire and another run redo it"),
     }
 }

@@ -196,9 +196,19 @@ async fn three_worker_processes_share_one_large_sweep_and_run_every_chunk_once()
     assert_eq!(st["status"], "succeeded", "{st}");
     assert_eq!(st["attempts"], 1);
     let text = events.await.unwrap().expect("stream ended").unwrap();
-    let progress = text.lines().filter(|l| *l == "event: progress").count();
-    assert!(progress >= 1, "{text}");
-    assert!(text.contains("\"status\":\"succeeded\""), "{text}");
+    // Some event (a `progress`, or a `state` re-read from the database) showed the study
+    // part-way, and the last one is the success.
+    let partial = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("data: "))
+        .filter_map(|d| serde_json::from_str::<Value>(d).ok())
+        .any(|d| {
+            let (done, total) = (&d["progress"]["done"], &d["progress"]["total"]);
+            done.as_u64().is_some_and(|n| n > 0) && done != total
+        });
+    assert!(partial, "{text}");
+    let last = text.lines().rfind(|l| l.starts_with("data: ")).unwrap();
+    assert!(last.contains("\"status\":\"succeeded\""), "{text}");
 
     let parts = chunks(&api, &id).await;
     let total: u64 = parts

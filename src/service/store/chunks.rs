@@ -9,7 +9,7 @@
 use serde::Serialize;
 use sqlx::FromRow;
 
-use super::{channel, int, now, now_ms, reader, writer, Liveness, Store, StoreError};
+use super::{channel, int, now, now_ms, reader, writer, Claim, Liveness, Store, StoreError};
 
 /// A chunk to be stored.
 #[derive(Debug, Clone)]
@@ -86,15 +86,25 @@ impl Store {
     /// Store batch `batch` of `study` as `chunks` unless it was planned before; a batch
     /// planned before must have the same `digest` (of its whole task list: a deterministic
     /// study plans the same tasks on every run), and keeps its first split into chunks.
-    /// Returns whether the batch was created now.
+    /// Only the study's current claim may plan (`Fenced` otherwise). Returns whether the
+    /// batch was created now.
+    ///
+    /// Chunks are served in order of a virtual time counted in simulations (fair
+    /// queuing): a batch's chunks start where the next waiting chunk starts, so a
+    /// study planned now shares the slots evenly, simulation for simulation, with the
+    /// studies already waiting — a quick study is not starved behind a 10⁵-simulation
+    /// grid, nor the grid by a stream of quick ones.
     pub async fn ensure_batch(
         &self,
         study: &str,
+        claim: Claim<'_>,
         batch: i64,
         digest: &str,
         chunks: &[NewChunk],
     ) -> Result<bool, StoreError> {
-        let created = self.insert_batch(study, batch, digest, chunks).await?;
+        let created = self
+            .insert_batch(study, claim, batch, digest, chunks)
+            .await?;
         if created {
             self.notify(channel::CHUNKS).await;
         }
@@ -104,14 +114,29 @@ impl Store {
     async fn insert_batch(
         &self,
         study: &str,
+        claim: Claim<'_>,
         batch: i64,
         digest: &str,
         chunks: &[NewChunk],
     ) -> Result<bool, StoreError> {
+        let owner = format!(
+            "SELECT id FROM studies \
+             WHERE id = $1 AND status = 'running' AND node_id = $2 AND attempts = $3{}",
+            self.backend().row_lock()
+        );
         writer!(self, |db| {
             let mut tx = db.begin().await?;
-            // The batch row decides: a concurrent planner (an old coordinator that lost
-            // its lease) waits on it and then finds the plan made.
+            // Holding the study row: a takeover or the reaper cannot end the claim while
+            // we plan, and a claim that has ended plans nothing.
+            let ours: Option<(String,)> = sqlx::query_as(&owner)
+                .bind(study)
+                .bind(claim.node)
+                .bind(claim.attempt)
+                .fetch_optional(&mut *tx)
+                .await?;
+            if ours.is_none() {
+                return Err(StoreError::Fenced(format!("study {study}")));
+            }
             let created = sqlx::query(
                 "INSERT INTO batches (study_id, batch, digest, chunks, created_at) \
                  VALUES ($1, $2, $3, $4, $5) ON CONFLICT (study_id, batch) DO NOTHING",
@@ -141,29 +166,44 @@ impl Store {
                 tx.commit().await?;
                 return Ok(false);
             }
-            for c in chunks {
-                sqlx::query(
-                    "INSERT INTO chunks (study_id, batch, idx, status, tasks, simulations, created_at) \
-                     VALUES ($1, $2, $3, 'queued', $4, $5, $6)",
-                )
-                .bind(study)
-                .bind(batch)
-                .bind(c.idx)
-                .bind(&c.tasks)
-                .bind(int(c.simulations))
-                .bind(now())
-                .execute(&mut *tx)
-                .await?;
+            let (base,): (i64,) = sqlx::query_as(
+                "SELECT CAST(COALESCE( \
+                     (SELECT MIN(vt - simulations) FROM chunks WHERE status = 'queued'), \
+                     (SELECT MAX(vt) FROM chunks), 0) AS BIGINT)",
+            )
+            .fetch_one(&mut *tx)
+            .await?;
+            // `vt` is a chunk's finish tag: its batch starts at the start tag of the next
+            // chunk waiting (or, with none waiting, after everything so far).
+            let created_at = now();
+            let mut vt = base;
+            // Multi-row inserts of at most 500 rows (7 parameters each: well inside both
+            // engines' limits).
+            for part in chunks.chunks(500) {
+                let mut q = sqlx::QueryBuilder::new(
+                    "INSERT INTO chunks (study_id, batch, idx, status, tasks, simulations, vt, created_at) ",
+                );
+                q.push_values(part, |mut row, c| {
+                    vt += int(c.simulations);
+                    row.push_bind(study)
+                        .push_bind(batch)
+                        .push_bind(c.idx)
+                        .push_bind("queued")
+                        .push_bind(c.tasks.as_str())
+                        .push_bind(int(c.simulations))
+                        .push_bind(vt)
+                        .push_bind(created_at.as_str());
+                });
+                q.build().execute(&mut *tx).await?;
             }
             tx.commit().await?;
             Ok(true)
         })
     }
 
-    /// Atomically take a chunk that is queued, or running under an expired lease and not
-    /// out of attempts, for `node` until `lease_until_ms`. Chunks are taken by index, then
-    /// age: every study's first chunk before any study's second, so a quick study
-    /// submitted behind a 10⁵-simulation grid is not starved by it (round robin).
+    /// Atomically take the chunk with the smallest virtual time (see `ensure_batch`) that
+    /// is queued, or running under an expired lease and not out of attempts, for `node`
+    /// until `lease_until_ms`.
     pub async fn claim_chunk(
         &self,
         node: &str,
@@ -176,7 +216,7 @@ impl Store {
              WHERE seq = (SELECT seq FROM chunks \
                  WHERE status = 'queued' \
                     OR (status = 'running' AND lease_expires_ms < $4 AND attempts < $5) \
-                 ORDER BY idx, seq LIMIT 1{}) \
+                 ORDER BY vt, seq LIMIT 1{}) \
              RETURNING {CLAIMED}",
             self.backend().claim_lock()
         );
@@ -196,21 +236,24 @@ impl Store {
     pub async fn renew_chunk(
         &self,
         seq: i64,
-        node: &str,
+        claim: Claim<'_>,
         lease_until_ms: i64,
         done: u64,
     ) -> Result<Liveness, StoreError> {
-        let row: Option<(Option<bool>,)> = writer!(self, |db| sqlx::query_as(
-            "UPDATE chunks SET progress_done = $1, lease_expires_ms = $2 \
-             WHERE seq = $3 AND status = 'running' AND node_id = $4 \
-             RETURNING (SELECT s.cancel_requested FROM studies s WHERE s.id = chunks.study_id)",
-        )
-        .bind(int(done))
-        .bind(lease_until_ms)
-        .bind(seq)
-        .bind(node)
-        .fetch_optional(db)
-        .await?);
+        let row: Option<(Option<bool>,)> = writer!(self, |db| {
+            sqlx::query_as(
+                "UPDATE chunks SET progress_done = $1, lease_expires_ms = $2 \
+                 WHERE seq = $3 AND status = 'running' AND node_id = $4 AND attempts = $5 \
+                 RETURNING (SELECT s.cancel_requested FROM studies s WHERE s.id = chunks.study_id)",
+            )
+            .bind(int(done))
+            .bind(lease_until_ms)
+            .bind(seq)
+            .bind(claim.node)
+            .bind(claim.attempt)
+            .fetch_optional(db)
+            .await?
+        });
         Ok(match row {
             Some((Some(false),)) => Liveness::Continue,
             _ => Liveness::Stop,
@@ -222,28 +265,31 @@ impl Store {
     pub async fn finish_chunk(
         &self,
         seq: i64,
-        node: &str,
+        claim: Claim<'_>,
         outcome: &ChunkOutcome,
     ) -> Result<bool, StoreError> {
         let (status, output, error) = match outcome {
             ChunkOutcome::Done { output } => ("done", Some(output.as_str()), None),
             ChunkOutcome::Failed { error } => ("failed", None, Some(error.as_str())),
         };
-        let r = writer!(self, |db| sqlx::query(
-            "UPDATE chunks SET status = $1, output = $2, error = $3, finished_at = $4, \
-                 lease_expires_ms = NULL, \
-                 progress_done = CASE WHEN $1 = 'done' THEN simulations ELSE progress_done END \
-             WHERE seq = $5 AND status = 'running' AND node_id = $6",
-        )
-        .bind(status)
-        .bind(output)
-        .bind(error)
-        .bind(now())
-        .bind(seq)
-        .bind(node)
-        .execute(db)
-        .await?
-        .rows_affected());
+        let r = writer!(self, |db| {
+            sqlx::query(
+                "UPDATE chunks SET status = $1, output = $2, error = $3, finished_at = $4, \
+                     lease_expires_ms = NULL, \
+                     progress_done = CASE WHEN $1 = 'done' THEN simulations ELSE progress_done END \
+                 WHERE seq = $5 AND status = 'running' AND node_id = $6 AND attempts = $7",
+            )
+            .bind(status)
+            .bind(output)
+            .bind(error)
+            .bind(now())
+            .bind(seq)
+            .bind(claim.node)
+            .bind(claim.attempt)
+            .execute(db)
+            .await?
+            .rows_affected()
+        });
         if r > 0 {
             self.notify(channel::CHUNK_DONE).await;
         }
@@ -252,17 +298,20 @@ impl Store {
 
     /// Graceful stop interrupted `node`'s run of a chunk: back to the queue, the attempt
     /// not counted.
-    pub async fn requeue_chunk(&self, seq: i64, node: &str) -> Result<bool, StoreError> {
-        let r = writer!(self, |db| sqlx::query(
-            "UPDATE chunks SET status = 'queued', progress_done = 0, lease_expires_ms = NULL, \
-                 attempts = CASE WHEN attempts > 0 THEN attempts - 1 ELSE 0 END \
-             WHERE seq = $1 AND status = 'running' AND node_id = $2",
-        )
-        .bind(seq)
-        .bind(node)
-        .execute(db)
-        .await?
-        .rows_affected());
+    pub async fn requeue_chunk(&self, seq: i64, claim: Claim<'_>) -> Result<bool, StoreError> {
+        let r = writer!(self, |db| {
+            sqlx::query(
+                "UPDATE chunks SET status = 'queued', progress_done = 0, lease_expires_ms = NULL, \
+                     attempts = CASE WHEN attempts > 0 THEN attempts - 1 ELSE 0 END \
+                 WHERE seq = $1 AND status = 'running' AND node_id = $2 AND attempts = $3",
+            )
+            .bind(seq)
+            .bind(claim.node)
+            .bind(claim.attempt)
+            .execute(db)
+            .await?
+            .rows_affected()
+        });
         if r > 0 {
             self.notify(channel::CHUNKS).await;
         }

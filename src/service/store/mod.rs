@@ -95,6 +95,42 @@ pub enum StoreError {
     Migrate(#[from] sqlx::migrate::MigrateError),
     #[error("corrupt row: {0}")]
     Corrupt(String),
+    /// The claim is no longer the caller's (taken over after its lease expired, ended,
+    /// or deleted): nothing was written.
+    #[error("no longer ours: {0}")]
+    Fenced(String),
+}
+
+impl StoreError {
+    /// A failure of the connection rather than of the data: worth retrying later.
+    pub fn is_transient(&self) -> bool {
+        match self {
+            StoreError::Db(
+                sqlx::Error::Io(_)
+                | sqlx::Error::PoolTimedOut
+                | sqlx::Error::PoolClosed
+                | sqlx::Error::WorkerCrashed
+                | sqlx::Error::Tls(_)
+                | sqlx::Error::Protocol(_),
+            ) => true,
+            // PostgreSQL: connection exceptions, operator intervention (shutdown),
+            // serialization failure and deadlock (retry the transaction).
+            StoreError::Db(sqlx::Error::Database(e)) => e.code().is_some_and(|c| {
+                c.starts_with("08") || c.starts_with("57P") || c == "40001" || c == "40P01"
+            }),
+            _ => false,
+        }
+    }
+}
+
+/// The fencing token of claimed work: the claiming node and the attempt number its
+/// claim counted. Every write of claimed work requires both, so neither another node
+/// nor an older claim of the same node (its lease expired and the work was claimed
+/// again) can write over the current claim.
+#[derive(Debug, Clone, Copy)]
+pub struct Claim<'a> {
+    pub node: &'a str,
+    pub attempt: i64,
 }
 
 /// One row of `studies`.
@@ -213,6 +249,15 @@ impl Backend {
         }
     }
 
+    /// Row lock held for the rest of a transaction (PostgreSQL); SQLite has one writer,
+    /// so its transactions cannot interleave.
+    fn row_lock(self) -> &'static str {
+        match self {
+            Backend::Sqlite => "",
+            Backend::Postgres => " FOR UPDATE",
+        }
+    }
+
     /// Row lock of a claim: concurrent claimers on PostgreSQL skip rows another
     /// transaction holds; SQLite has one writer, so its claims cannot interleave.
     fn claim_lock(self) -> &'static str {
@@ -282,15 +327,31 @@ pub mod channel {
 #[derive(Debug, Clone)]
 pub struct Store {
     pools: Pools,
+    /// PostgreSQL: the URL, for the listener's own connection.
+    url: Option<String>,
 }
+
+/// Ending a study ends its chunks: waiting ones are cancelled, leases dropped, stored
+/// outputs dropped (the result holds them). `$1` = now, `$2` = study id.
+pub(crate) const END_CHUNKS: &str = "UPDATE chunks SET \
+         status = CASE WHEN status IN ('queued', 'running') THEN 'cancelled' ELSE status END, \
+         finished_at = CASE WHEN status IN ('queued', 'running') THEN $1 ELSE finished_at END, \
+         lease_expires_ms = NULL, output = NULL \
+     WHERE study_id = $2";
 
 impl Store {
     /// Open and migrate the database `db`: a SQLite file path or `sqlite:` URL (created if
     /// needed), or a `postgres://` URL (the database must exist).
     pub async fn connect(db: &str) -> Result<Self, StoreError> {
+        Self::connect_sized(db, 8).await
+    }
+
+    /// Like [`Store::connect`], with at most `connections` PostgreSQL connections (a
+    /// node sizes it from its coordinators and compute slots; SQLite ignores it).
+    pub async fn connect_sized(db: &str, connections: u32) -> Result<Self, StoreError> {
         match Backend::of(db) {
             Backend::Sqlite => Self::connect_sqlite(db).await,
-            Backend::Postgres => Self::connect_postgres(db).await,
+            Backend::Postgres => Self::connect_postgres(db, connections.max(2)).await,
         }
     }
 
@@ -320,13 +381,14 @@ impl Store {
             .await?;
         Ok(Self {
             pools: Pools::Sqlite { writer, reader },
+            url: None,
         })
     }
 
-    async fn connect_postgres(db: &str) -> Result<Self, StoreError> {
+    async fn connect_postgres(db: &str, connections: u32) -> Result<Self, StoreError> {
         let options = PgConnectOptions::from_str(db)?;
         let pool = PgPoolOptions::new()
-            .max_connections(8)
+            .max_connections(connections)
             .acquire_timeout(Duration::from_secs(30))
             .connect_with(options)
             .await?;
@@ -334,6 +396,7 @@ impl Store {
         sqlx::migrate!("./migrations/postgres").run(&pool).await?;
         Ok(Self {
             pools: Pools::Postgres(pool),
+            url: Some(db.to_string()),
         })
     }
 
@@ -353,13 +416,14 @@ impl Store {
 
     /// A listener on every channel of [`channel`] (PostgreSQL only).
     pub async fn listener(&self) -> Result<Option<sqlx::postgres::PgListener>, StoreError> {
-        match &self.pools {
-            Pools::Postgres(pool) => {
-                let mut l = sqlx::postgres::PgListener::connect_with(pool).await?;
+        match (&self.pools, &self.url) {
+            // Its own connection: a listener holds one for good, not one of the pool's.
+            (Pools::Postgres(_), Some(url)) => {
+                let mut l = sqlx::postgres::PgListener::connect(url).await?;
                 l.listen_all(channel::ALL).await?;
                 Ok(Some(l))
             }
-            Pools::Sqlite { .. } => Ok(None),
+            _ => Ok(None),
         }
     }
 
@@ -521,23 +585,25 @@ impl Store {
     pub async fn renew_study(
         &self,
         id: &str,
-        node: &str,
+        claim: Claim<'_>,
         lease_until_ms: i64,
         done: u64,
         total: u64,
     ) -> Result<Liveness, StoreError> {
         let row: Option<(bool,)> = writer!(self, |db| {
             sqlx::query_as(
-            "UPDATE studies SET progress_done = $1, progress_total = $2, lease_expires_ms = $3 \
-             WHERE id = $4 AND status = 'running' AND node_id = $5 RETURNING cancel_requested",
-        )
-        .bind(int(done))
-        .bind(int(total))
-        .bind(lease_until_ms)
-        .bind(id)
-        .bind(node)
-        .fetch_optional(db)
-        .await?
+                "UPDATE studies SET progress_done = $1, progress_total = $2, lease_expires_ms = $3 \
+                 WHERE id = $4 AND status = 'running' AND node_id = $5 AND attempts = $6 \
+                 RETURNING cancel_requested",
+            )
+            .bind(int(done))
+            .bind(int(total))
+            .bind(lease_until_ms)
+            .bind(id)
+            .bind(claim.node)
+            .bind(claim.attempt)
+            .fetch_optional(db)
+            .await?
         });
         Ok(match row {
             Some((false,)) => Liveness::Continue,
@@ -552,7 +618,7 @@ impl Store {
     pub async fn finish(
         &self,
         id: &str,
-        node: &str,
+        claim: Claim<'_>,
         outcome: &Outcome,
     ) -> Result<Option<StudyRow>, StoreError> {
         let (status, error) = match outcome {
@@ -563,7 +629,8 @@ impl Store {
         let update = format!(
             "UPDATE studies SET status = $1, error = $2, finished_at = $3, lease_expires_ms = NULL, \
                  progress_done = CASE WHEN $4 THEN progress_total ELSE progress_done END \
-             WHERE id = $5 AND status = 'running' AND node_id = $6 RETURNING {COLUMNS}"
+             WHERE id = $5 AND status = 'running' AND node_id = $6 AND attempts = $7 \
+             RETURNING {COLUMNS}"
         );
         writer!(self, |db| {
             let mut tx = db.begin().await?;
@@ -573,7 +640,8 @@ impl Store {
                 .bind(now())
                 .bind(status == Status::Succeeded)
                 .bind(id)
-                .bind(node)
+                .bind(claim.node)
+                .bind(claim.attempt)
                 .fetch_optional(&mut *tx)
                 .await?;
             if row.is_none() {
@@ -590,15 +658,8 @@ impl Store {
                 .execute(&mut *tx)
                 .await?;
             }
-            sqlx::query(
-                "UPDATE chunks SET status = 'cancelled', finished_at = $1, lease_expires_ms = NULL \
-                 WHERE study_id = $2 AND status IN ('queued', 'running')",
-            )
-            .bind(now())
-            .bind(id)
-            .execute(&mut *tx)
-            .await?;
-            sqlx::query("UPDATE chunks SET output = NULL WHERE study_id = $1")
+            sqlx::query(END_CHUNKS)
+                .bind(now())
                 .bind(id)
                 .execute(&mut *tx)
                 .await?;
@@ -626,14 +687,11 @@ impl Store {
                 > 0;
             if ended {
                 // A study requeued after an interruption may have chunks waiting.
-                sqlx::query(
-                    "UPDATE chunks SET status = 'cancelled', finished_at = $1 \
-                     WHERE study_id = $2 AND status IN ('queued', 'running')",
-                )
-                .bind(now())
-                .bind(id)
-                .execute(&mut *tx)
-                .await?;
+                sqlx::query(END_CHUNKS)
+                    .bind(now())
+                    .bind(id)
+                    .execute(&mut *tx)
+                    .await?;
             }
             sqlx::query(
                 "UPDATE studies SET cancel_requested = TRUE WHERE id = $1 AND status = 'running'",
@@ -668,23 +726,29 @@ impl Store {
     pub async fn recover(&self, max_attempts: u32) -> Result<(u64, u64), StoreError> {
         writer!(self, |db| {
             let mut tx = db.begin().await?;
-            sqlx::query(
+            let ended: Vec<(String,)> = sqlx::query_as(
                 "UPDATE studies SET status = 'cancelled', finished_at = $1, lease_expires_ms = NULL \
-                 WHERE status = 'running' AND cancel_requested = TRUE",
+                 WHERE status = 'running' AND cancel_requested = TRUE RETURNING id",
             )
             .bind(now())
-            .execute(&mut *tx)
+            .fetch_all(&mut *tx)
             .await?;
-            let failed = sqlx::query(
+            let failed: Vec<(String,)> = sqlx::query_as(
                 "UPDATE studies SET status = 'failed', finished_at = $1, lease_expires_ms = NULL, \
                      error = 'gave up after ' || attempts || ' attempts: the server stopped while the study was running' \
-                 WHERE status = 'running' AND attempts >= $2",
+                 WHERE status = 'running' AND attempts >= $2 RETURNING id",
             )
             .bind(now())
             .bind(i64::from(max_attempts))
-            .execute(&mut *tx)
-            .await?
-            .rows_affected();
+            .fetch_all(&mut *tx)
+            .await?;
+            for (id,) in ended.iter().chain(&failed) {
+                sqlx::query(END_CHUNKS)
+                    .bind(now())
+                    .bind(id)
+                    .execute(&mut *tx)
+                    .await?;
+            }
             let requeued = sqlx::query(
                 "UPDATE studies SET status = 'queued', started_at = NULL, progress_done = 0, \
                      lease_expires_ms = NULL \
@@ -694,40 +758,56 @@ impl Store {
             .await?
             .rows_affected();
             sqlx::query(
-                "UPDATE chunks SET status = 'cancelled', finished_at = $1, lease_expires_ms = NULL \
-                 WHERE status IN ('queued', 'running') \
-                   AND study_id IN (SELECT id FROM studies WHERE status IN ('succeeded', 'failed', 'cancelled'))",
-            )
-            .bind(now())
-            .execute(&mut *tx)
-            .await?;
-            sqlx::query(
                 "UPDATE chunks SET status = 'queued', progress_done = 0, lease_expires_ms = NULL \
                  WHERE status = 'running'",
             )
             .execute(&mut *tx)
             .await?;
             tx.commit().await?;
-            Ok((requeued, failed))
+            Ok((requeued, failed.len() as u64))
         })
     }
 
-    /// Studies and chunks whose lease expired with no attempt left fail (the study with
-    /// the reason). Any node may run this; it returns the studies it failed.
-    pub async fn fail_exhausted(&self, max_attempts: u32) -> Result<Vec<StudyRow>, StoreError> {
-        let q = format!(
+    /// Work whose lease expired and that no claim may take over is ended: a study asked
+    /// to cancel is cancelled (whatever its attempts), a study or chunk with no attempt
+    /// left fails with the reason. Any worker node runs this with its heartbeat; it
+    /// returns the studies it ended. Studies are updated before chunks, in the order
+    /// `finish` takes them, so the two cannot deadlock.
+    pub async fn reap_expired(&self, max_attempts: u32) -> Result<Vec<StudyRow>, StoreError> {
+        let cancel = format!(
+            "UPDATE studies SET status = 'cancelled', finished_at = $1, lease_expires_ms = NULL \
+             WHERE status = 'running' AND lease_expires_ms < $2 AND cancel_requested = TRUE \
+             RETURNING {COLUMNS}"
+        );
+        let fail = format!(
             "UPDATE studies SET status = 'failed', finished_at = $1, lease_expires_ms = NULL, \
                  error = 'gave up after ' || attempts || ' attempts: node ' || COALESCE(node_id, '?') \
                      || ' stopped heartbeating while coordinating the study' \
              WHERE status = 'running' AND lease_expires_ms < $2 AND attempts >= $3 \
              RETURNING {COLUMNS}"
         );
-        let cancel_chunks = "UPDATE chunks SET status = 'cancelled', finished_at = $1, \
-                 lease_expires_ms = NULL \
-             WHERE study_id = $2 AND status IN ('queued', 'running')";
         writer!(self, |db| {
             let mut tx = db.begin().await?;
             let t = now_ms();
+            let mut rows: Vec<StudyRow> = sqlx::query_as(&cancel)
+                .bind(now())
+                .bind(t)
+                .fetch_all(&mut *tx)
+                .await?;
+            let failed: Vec<StudyRow> = sqlx::query_as(&fail)
+                .bind(now())
+                .bind(t)
+                .bind(i64::from(max_attempts))
+                .fetch_all(&mut *tx)
+                .await?;
+            rows.extend(failed);
+            for r in &rows {
+                sqlx::query(END_CHUNKS)
+                    .bind(now())
+                    .bind(&r.id)
+                    .execute(&mut *tx)
+                    .await?;
+            }
             sqlx::query(
                 "UPDATE chunks SET status = 'failed', finished_at = $1, lease_expires_ms = NULL, \
                      error = 'gave up after ' || attempts || ' attempts: node ' || COALESCE(node_id, '?') \
@@ -739,38 +819,34 @@ impl Store {
             .bind(i64::from(max_attempts))
             .execute(&mut *tx)
             .await?;
-            let rows: Vec<StudyRow> = sqlx::query_as(&q)
-                .bind(now())
-                .bind(t)
-                .bind(i64::from(max_attempts))
-                .fetch_all(&mut *tx)
-                .await?;
-            for r in &rows {
-                sqlx::query(cancel_chunks)
-                    .bind(now())
-                    .bind(&r.id)
-                    .execute(&mut *tx)
-                    .await?;
-            }
             tx.commit().await?;
             Ok(rows)
         })
     }
 
-    /// Graceful stop interrupted `node`'s run: put the study back without counting the
-    /// attempt (its chunks stay: finished ones are reused by the next run).
-    pub async fn requeue_interrupted(&self, id: &str, node: &str) -> Result<bool, StoreError> {
-        let r = writer!(self, |db| sqlx::query(
-            "UPDATE studies SET status = 'queued', \
-                 attempts = CASE WHEN attempts > 0 THEN attempts - 1 ELSE 0 END, \
-                 started_at = NULL, progress_done = 0, lease_expires_ms = NULL \
-             WHERE id = $1 AND status = 'running' AND node_id = $2 AND cancel_requested = FALSE",
-        )
-        .bind(id)
-        .bind(node)
-        .execute(db)
-        .await?
-        .rows_affected());
+    /// A run was interrupted (graceful stop, or the database was unreachable for too
+    /// long): put the study back without counting the attempt (its chunks stay: finished
+    /// ones are reused by the next run).
+    pub async fn requeue_interrupted(
+        &self,
+        id: &str,
+        claim: Claim<'_>,
+    ) -> Result<bool, StoreError> {
+        let r = writer!(self, |db| {
+            sqlx::query(
+                "UPDATE studies SET status = 'queued', \
+                     attempts = CASE WHEN attempts > 0 THEN attempts - 1 ELSE 0 END, \
+                     started_at = NULL, progress_done = 0, lease_expires_ms = NULL \
+                 WHERE id = $1 AND status = 'running' AND node_id = $2 AND attempts = $3 \
+                     AND cancel_requested = FALSE",
+            )
+            .bind(id)
+            .bind(claim.node)
+            .bind(claim.attempt)
+            .execute(db)
+            .await?
+            .rows_affected()
+        });
         if r > 0 {
             self.notify(channel::STUDIES).await;
         }
@@ -932,8 +1008,12 @@ mod tests {
         done(all).await;
     }
 
+    fn c(node: &str, attempt: i64) -> Claim<'_> {
+        Claim { node, attempt }
+    }
+
     #[tokio::test]
-    async fn an_expired_lease_is_taken_over_and_the_old_owner_is_fenced_off() {
+    async fn an_expired_lease_is_taken_over_and_the_old_claim_is_fenced_off() {
         let all = stores().await;
         for (s, ..) in &all {
             s.insert(new(None), 10).await.unwrap();
@@ -945,31 +1025,156 @@ mod tests {
             let b = s.claim_study("new", lease(), 3).await.unwrap().unwrap();
             assert_eq!((a.id.as_str(), b.attempts), (b.id.as_str(), 2));
             assert_eq!(b.node_id.as_deref(), Some("new"));
+            let old = c("old", a.attempts);
             assert_eq!(
-                s.renew_study(&a.id, "old", lease(), 1, 1).await.unwrap(),
+                s.renew_study(&a.id, old, lease(), 1, 1).await.unwrap(),
                 Liveness::Stop
             );
             let result = Outcome::Succeeded {
                 result: "{}".into(),
             };
-            assert!(s.finish(&a.id, "old", &result).await.unwrap().is_none());
+            assert!(s.finish(&a.id, old, &result).await.unwrap().is_none());
+            // The old claim cannot plan either.
+            let plan = [NewChunk {
+                idx: 0,
+                tasks: "[]".into(),
+                simulations: 1,
+            }];
+            assert!(matches!(
+                s.ensure_batch(&a.id, old, 0, "d", &plan).await,
+                Err(StoreError::Fenced(_))
+            ));
+            let new_claim = c("new", b.attempts);
             assert_eq!(
-                s.renew_study(&a.id, "new", lease(), 1, 1).await.unwrap(),
+                s.renew_study(&a.id, new_claim, lease(), 1, 1)
+                    .await
+                    .unwrap(),
                 Liveness::Continue
             );
-            assert!(s.finish(&a.id, "new", &result).await.unwrap().is_some());
+            assert!(s.finish(&a.id, new_claim, &result).await.unwrap().is_some());
+
+            // The same node claiming again after its own lease lapsed: the older claim
+            // of that node is fenced off too.
+            s.insert(new(None), 10).await.unwrap();
+            let first = s.claim_study("n", now_ms() - 1, 3).await.unwrap().unwrap();
+            let second = s.claim_study("n", lease(), 3).await.unwrap().unwrap();
+            assert_eq!(first.id, second.id);
+            assert_eq!(
+                s.renew_study(&first.id, c("n", first.attempts), lease(), 0, 1)
+                    .await
+                    .unwrap(),
+                Liveness::Stop
+            );
+            assert!(!s
+                .requeue_interrupted(&first.id, c("n", first.attempts))
+                .await
+                .unwrap());
+            assert!(s
+                .requeue_interrupted(&first.id, c("n", second.attempts))
+                .await
+                .unwrap());
+
             // Out of attempts: an expired lease is not taken over but failed.
             s.insert(new(None), 10).await.unwrap();
-            let c = s.claim_study("x", now_ms() - 1, 1).await.unwrap().unwrap();
-            assert!(s.claim_study("y", lease(), 1).await.unwrap().is_none());
-            let failed = s.fail_exhausted(1).await.unwrap();
-            assert_eq!(failed.len(), 1);
-            assert_eq!(failed[0].id, c.id);
-            assert!(failed[0]
-                .error
-                .as_deref()
+            let x = s.claim_study("x", now_ms() - 1, 1).await.unwrap();
+            let x = match x {
+                Some(r) if r.attempts == 1 => r,
+                // The requeued study above came first; take the next one.
+                _ => s.claim_study("x", now_ms() - 1, 1).await.unwrap().unwrap(),
+            };
+            assert!(s
+                .claim_study("y", lease(), 1)
+                .await
                 .unwrap()
-                .contains("node x stopped"));
+                .is_none_or(|r| r.id != x.id));
+            let ended = s.reap_expired(1).await.unwrap();
+            let failed = ended.iter().find(|r| r.id == x.id).unwrap();
+            assert_eq!(failed.status().unwrap(), Status::Failed);
+            assert!(failed.error.as_deref().unwrap().contains("node x stopped"));
+        }
+        done(all).await;
+    }
+
+    #[tokio::test]
+    async fn a_cancel_whose_coordinator_died_ends_the_study_when_the_lease_expires() {
+        let all = stores().await;
+        for (s, ..) in &all {
+            s.insert(new(None), 10).await.unwrap();
+            let a = s
+                .claim_study("dead", now_ms() - 1, 3)
+                .await
+                .unwrap()
+                .unwrap();
+            let plan = [NewChunk {
+                idx: 0,
+                tasks: "[1]".into(),
+                simulations: 1,
+            }];
+            s.ensure_batch(&a.id, c("dead", a.attempts), 0, "d", &plan)
+                .await
+                .unwrap();
+            s.request_cancel(&a.id).await.unwrap();
+            // Not taken over (it is to be cancelled), but ended by the reaper.
+            assert!(s.claim_study("other", lease(), 3).await.unwrap().is_none());
+            let ended = s.reap_expired(3).await.unwrap();
+            assert_eq!(ended.len(), 1);
+            assert_eq!(ended[0].status().unwrap(), Status::Cancelled);
+            let chunks = s.chunks_of(&a.id).await.unwrap();
+            assert_eq!(chunks[0].status, "cancelled");
+            assert!(s.claim_chunk("w", lease(), 3).await.unwrap().is_none());
+        }
+        done(all).await;
+    }
+
+    #[tokio::test]
+    async fn chunks_are_served_in_fair_virtual_time_across_studies() {
+        let all = stores().await;
+        for (s, ..) in &all {
+            let mut studies = Vec::new();
+            for _ in 0..2 {
+                s.insert(new(None), 10).await.unwrap();
+                studies.push(s.claim_study("c", lease(), 3).await.unwrap().unwrap());
+            }
+            let plan = |n: i64, sims: u64| -> Vec<NewChunk> {
+                (0..n)
+                    .map(|i| NewChunk {
+                        idx: i,
+                        tasks: format!("[{i}]"),
+                        simulations: sims,
+                    })
+                    .collect()
+            };
+            // A big study of 6 chunks of 10, then a small one of 2 chunks of 10.
+            let (big, small) = (&studies[0], &studies[1]);
+            s.ensure_batch(&big.id, c("c", big.attempts), 0, "b", &plan(6, 10))
+                .await
+                .unwrap();
+            let first = s.claim_chunk("w", lease(), 3).await.unwrap().unwrap();
+            assert_eq!((first.study_id.as_str(), first.idx), (big.id.as_str(), 0));
+            s.ensure_batch(&small.id, c("c", small.attempts), 0, "s", &plan(2, 10))
+                .await
+                .unwrap();
+            let order: Vec<(bool, i64)> = {
+                let mut v = Vec::new();
+                while let Some(ch) = s.claim_chunk("w", lease(), 3).await.unwrap() {
+                    v.push((ch.study_id == small.id, ch.idx));
+                }
+                v
+            };
+            // The small study's chunks interleave with the big one's instead of waiting
+            // behind all five.
+            assert_eq!(
+                order,
+                vec![
+                    (false, 1),
+                    (true, 0),
+                    (false, 2),
+                    (true, 1),
+                    (false, 3),
+                    (false, 4),
+                    (false, 5)
+                ]
+            );
         }
         done(all).await;
     }
@@ -980,6 +1185,7 @@ mod tests {
         for (s, ..) in &all {
             s.insert(new(None), 10).await.unwrap();
             let st = s.claim_study("c", lease(), 3).await.unwrap().unwrap();
+            let coord = c("c", st.attempts);
             let plan: Vec<NewChunk> = (0..3)
                 .map(|i| NewChunk {
                     idx: i,
@@ -987,18 +1193,25 @@ mod tests {
                     simulations: 2,
                 })
                 .collect();
-            assert!(s.ensure_batch(&st.id, 0, "d", &plan).await.unwrap());
+            assert!(s.ensure_batch(&st.id, coord, 0, "d", &plan).await.unwrap());
             // A rerun finds the batch planned (even when it would split it otherwise);
             // other tasks under the same batch number are refused.
-            assert!(!s.ensure_batch(&st.id, 0, "d", &plan[..1]).await.unwrap());
-            assert!(s.ensure_batch(&st.id, 0, "other", &plan).await.is_err());
+            assert!(!s
+                .ensure_batch(&st.id, coord, 0, "d", &plan[..1])
+                .await
+                .unwrap());
+            assert!(s
+                .ensure_batch(&st.id, coord, 0, "other", &plan)
+                .await
+                .is_err());
             assert_eq!(s.chunks_of(&st.id).await.unwrap().len(), 3);
 
             let c0 = s.claim_chunk("w1", lease(), 3).await.unwrap().unwrap();
             let c1 = s.claim_chunk("w2", now_ms() - 1, 3).await.unwrap().unwrap();
             assert_eq!((c0.idx, c1.idx), (0, 1));
+            let w1 = c("w1", c0.attempts);
             assert_eq!(
-                s.renew_chunk(c0.seq, "w1", lease(), 1).await.unwrap(),
+                s.renew_chunk(c0.seq, w1, lease(), 1).await.unwrap(),
                 Liveness::Continue
             );
             // c1's lease expired: w3 takes it over, w2 can no longer finish it.
@@ -1006,21 +1219,21 @@ mod tests {
             assert_eq!((c1b.seq, c1b.attempts), (c1.seq, 2));
             let out = |o: &str| ChunkOutcome::Done { output: o.into() };
             assert!(!s
-                .finish_chunk(c1.seq, "w2", &out("[\"stale\"]"))
+                .finish_chunk(c1.seq, c("w2", c1.attempts), &out("[\"stale\"]"))
                 .await
                 .unwrap());
             assert!(s
-                .finish_chunk(c1b.seq, "w3", &out("[\"b\"]"))
+                .finish_chunk(c1b.seq, c("w3", c1b.attempts), &out("[\"b\"]"))
                 .await
                 .unwrap());
-            assert!(s.finish_chunk(c0.seq, "w1", &out("[\"a\"]")).await.unwrap());
+            assert!(s.finish_chunk(c0.seq, w1, &out("[\"a\"]")).await.unwrap());
             let state = s.batch_state(&st.id, 0).await.unwrap();
             assert_eq!((state.total, state.done, state.complete()), (3, 2, false));
             assert_eq!(s.chunk_progress(&st.id).await.unwrap(), 4);
             // Out of attempts (cap 1 here): an expired chunk fails instead of being retried.
             let c2 = s.claim_chunk("w9", now_ms() - 1, 3).await.unwrap().unwrap();
             assert!(s.claim_chunk("w1", lease(), 1).await.unwrap().is_none());
-            s.fail_exhausted(1).await.unwrap();
+            s.reap_expired(1).await.unwrap();
             let st2 = s.batch_state(&st.id, 0).await.unwrap();
             let (i, e) = st2.failed.clone().unwrap();
             assert_eq!(i, c2.idx);
@@ -1034,10 +1247,13 @@ mod tests {
             .unwrap()
             .rows_affected());
             let c2 = s.claim_chunk("w1", lease(), 3).await.unwrap().unwrap();
-            assert!(s.requeue_chunk(c2.seq, "w1").await.unwrap());
+            assert!(s.requeue_chunk(c2.seq, c("w1", c2.attempts)).await.unwrap());
             let c2 = s.claim_chunk("w1", lease(), 3).await.unwrap().unwrap();
             assert_eq!(c2.attempts, 1);
-            assert!(s.finish_chunk(c2.seq, "w1", &out("[\"c\"]")).await.unwrap());
+            assert!(s
+                .finish_chunk(c2.seq, c("w1", c2.attempts), &out("[\"c\"]"))
+                .await
+                .unwrap());
             assert!(s.batch_state(&st.id, 0).await.unwrap().complete());
             let outs = s.batch_outputs(&st.id, 0).await.unwrap();
             assert_eq!(
@@ -1051,15 +1267,19 @@ mod tests {
             let info = s.chunks_of(&st.id).await.unwrap();
             assert_eq!(info[1].node_id.as_deref(), Some("w3"));
             // Cancel reaches a running chunk through its heartbeat.
-            s.ensure_batch(&st.id, 1, "d1", &plan[..1]).await.unwrap();
-            let c = s.claim_chunk("w1", lease(), 3).await.unwrap().unwrap();
+            s.ensure_batch(&st.id, coord, 1, "d1", &plan[..1])
+                .await
+                .unwrap();
+            let ch = s.claim_chunk("w1", lease(), 3).await.unwrap().unwrap();
             s.request_cancel(&st.id).await.unwrap();
             assert_eq!(
-                s.renew_chunk(c.seq, "w1", lease(), 0).await.unwrap(),
+                s.renew_chunk(ch.seq, c("w1", ch.attempts), lease(), 0)
+                    .await
+                    .unwrap(),
                 Liveness::Stop
             );
             // Ending the study cancels waiting chunks and drops stored outputs.
-            s.finish(&st.id, "c", &Outcome::Cancelled)
+            s.finish(&st.id, coord, &Outcome::Cancelled)
                 .await
                 .unwrap()
                 .unwrap();
@@ -1131,7 +1351,7 @@ mod tests {
             let done = s
                 .finish(
                     &r.id,
-                    "n",
+                    c("n", r.attempts),
                     &Outcome::Succeeded {
                         result: "{\"kind\":\"simulate\"}".into(),
                     },
@@ -1144,7 +1364,7 @@ mod tests {
             assert!(s.result(&r.id).await.unwrap().is_some());
             // A second finish (the study is no longer running) changes nothing.
             assert!(s
-                .finish(&r.id, "n", &Outcome::Cancelled)
+                .finish(&r.id, c("n", r.attempts), &Outcome::Cancelled)
                 .await
                 .unwrap()
                 .is_none());
