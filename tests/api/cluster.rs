@@ -203,8 +203,13 @@ async fn three_worker_processes_share_one_large_sweep_and_run_every_chunk_once()
         .filter_map(|l| l.strip_prefix("data: "))
         .filter_map(|d| serde_json::from_str::<Value>(d).ok())
         .any(|d| {
-            let (done, total) = (&d["progress"]["done"], &d["progress"]["total"]);
-            done.as_u64().is_some_and(|n| n > 0) && done != total
+            // `progress` events carry {done, total}; `state` events nest them.
+            let p = if d["progress"].is_object() {
+                &d["progress"]
+            } else {
+                &d
+            };
+            p["done"].as_u64().is_some_and(|n| n > 0) && p["done"] != p["total"]
         });
     assert!(partial, "{text}");
     let last = text.lines().rfind(|l| l.starts_with("data: ")).unwrap();
