@@ -72,13 +72,16 @@ fn digest(text: &str) -> String {
     format!("{h:016x}")
 }
 
-/// Simulations per chunk for a batch of `sims` simulations: `--chunk-size`, but smaller when
-/// the batch would otherwise give fewer than two chunks per alive compute slot (an
+/// Simulations per chunk for a batch of `sims` simulations: as many chunks as
+/// `--chunk-size` (`max`) requires, but at least two per alive compute slot (an
 /// optimization iteration of 70 simulations should not sit on three slots of a
-/// twenty-slot cluster). The split never changes a result, only who computes what.
+/// twenty-slot cluster), split evenly (70 in chunks of at most 32 is 24 + 24 + 22, not
+/// 32 + 32 + 6, whose last chunk would run on a single core). The split never changes a
+/// result, only who computes what.
 pub fn chunk_size(sims: u64, slots: u64, max: u64) -> u64 {
-    let per_slot = sims.div_ceil(2 * slots.max(1));
-    per_slot.clamp(1, max.max(1))
+    let sims = sims.max(1);
+    let chunks = sims.div_ceil(max.max(1)).max((2 * slots.max(1)).min(sims));
+    sims.div_ceil(chunks)
 }
 
 /// Consecutive runs of tasks of about `chunk_size` simulations (a task is never split).
@@ -463,11 +466,14 @@ mod tests {
         assert_eq!(sizes, vec![4, 4, 3]);
         assert_eq!(plan[2].0, 8..11);
         assert_eq!(plan_chunks(&spec, &tasks, 0).len(), 11);
-        assert_eq!(chunk_size(341, 1, 32), 32);
+        assert_eq!(chunk_size(341, 1, 32), 31);
+        assert_eq!(chunk_size(341, 3, 8), 8);
+        assert_eq!(chunk_size(70, 1, 32), 24);
         assert_eq!(chunk_size(70, 2, 32), 18);
         assert_eq!(chunk_size(70, 20, 32), 2);
         assert_eq!(chunk_size(3, 50, 32), 1);
-        assert_eq!(chunk_size(100, 0, 32), 32);
+        assert_eq!(chunk_size(100, 0, 32), 25);
+        assert_eq!(chunk_size(0, 1, 32), 1);
         assert_eq!(digest("abc"), digest("abc"));
         assert_ne!(digest("abc"), digest("abd"));
     }

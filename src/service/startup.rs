@@ -164,6 +164,7 @@ fn worker_context(
         wake,
         chunks_planned: Arc::new(Notify::new()),
         chunk_finished: Arc::new(Notify::new()),
+        specs: Arc::default(),
         metrics,
         bus,
         node: NodeSettings {

@@ -169,6 +169,7 @@ pub struct WorkerContext {
     pub chunks_planned: Arc<Notify>,
     /// A chunk finished (in this process).
     pub chunk_finished: Arc<Notify>,
+    pub specs: Arc<SpecCache>,
     pub metrics: Arc<Metrics>,
     pub bus: Bus,
     pub node: NodeSettings,
@@ -227,31 +228,65 @@ enum LoadError {
     Bad(String),
 }
 
-/// The spec and tasks of a claimed chunk.
-async fn load(ctx: &WorkerContext, chunk: &ChunkRow) -> Result<(StudySpec, Vec<Task>), LoadError> {
-    let row = retry_transient("reading a chunk's study", ctx.node.lease, || {
-        ctx.store.get(&chunk.study_id)
-    })
-    .await
-    .map_err(|e| {
-        if e.is_transient() {
-            LoadError::Transient(e)
-        } else {
-            LoadError::Bad(e.to_string())
-        }
-    })?
-    .ok_or_else(|| LoadError::Bad("the study was deleted".to_string()))?;
-    load_parts(&row.spec, chunk).map_err(LoadError::Bad)
+/// Parsed specs of the studies this node runs chunks of: a study's spec never changes,
+/// and a sweep may have thousands of chunks.
+#[derive(Debug, Default)]
+pub struct SpecCache {
+    specs: Mutex<HashMap<String, Arc<StudySpec>>>,
 }
 
-fn load_parts(spec: &str, chunk: &ChunkRow) -> Result<(StudySpec, Vec<Task>), String> {
-    let row_spec = spec;
-    let spec = serde_json::from_str::<serde_json::Value>(row_spec)
-        .map_err(|e| e.to_string())
-        .and_then(|v| StudySpec::from_value(v).map_err(|e| e.to_string()))
-        .map_err(|e| format!("the stored spec is no longer valid: {e}"))?;
-    let tasks: Vec<Task> = serde_json::from_str(&chunk.tasks)
-        .map_err(|e| format!("chunk {}/{}: unreadable tasks: {e}", chunk.batch, chunk.idx))?;
+impl SpecCache {
+    const CAPACITY: usize = 64;
+
+    fn get(&self, id: &str) -> Option<Arc<StudySpec>> {
+        self.specs.lock().ok()?.get(id).cloned()
+    }
+
+    fn put(&self, id: &str, spec: Arc<StudySpec>) {
+        if let Ok(mut m) = self.specs.lock() {
+            if m.len() >= Self::CAPACITY {
+                m.clear();
+            }
+            m.insert(id.to_string(), spec);
+        }
+    }
+}
+
+/// The spec and tasks of a claimed chunk.
+async fn load(
+    ctx: &WorkerContext,
+    chunk: &ChunkRow,
+) -> Result<(Arc<StudySpec>, Vec<Task>), LoadError> {
+    let spec = match ctx.specs.get(&chunk.study_id) {
+        Some(spec) => spec,
+        None => {
+            let row = retry_transient("reading a chunk's study", ctx.node.lease, || {
+                ctx.store.get(&chunk.study_id)
+            })
+            .await
+            .map_err(|e| {
+                if e.is_transient() {
+                    LoadError::Transient(e)
+                } else {
+                    LoadError::Bad(e.to_string())
+                }
+            })?
+            .ok_or_else(|| LoadError::Bad("the study was deleted".to_string()))?;
+            let spec = serde_json::from_str::<serde_json::Value>(&row.spec)
+                .map_err(|e| e.to_string())
+                .and_then(|v| StudySpec::from_value(v).map_err(|e| e.to_string()))
+                .map(Arc::new)
+                .map_err(|e| LoadError::Bad(format!("the stored spec is no longer valid: {e}")))?;
+            ctx.specs.put(&chunk.study_id, spec.clone());
+            spec
+        }
+    };
+    let tasks: Vec<Task> = serde_json::from_str(&chunk.tasks).map_err(|e| {
+        LoadError::Bad(format!(
+            "chunk {}/{}: unreadable tasks: {e}",
+            chunk.batch, chunk.idx
+        ))
+    })?;
     Ok((spec, tasks))
 }
 
@@ -315,7 +350,14 @@ async fn run_chunk(ctx: &WorkerContext, chunk: ChunkRow, mut shutdown: watch::Re
         // The outputs are encoded on the blocking thread too (a whole-study output may be
         // megabytes).
         tokio::task::spawn_blocking(move || {
-            run_tasks(&spec, &tasks, &flags.cancel, &done).map(|outputs| {
+            let t0 = std::time::Instant::now();
+            let r = run_tasks(&spec, &tasks, &flags.cancel, &done);
+            tracing::debug!(
+                tasks = tasks.len(),
+                compute_ms = t0.elapsed().as_secs_f64() * 1e3,
+                "chunk computed"
+            );
+            r.map(|outputs| {
                 serde_json::to_string(&outputs).map_err(|e| format!("chunk output encoding: {e}"))
             })
         })
