@@ -79,3 +79,30 @@ fn every_example_runs_from_the_cli_listing() {
     assert_eq!(code, 0);
     assert!(csv.starts_with("t_s,"));
 }
+
+#[test]
+fn node_roles_that_cannot_work_on_sqlite_exit_2_saying_why() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("r.db").display().to_string();
+    let (code, _, err) = rockstudy(&["worker", "--db", &db], "");
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--db") && err.contains("PostgreSQL"), "{err}");
+    let (code, _, err) = rockstudy(&["serve", "--db", &db, "--workers", "0"], "");
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--workers 0"), "{err}");
+    let (code, _, err) = rockstudy(
+        &[
+            "worker",
+            "--db",
+            "postgres://127.0.0.1:1/x",
+            "--lease-s",
+            "0.2",
+        ],
+        "",
+    );
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("--lease-s must be between 1 and 3600"),
+        "{err}"
+    );
+}
