@@ -194,14 +194,10 @@ pub struct Settings {
     pub db: String,
     /// The same as a URL, without a password (for logs).
     pub database_url: String,
-    pub workers: usize,
     pub queue_limit: u64,
-    pub time_limit: Duration,
     pub body_limit_bytes: usize,
-    pub result_limit_bytes: usize,
     pub max_simulations: u64,
-    pub max_attempts: u32,
-    /// The node part of the settings.
+    /// How this node runs work (slots, lease, attempts, limits).
     pub node: NodeConfig,
     /// Bearer token required on protected routes; `None` = no authentication.
     pub token: Option<Secret>,
@@ -250,13 +246,9 @@ impl Settings {
             addr: args.addr,
             database_url: database_url(&args.db),
             db: args.db,
-            workers: node.workers,
             queue_limit: args.queue_limit,
-            time_limit: node.time_limit,
             body_limit_bytes: args.body_limit_bytes,
-            result_limit_bytes: node.result_limit_bytes,
             max_simulations: args.max_simulations,
-            max_attempts: node.max_attempts,
             node,
             token: token.map(Secret),
         })
@@ -315,7 +307,7 @@ mod tests {
         assert!(e.contains("PostgreSQL"), "{e}");
         let cli = Cli::parse_from(["x", "--workers", "0", "--db", "postgres://h/d"]);
         let s = Settings::resolve(cli.serve, None).unwrap();
-        assert_eq!((s.workers, s.node.backend), (0, Backend::Postgres));
+        assert_eq!((s.node.workers, s.node.backend), (0, Backend::Postgres));
         let cli = Cli::parse_from(["x", "--workers", "0"]);
         let e = NodeConfig::resolve("postgres://h/d", &cli.serve.node, false).unwrap_err();
         assert!(e.to_string().contains("at least 1"), "{e}");
@@ -331,7 +323,7 @@ mod tests {
         let cli = Cli::parse_from(["x"]);
         let s = Settings::resolve(cli.serve, None).unwrap();
         assert_eq!(s.addr.to_string(), "127.0.0.1:8080");
-        assert!(s.workers >= 1);
+        assert!(s.node.workers >= 1);
         assert!(s.token.is_none());
     }
 

@@ -8,7 +8,7 @@ use tokio::sync::watch;
 use tokio::task::JoinSet;
 
 use crate::service::coordinator;
-use crate::service::store::{channel, Backend, NodeInfo, Status, Store, StoreError};
+use crate::service::store::{channel, Backend, NodeInfo, Status};
 use crate::service::telemetry::state_change;
 use crate::service::worker::{self, WorkerContext};
 
@@ -42,12 +42,6 @@ fn hostname() -> String {
 /// the node counts as lost.
 pub fn heartbeat_interval(lease: Duration) -> Duration {
     (lease / 3).clamp(Duration::from_millis(100), Duration::from_secs(5))
-}
-
-/// Register the node (retrying while the database is unreachable at start is the
-/// caller's business: it fails the start).
-pub async fn register(store: &Store, info: &NodeInfo) -> Result<(), StoreError> {
-    store.register_node(info).await
 }
 
 /// Spawn the node's work: `slots` compute slots, as many coordinators, and the heartbeat.

@@ -42,17 +42,21 @@ pub struct Application {
 
 impl Application {
     pub async fn build(settings: Settings) -> Result<Self, StartupError> {
-        let store = Store::connect_sized(&settings.db, pool_size(settings.workers)).await?;
+        let store = Store::connect_sized(&settings.db, pool_size(settings.node.workers)).await?;
         tracing::info!(db = %settings.database_url, "database open and migrated");
         let metrics = Arc::new(Metrics::new());
         recover(&store, &settings.node, &metrics).await?;
-        let role = if settings.workers == 0 {
+        let role = if settings.node.workers == 0 {
             "api"
         } else {
             "api+worker"
         };
-        let info = node::identity(settings.node.node_name.as_deref(), role, settings.workers);
-        node::register(&store, &info).await?;
+        let info = node::identity(
+            settings.node.node_name.as_deref(),
+            role,
+            settings.node.workers,
+        );
+        store.register_node(&info).await?;
         let listener =
             TcpListener::bind(settings.addr)
                 .await
@@ -110,11 +114,11 @@ impl Application {
             state.bus.clone(),
         );
         let mut workers = JoinSet::new();
-        node::spawn(&mut workers, &ctx, settings.workers, &state.shutdown);
+        node::spawn(&mut workers, &ctx, settings.node.workers, &state.shutdown);
         let store = state.store.clone();
         let app = routes::router(state);
         let addr = listener.local_addr()?;
-        tracing::info!(%addr, workers = settings.workers, auth = settings.token.is_some(), "rockstudy serve listening");
+        tracing::info!(%addr, workers = settings.node.workers, auth = settings.token.is_some(), "rockstudy serve listening");
         // The line tests and scripts wait for (stdout, flushed).
         println!("rockstudy listening on http://{addr}");
         let _ = std::io::stdout().flush();
@@ -212,7 +216,7 @@ pub async fn run_worker_until(
 ) -> Result<(), StartupError> {
     let store = Store::connect_sized(&cfg.db, pool_size(cfg.workers)).await?;
     let info = node::identity(cfg.node_name.as_deref(), "worker", cfg.workers);
-    node::register(&store, &info).await?;
+    store.register_node(&info).await?;
     tracing::info!(node = %info.id, name = %info.name, slots = cfg.workers,
         db = %crate::service::config::database_url(&cfg.db), "rockstudy worker started");
     // The line tests and scripts wait for (stdout, flushed).

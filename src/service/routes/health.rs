@@ -49,7 +49,7 @@ pub async fn metrics(State(state): State<AppState>) -> Result<impl IntoResponse,
     }
     let text = state
         .metrics
-        .render(&counts, state.settings.workers, &cluster);
+        .render(&counts, state.settings.node.workers, &cluster);
     Ok((
         [(
             header::CONTENT_TYPE,
