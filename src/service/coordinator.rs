@@ -20,7 +20,7 @@ use crate::service::store::{
 };
 use crate::service::telemetry::state_change;
 use crate::service::worker::{
-    retry_transient, RunFlags, StopReason, WorkerContext, PROGRESS_INTERVAL,
+    claim_loop, retry_transient, RunFlags, StopReason, WorkerContext, PROGRESS_INTERVAL,
 };
 use crate::spec::StudySpec;
 use crate::study::fanout::{self, Executor, Task, TaskOutput};
@@ -31,35 +31,13 @@ use crate::study::{self, RunContext};
 const BATCH_POLL: Duration = Duration::from_millis(250);
 
 /// One coordinator: claim a study, coordinate it, record it, repeat until shutdown.
-pub async fn run_coordinator(n: usize, ctx: WorkerContext, mut shutdown: watch::Receiver<bool>) {
-    tracing::debug!(coordinator = n, "coordinator started");
-    loop {
-        if *shutdown.borrow() {
-            break;
-        }
-        let submitted = ctx.wake.notified();
-        tokio::pin!(submitted);
-        submitted.as_mut().enable();
-        let claimed = ctx
-            .store
+pub async fn run_coordinator(n: usize, ctx: WorkerContext, shutdown: watch::Receiver<bool>) {
+    let claim = || {
+        ctx.store
             .claim_study(&ctx.node.id, ctx.node.lease_until(), ctx.node.max_attempts)
-            .await;
-        match claimed {
-            Ok(Some(row)) => coordinate(&ctx, row, shutdown.clone()).await,
-            Ok(None) => {
-                tokio::select! {
-                    _ = submitted => {}
-                    _ = tokio::time::sleep(ctx.idle_poll()) => {}
-                    _ = shutdown.changed() => {}
-                }
-            }
-            Err(e) => {
-                tracing::error!(coordinator = n, error = %e, "cannot claim a study");
-                tokio::time::sleep(Duration::from_secs(1)).await;
-            }
-        }
-    }
-    tracing::debug!(coordinator = n, "coordinator stopped");
+    };
+    let run = |row, shutdown| coordinate(&ctx, row, shutdown);
+    claim_loop("coordinator", n, &ctx, &ctx.wake, shutdown, claim, run).await;
 }
 
 /// Digest of a chunk's task list (FNV-1a, 64 bit): a rerun must plan the same chunks.
@@ -84,25 +62,21 @@ pub fn chunk_size(sims: u64, slots: u64, max: u64) -> u64 {
     sims.div_ceil(chunks)
 }
 
-/// Consecutive runs of tasks of about `chunk_size` simulations (a task is never split).
-pub fn plan_chunks(
-    spec: &StudySpec,
-    tasks: &[Task],
-    chunk_size: u64,
-) -> Vec<(std::ops::Range<usize>, u64)> {
+/// Consecutive runs of tasks of about `chunk_size` simulations, from each task's
+/// simulation count `sims` (a task is never split).
+pub fn plan_chunks(sims: &[u64], chunk_size: u64) -> Vec<(std::ops::Range<usize>, u64)> {
     let mut out = Vec::new();
-    let (mut lo, mut sims) = (0, 0u64);
-    for (i, t) in tasks.iter().enumerate() {
-        let s = fanout::task_simulations(spec, t);
-        if i > lo && sims + s > chunk_size.max(1) {
-            out.push((lo..i, sims));
+    let (mut lo, mut total) = (0, 0u64);
+    for (i, &s) in sims.iter().enumerate() {
+        if i > lo && total + s > chunk_size.max(1) {
+            out.push((lo..i, total));
             lo = i;
-            sims = 0;
+            total = 0;
         }
-        sims += s;
+        total += s;
     }
-    if lo < tasks.len() {
-        out.push((lo..tasks.len(), sims));
+    if lo < sims.len() {
+        out.push((lo..sims.len(), total));
     }
     out
 }
@@ -155,28 +129,31 @@ impl Executor for ChunkExecutor<'_> {
             return Ok(Vec::new());
         }
         let store = &self.ctx.store;
-        let all = serde_json::to_string(&tasks)
-            .map_err(|e| StudyError::Remote(format!("task encoding: {e}")))?;
         let slots = self.db("counting compute slots", || {
             store.alive_slots(self.ctx.node.lease)
         })?;
-        let sims: u64 = tasks
+        // Each task is encoded once; a chunk's text and the batch's digest are joined
+        // from the pieces (the digest is of the whole list, independent of the split).
+        let texts = tasks
+            .iter()
+            .map(serde_json::to_string)
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| StudyError::Remote(format!("task encoding: {e}")))?;
+        let sims: Vec<u64> = tasks
             .iter()
             .map(|t| fanout::task_simulations(self.spec, t))
-            .sum();
-        let size = chunk_size(sims, slots, self.ctx.node.chunk_size);
-        let ranges = plan_chunks(self.spec, &tasks, size);
-        let mut chunks = Vec::with_capacity(ranges.len());
-        for (idx, (range, simulations)) in ranges.iter().enumerate() {
-            let text = serde_json::to_string(&tasks[range.clone()])
-                .map_err(|e| StudyError::Remote(format!("task encoding: {e}")))?;
-            chunks.push(NewChunk {
+            .collect();
+        let size = chunk_size(sims.iter().sum(), slots, self.ctx.node.chunk_size);
+        let chunks: Vec<NewChunk> = plan_chunks(&sims, size)
+            .into_iter()
+            .enumerate()
+            .map(|(idx, (range, simulations))| NewChunk {
                 idx: idx as i64,
-                tasks: text,
-                simulations: *simulations,
-            });
-        }
-        let digest = digest(&all);
+                tasks: format!("[{}]", texts[range].join(",")),
+                simulations,
+            })
+            .collect();
+        let digest = digest(&format!("[{}]", texts.join(",")));
         let claim = self.ctx.node.claim(self.attempt);
         self.db("planning chunks", || {
             store.ensure_batch(self.study, claim, batch, &digest, &chunks)
@@ -451,21 +428,15 @@ mod tests {
 
     #[test]
     fn chunks_hold_about_chunk_size_simulations_and_never_split_a_task() {
-        let spec = StudySpec::from_value(serde_json::json!({
-            "kind": "sweep", "model": "mcm", "speeds_mph": {"from": 10, "to": 20, "step": 1}
-        }))
-        .unwrap();
-        let tasks: Vec<Task> = (0..11)
-            .map(|speed| Task::Point {
-                variant: fanout::Variant::Base,
-                speed,
-            })
-            .collect();
-        let plan = plan_chunks(&spec, &tasks, 4);
+        let sims = [1u64; 11];
+        let plan = plan_chunks(&sims, 4);
         let sizes: Vec<u64> = plan.iter().map(|p| p.1).collect();
         assert_eq!(sizes, vec![4, 4, 3]);
         assert_eq!(plan[2].0, 8..11);
-        assert_eq!(plan_chunks(&spec, &tasks, 0).len(), 11);
+        assert_eq!(plan_chunks(&sims, 0).len(), 11);
+        // A whole-study task of 50 simulations stays one chunk.
+        let plan = plan_chunks(&[1, 50, 1], 4);
+        assert_eq!(plan, vec![(0..1, 1), (1..2, 50), (2..3, 1)]);
         assert_eq!(chunk_size(341, 1, 32), 31);
         assert_eq!(chunk_size(341, 3, 8), 8);
         assert_eq!(chunk_size(70, 1, 32), 24);

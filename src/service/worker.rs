@@ -187,37 +187,66 @@ impl WorkerContext {
     }
 }
 
-/// One compute slot: claim a chunk, run it, record it, repeat until shutdown.
-pub async fn run_slot(n: usize, ctx: WorkerContext, mut shutdown: watch::Receiver<bool>) {
-    tracing::debug!(slot = n, "compute slot started");
+/// The loop of a coordinator or a compute slot: claim work, run it, repeat until
+/// shutdown. Idle, it waits for `wake` — registered before each claim, so work announced
+/// meanwhile still wakes it —, the poll interval, or shutdown.
+pub(crate) async fn claim_loop<T, C, CF, R, RF>(
+    role: &'static str,
+    n: usize,
+    ctx: &WorkerContext,
+    wake: &Notify,
+    mut shutdown: watch::Receiver<bool>,
+    claim: C,
+    run: R,
+) where
+    C: Fn() -> CF,
+    CF: std::future::Future<Output = Result<Option<T>, StoreError>>,
+    R: Fn(T, watch::Receiver<bool>) -> RF,
+    RF: std::future::Future<Output = ()>,
+{
+    tracing::debug!(role, n, "started");
     loop {
         if *shutdown.borrow() {
             break;
         }
-        // Registered before the claim, so work planned meanwhile still wakes this slot.
-        let planned = ctx.chunks_planned.notified();
-        tokio::pin!(planned);
-        planned.as_mut().enable();
-        let claimed = ctx
-            .store
-            .claim_chunk(&ctx.node.id, ctx.node.lease_until(), ctx.node.max_attempts)
-            .await;
-        match claimed {
-            Ok(Some(chunk)) => run_chunk(&ctx, chunk, shutdown.clone()).await,
+        let woken = wake.notified();
+        tokio::pin!(woken);
+        woken.as_mut().enable();
+        match claim().await {
+            Ok(Some(work)) => run(work, shutdown.clone()).await,
             Ok(None) => {
                 tokio::select! {
-                    _ = planned => {}
+                    _ = woken => {}
                     _ = tokio::time::sleep(ctx.idle_poll()) => {}
                     _ = shutdown.changed() => {}
                 }
             }
             Err(e) => {
-                tracing::error!(slot = n, error = %e, "cannot claim a chunk");
+                tracing::error!(role, n, error = %e, "cannot claim work");
                 tokio::time::sleep(Duration::from_secs(1)).await;
             }
         }
     }
-    tracing::debug!(slot = n, "compute slot stopped");
+    tracing::debug!(role, n, "stopped");
+}
+
+/// One compute slot: claim a chunk, run it, record it, repeat until shutdown.
+pub async fn run_slot(n: usize, ctx: WorkerContext, shutdown: watch::Receiver<bool>) {
+    let claim = || {
+        ctx.store
+            .claim_chunk(&ctx.node.id, ctx.node.lease_until(), ctx.node.max_attempts)
+    };
+    let run = |chunk, shutdown| run_chunk(&ctx, chunk, shutdown);
+    claim_loop(
+        "compute slot",
+        n,
+        &ctx,
+        &ctx.chunks_planned,
+        shutdown,
+        claim,
+        run,
+    )
+    .await;
 }
 
 /// Why a claimed chunk cannot run.

@@ -9,7 +9,7 @@
 use serde::Serialize;
 use sqlx::FromRow;
 
-use super::{channel, int, now, now_ms, reader, writer, Claim, Liveness, Store, StoreError};
+use super::{channel, int, now, reader, writer, Claim, Liveness, Store, StoreError};
 
 /// A chunk to be stored.
 #[derive(Debug, Clone)]
@@ -210,24 +210,8 @@ impl Store {
         lease_until_ms: i64,
         max_attempts: u32,
     ) -> Result<Option<ChunkRow>, StoreError> {
-        let q = format!(
-            "UPDATE chunks SET status = 'running', attempts = attempts + 1, started_at = $1, \
-                 progress_done = 0, node_id = $2, lease_expires_ms = $3 \
-             WHERE seq = (SELECT seq FROM chunks \
-                 WHERE status = 'queued' \
-                    OR (status = 'running' AND lease_expires_ms < $4 AND attempts < $5) \
-                 ORDER BY vt, seq LIMIT 1{}) \
-             RETURNING {CLAIMED}",
-            self.backend().claim_lock()
-        );
-        Ok(writer!(self, |db| sqlx::query_as(&q)
-            .bind(now())
-            .bind(node)
-            .bind(lease_until_ms)
-            .bind(now_ms())
-            .bind(i64::from(max_attempts))
-            .fetch_optional(db)
-            .await?))
+        let q = self.claim_sql("chunks", "", "vt, seq", CLAIMED);
+        self.claim_row(&q, node, lease_until_ms, max_attempts).await
     }
 
     /// Heartbeat of a claimed chunk: extend the lease, write the progress. `Stop` when

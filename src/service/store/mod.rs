@@ -559,18 +559,49 @@ impl Store {
         lease_until_ms: i64,
         max_attempts: u32,
     ) -> Result<Option<StudyRow>, StoreError> {
-        let q = format!(
-            "UPDATE studies SET status = 'running', attempts = attempts + 1, started_at = $1, \
+        // A study asked to cancel is not run again: the reaper ends it.
+        let q = self.claim_sql("studies", "AND cancel_requested = FALSE", "seq", COLUMNS);
+        self.claim_row(&q, node, lease_until_ms, max_attempts).await
+    }
+
+    /// The claim of leased work in `table`: the first row by `order` that is queued, or
+    /// running under an expired lease with attempts left (and `extra`), becomes
+    /// `running` under the claimer's lease, counting the attempt. Binds, in
+    /// [`Store::claim_row`]: now, node, lease deadline, now [ms], attempt cap.
+    pub(crate) fn claim_sql(
+        &self,
+        table: &str,
+        extra: &str,
+        order: &str,
+        returning: &str,
+    ) -> String {
+        format!(
+            "UPDATE {table} SET status = 'running', attempts = attempts + 1, started_at = $1, \
                  progress_done = 0, node_id = $2, lease_expires_ms = $3 \
-             WHERE seq = (SELECT seq FROM studies \
+             WHERE seq = (SELECT seq FROM {table} \
                  WHERE status = 'queued' \
-                    OR (status = 'running' AND lease_expires_ms < $4 AND attempts < $5 \
-                        AND cancel_requested = FALSE) \
-                 ORDER BY seq LIMIT 1{}) \
-             RETURNING {COLUMNS}",
+                    OR (status = 'running' AND lease_expires_ms < $4 AND attempts < $5 {extra}) \
+                 ORDER BY {order} LIMIT 1{}) \
+             RETURNING {returning}",
             self.backend().claim_lock()
-        );
-        Ok(writer!(self, |db| sqlx::query_as(&q)
+        )
+    }
+
+    /// Run a [`Store::claim_sql`] statement.
+    pub(crate) async fn claim_row<T>(
+        &self,
+        sql: &str,
+        node: &str,
+        lease_until_ms: i64,
+        max_attempts: u32,
+    ) -> Result<Option<T>, StoreError>
+    where
+        T: for<'r> FromRow<'r, sqlx::sqlite::SqliteRow>
+            + for<'r> FromRow<'r, sqlx::postgres::PgRow>
+            + Send
+            + Unpin,
+    {
+        Ok(writer!(self, |db| sqlx::query_as(sql)
             .bind(now())
             .bind(node)
             .bind(lease_until_ms)
