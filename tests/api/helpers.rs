@@ -75,23 +75,9 @@ impl TestServer {
             cmd.env("ROCKSTUDY_TOKEN", t);
         }
         let mut child = cmd.spawn().expect("spawn rockstudy serve");
-        let stdout = child.stdout.take().expect("stdout");
-        let (tx, rx) = std::sync::mpsc::channel();
-        std::thread::spawn(move || {
-            let mut tx = Some(tx);
-            for line in BufReader::new(stdout).lines() {
-                let Ok(line) = line else { break };
-                if let Some(url) = line.strip_prefix("rockstudy listening on ") {
-                    if let Some(tx) = tx.take() {
-                        let _ = tx.send(url.trim().to_string());
-                    }
-                }
-            }
-        });
-        let base = tokio::task::spawn_blocking(move || rx.recv_timeout(Duration::from_secs(30)))
+        let base = start_line(&mut child, "rockstudy listening on ")
             .await
-            .expect("join")
-            .unwrap_or_else(|_| {
+            .unwrap_or_else(|| {
                 panic!(
                     "server did not start; log:\n{}",
                     read_log(&dir_path_log(&db))
@@ -220,16 +206,7 @@ impl TestServer {
 
     /// SIGTERM, then wait for the exit status.
     pub fn terminate(&mut self) -> std::process::ExitStatus {
-        let pid = self.child.id().to_string();
-        let _ = Command::new("kill").args(["-TERM", &pid]).status();
-        let deadline = Instant::now() + Duration::from_secs(15);
-        loop {
-            if let Ok(Some(s)) = self.child.try_wait() {
-                return s;
-            }
-            assert!(Instant::now() < deadline, "server did not stop on SIGTERM");
-            std::thread::sleep(Duration::from_millis(50));
-        }
+        sigterm(&mut self.child, "server")
     }
 }
 
@@ -275,24 +252,10 @@ impl WorkerProc {
             .stderr(Stdio::from(file))
             .spawn()
             .expect("spawn rockstudy worker");
-        let stdout = child.stdout.take().expect("stdout");
-        let (tx, rx) = std::sync::mpsc::channel();
-        std::thread::spawn(move || {
-            let mut tx = Some(tx);
-            for line in BufReader::new(stdout).lines() {
-                let Ok(line) = line else { break };
-                if let Some(rest) = line.strip_prefix("rockstudy worker ") {
-                    if let (Some(tx), Some(id)) = (tx.take(), rest.split_whitespace().next()) {
-                        let _ = tx.send(id.to_string());
-                    }
-                }
-            }
-        });
-        let log2 = log.clone();
-        let id = tokio::task::spawn_blocking(move || rx.recv_timeout(Duration::from_secs(30)))
+        let id = start_line(&mut child, "rockstudy worker ")
             .await
-            .expect("join")
-            .unwrap_or_else(|_| panic!("worker did not start; log:\n{}", read_log(&log2)));
+            .and_then(|rest| rest.split_whitespace().next().map(str::to_string))
+            .unwrap_or_else(|| panic!("worker did not start; log:\n{}", read_log(&log)));
         Self { child, id, log }
     }
 
@@ -308,16 +271,7 @@ impl WorkerProc {
 
     /// SIGTERM, then wait for the exit status.
     pub fn terminate(&mut self) -> std::process::ExitStatus {
-        let pid = self.child.id().to_string();
-        let _ = Command::new("kill").args(["-TERM", &pid]).status();
-        let deadline = Instant::now() + Duration::from_secs(15);
-        loop {
-            if let Ok(Some(s)) = self.child.try_wait() {
-                return s;
-            }
-            assert!(Instant::now() < deadline, "worker did not stop on SIGTERM");
-            std::thread::sleep(Duration::from_millis(50));
-        }
+        sigterm(&mut self.child, "worker")
     }
 }
 
@@ -329,6 +283,40 @@ impl Drop for WorkerProc {
 }
 
 static WORKERS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+/// The rest of the first stdout line of `child` starting with `prefix` (within 30 s).
+async fn start_line(child: &mut Child, prefix: &'static str) -> Option<String> {
+    let stdout = child.stdout.take().expect("stdout");
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut tx = Some(tx);
+        for line in BufReader::new(stdout).lines() {
+            let Ok(line) = line else { break };
+            if let Some(rest) = line.strip_prefix(prefix) {
+                if let Some(tx) = tx.take() {
+                    let _ = tx.send(rest.trim().to_string());
+                }
+            }
+        }
+    });
+    tokio::task::spawn_blocking(move || rx.recv_timeout(Duration::from_secs(30)).ok())
+        .await
+        .expect("join")
+}
+
+/// SIGTERM, then wait (at most 15 s) for the exit status.
+fn sigterm(child: &mut Child, what: &str) -> std::process::ExitStatus {
+    let pid = child.id().to_string();
+    let _ = Command::new("kill").args(["-TERM", &pid]).status();
+    let deadline = Instant::now() + Duration::from_secs(15);
+    loop {
+        if let Ok(Some(s)) = child.try_wait() {
+            return s;
+        }
+        assert!(Instant::now() < deadline, "{what} did not stop on SIGTERM");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
 
 fn dir_path_log(db: &Path) -> PathBuf {
     db.with_file_name("server.log")
