@@ -105,4 +105,19 @@ fn node_roles_that_cannot_work_on_sqlite_exit_2_saying_why() {
         err.contains("--lease-s must be between 1 and 3600"),
         "{err}"
     );
+    let (code, _, err) = rockstudy(
+        &[
+            "worker",
+            "--db",
+            "postgres://127.0.0.1:1/x",
+            "--chunk-size",
+            "0",
+        ],
+        "",
+    );
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("--chunk-size must be between 1 and 100000"),
+        "{err}"
+    );
 }

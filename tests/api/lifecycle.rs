@@ -144,6 +144,8 @@ async fn a_result_is_409_until_the_study_succeeds_and_404_for_unknown_ids() {
         "/v1/studies/not-a-uuid".to_string(),
         "/v1/studies/00000000-0000-0000-0000-000000000000/result".to_string(),
         "/v1/studies/00000000-0000-0000-0000-000000000000/events".to_string(),
+        "/v1/studies/00000000-0000-0000-0000-000000000000/chunks".to_string(),
+        "/v1/studies/not-a-uuid/chunks".to_string(),
     ] {
         let r = s.get(&path).await;
         assert_eq!(r.status(), 404, "{path}");
