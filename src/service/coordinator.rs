@@ -20,7 +20,7 @@ use crate::service::store::{
 };
 use crate::service::telemetry::state_change;
 use crate::service::worker::{
-    claim_loop, retry_transient, RunFlags, StopReason, WorkerContext, PROGRESS_INTERVAL,
+    claim_loop, retry_transient, Drive, RunFlags, Step, StopReason, WorkerContext,
 };
 use crate::spec::StudySpec;
 use crate::study::fanout::{self, Executor, Task, TaskOutput};
@@ -256,20 +256,13 @@ async fn coordinate(ctx: &WorkerContext, row: StudyRow, mut shutdown: watch::Rec
             study::run_with(&spec, &rc, &exec).map(|value| serde_json::to_string(&value))
         })
     };
-    tokio::pin!(job);
-
-    let mut tick = tokio::time::interval(PROGRESS_INTERVAL);
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let done = AtomicU64::new(0);
     let mut last_progress = u64::MAX;
-    let mut shutdown_seen = *shutdown.borrow();
-    if shutdown_seen {
-        flags.stop(StopReason::Shutdown);
-    }
+    let mut run = Drive::new(job, &flags, &mut shutdown);
     let joined = loop {
-        tokio::select! {
-            r = &mut job => break r,
-            _ = tick.tick() => {
+        match run.next().await {
+            Step::Done(r) => break r,
+            Step::Tick => {
                 if started.elapsed() > ctx.node.time_limit {
                     flags.stop(StopReason::TimeLimit);
                 }
@@ -278,9 +271,13 @@ async fn coordinate(ctx: &WorkerContext, row: StudyRow, mut shutdown: watch::Rec
                     done.fetch_max(n.min(total), Ordering::Relaxed);
                 }
                 let d = done.load(Ordering::Relaxed);
-                match ctx.store.renew_study(&id, claim, ctx.node.lease_until(), d, total).await {
-                    // Cancel requested, deleted, or taken over: stop; recording the
-                    // cancel is fenced, so a claim taken over writes nothing.
+                match ctx
+                    .store
+                    .renew_study(&id, claim, ctx.node.lease_until(), d, total)
+                    .await
+                {
+                    // Cancel requested, deleted, or taken over: stop; recording the cancel is
+                    // fenced, so a claim taken over writes nothing.
                     Ok(Liveness::Stop) => flags.stop(StopReason::User),
                     Ok(Liveness::Continue) => {
                         if d != last_progress {
@@ -296,12 +293,6 @@ async fn coordinate(ctx: &WorkerContext, row: StudyRow, mut shutdown: watch::Rec
                         }
                     }
                     Err(e) => tracing::warn!(study = %id, error = %e, "cannot renew a study lease"),
-                }
-            }
-            r = shutdown.changed(), if !shutdown_seen => {
-                if r.is_err() || *shutdown.borrow() {
-                    shutdown_seen = true;
-                    flags.stop(StopReason::Shutdown);
                 }
             }
         }

@@ -187,6 +187,60 @@ impl WorkerContext {
     }
 }
 
+/// A run on a blocking thread, awaited in steps: `Tick` every [`PROGRESS_INTERVAL`]
+/// (the caller's progress write, which renews the lease), `Done` with the run's result.
+/// When the node begins to stop, the run's flags are raised with `Shutdown`; the run
+/// notices within a progress interval.
+pub(crate) struct Drive<'a, T> {
+    job: std::pin::Pin<Box<tokio::task::JoinHandle<T>>>,
+    flags: &'a RunFlags,
+    shutdown: &'a mut watch::Receiver<bool>,
+    shutdown_seen: bool,
+    tick: tokio::time::Interval,
+}
+
+pub(crate) enum Step<T> {
+    Tick,
+    Done(Result<T, tokio::task::JoinError>),
+}
+
+impl<'a, T> Drive<'a, T> {
+    pub(crate) fn new(
+        job: tokio::task::JoinHandle<T>,
+        flags: &'a RunFlags,
+        shutdown: &'a mut watch::Receiver<bool>,
+    ) -> Self {
+        let mut tick = tokio::time::interval(PROGRESS_INTERVAL);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let shutdown_seen = *shutdown.borrow();
+        if shutdown_seen {
+            flags.stop(StopReason::Shutdown);
+        }
+        Self {
+            job: Box::pin(job),
+            flags,
+            shutdown,
+            shutdown_seen,
+            tick,
+        }
+    }
+
+    pub(crate) async fn next(&mut self) -> Step<T> {
+        loop {
+            tokio::select! {
+                r = &mut self.job => return Step::Done(r),
+                _ = self.tick.tick() => return Step::Tick,
+                r = self.shutdown.changed(), if !self.shutdown_seen => {
+                    if r.is_err() || *self.shutdown.borrow() {
+                        self.shutdown_seen = true;
+                        self.flags.stop(StopReason::Shutdown);
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// The loop of a coordinator or a compute slot: claim work, run it, repeat until
 /// shutdown. Idle, it waits for `wake` — registered before each claim, so work announced
 /// meanwhile still wakes it —, the poll interval, or shutdown.
@@ -391,28 +445,21 @@ async fn run_chunk(ctx: &WorkerContext, chunk: ChunkRow, mut shutdown: watch::Re
             })
         })
     };
-    tokio::pin!(job);
-    let mut tick = tokio::time::interval(PROGRESS_INTERVAL);
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    let mut shutdown_seen = *shutdown.borrow();
-    if shutdown_seen {
-        flags.stop(StopReason::Shutdown);
-    }
+    let mut run = Drive::new(job, &flags, &mut shutdown);
     let joined = loop {
-        tokio::select! {
-            r = &mut job => break r,
-            _ = tick.tick() => {
+        match run.next().await {
+            Step::Done(r) => break r,
+            Step::Tick => {
                 let d = done.load(Ordering::Relaxed);
-                match ctx.store.renew_chunk(chunk.seq, claim, ctx.node.lease_until(), d).await {
+                match ctx
+                    .store
+                    .renew_chunk(chunk.seq, claim, ctx.node.lease_until(), d)
+                    .await
+                {
                     Ok(Liveness::Continue) => {}
                     Ok(Liveness::Stop) => flags.stop(StopReason::Lost),
-                    Err(e) => tracing::warn!(study = %chunk.study_id, error = %e, "cannot renew a chunk lease"),
-                }
-            }
-            r = shutdown.changed(), if !shutdown_seen => {
-                if r.is_err() || *shutdown.borrow() {
-                    shutdown_seen = true;
-                    flags.stop(StopReason::Shutdown);
+                    Err(e) => tracing::warn!(study = %chunk.study_id, error = %e,
+                        "cannot renew a chunk lease"),
                 }
             }
         }
