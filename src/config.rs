@@ -168,6 +168,16 @@ pub fn classify(mask: u8) -> usize {
     }
 }
 
+/// Index of the configuration labelled `label` (`"1"`, `"2a"`, …).
+pub fn index_of(label: &str) -> Option<usize> {
+    CONFIGURATIONS.iter().position(|c| c.label == label)
+}
+
+/// The seven labels.
+pub fn labels() -> Vec<&'static str> {
+    CONFIGURATIONS.iter().map(|c| c.label).collect()
+}
+
 /// Label of a configuration index (7 = airborne, SCM only).
 pub fn label(index: usize) -> &'static str {
     CONFIGURATIONS.get(index).map(|c| c.label).unwrap_or("0")

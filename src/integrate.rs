@@ -19,12 +19,19 @@ pub trait HybridSystem {
     /// Apply discrete updates at the end of a step or at a located event.
     /// May change the mode and map (and resize) `y`. Returns true if anything changed.
     fn update(&mut self, t: f64, y: &mut Vec<f64>) -> bool;
+    /// The first instant after `t` at which the input is not smooth (a rail-velocity kink
+    /// at a joint); steps end there so that no stage straddles it. None = no such instant.
+    fn next_stop(&self, _t: f64) -> Option<f64> {
+        None
+    }
 }
 
 /// Integration settings.
 #[derive(Debug, Clone, Copy)]
 pub enum Scheme {
-    /// Classical RK4 with fixed step `h` [s]; switches are applied at step ends.
+    /// Classical RK4 with fixed step `h` [s]; switching events are located inside the step
+    /// to [`rk4_event_tol`]`(h)` (a step to the event, then back onto the grid) and steps end
+    /// at input kinks.
     Rk4 { h: f64 },
     /// Dormand–Prince 5(4) with tolerances; switches located to `event_tol` [s].
     Dopri5 {
@@ -182,6 +189,82 @@ fn dopri_step<S: HybridSystem>(
     (sum / n.max(1) as f64).sqrt()
 }
 
+/// Time tolerance of event location in an RK4 step of length `h`.
+pub fn rk4_event_tol(h: f64) -> f64 {
+    (1e-6 * h).max(1e-10)
+}
+
+/// Sign change between two event values (a value exactly 0 belongs to neither side, so a
+/// function that starts a phase at 0 does not re-trigger at once).
+#[inline]
+fn crossed(a: f64, b: f64) -> bool {
+    (a > 0.0 && b < 0.0) || (a < 0.0 && b > 0.0)
+}
+
+fn any_crossed(old: &[f64], new: &[f64]) -> bool {
+    old.len() == new.len() && old.iter().zip(new).any(|(a, b)| crossed(*a, *b))
+}
+
+/// Locate the earliest sign change of the event functions in a step of length `h`:
+/// `probe(τ, out)` integrates the step to length τ and writes the event values there.
+/// Illinois-modified regula falsi on the earliest crossing function, bracketing every
+/// function (a function crossing earlier takes the lead). Returns the step length just
+/// past the first crossing, within `tol`.
+fn locate(
+    mut probe: impl FnMut(f64, &mut Vec<f64>),
+    h: f64,
+    ev_start: &[f64],
+    ev_end: &[f64],
+    tol: f64,
+) -> f64 {
+    let (mut lo, mut hi) = (0.0, h);
+    let mut f_lo = ev_start.to_vec();
+    let mut f_hi = ev_end.to_vec();
+    let (mut w_lo, mut w_hi) = (1.0, 1.0);
+    let mut side = 0i8;
+    let mut buf = Vec::with_capacity(f_lo.len());
+    let mut iters = 0;
+    while hi - lo > tol && iters < 100 {
+        iters += 1;
+        let mut est = hi;
+        for (a, b) in f_lo.iter().zip(&f_hi) {
+            if crossed(*a, *b) {
+                let (a, b) = (a * w_lo, b * w_hi);
+                let x = lo + (hi - lo) * a / (a - b);
+                if x.is_finite() {
+                    est = est.min(x);
+                }
+            }
+        }
+        // Stay inside the bracket; bisect when the secant makes no progress.
+        let c = if iters > 30 || !(est > lo && est < hi) {
+            0.5 * (lo + hi)
+        } else {
+            est.clamp(lo + 0.25 * tol, hi - 0.25 * tol)
+        };
+        probe(c, &mut buf);
+        if any_crossed(&f_lo, &buf) {
+            hi = c;
+            f_hi.clone_from(&buf);
+            // `lo` kept twice: halve its weight (Illinois), so the bracket closes from both sides.
+            w_lo = if side == 1 { w_lo * 0.5 } else { 1.0 };
+            w_hi = 1.0;
+            side = 1;
+        } else {
+            lo = c;
+            f_lo.clone_from(&buf);
+            w_hi = if side == -1 { w_hi * 0.5 } else { 1.0 };
+            w_lo = 1.0;
+            side = -1;
+        }
+    }
+    hi
+}
+
+/// Upper bound on events located in a row without the time moving by more than the event
+/// tolerance; past it the integrator takes whole steps (a Zeno guard).
+const MAX_STALLED_EVENTS: u32 = 64;
+
 /// Integrate from `t0` to `t_end`, calling `observe(t, y, sys)` after every accepted step
 /// (and once at `t0`). Checks `cancel` every few hundred steps.
 pub fn integrate<S: HybridSystem>(
@@ -200,23 +283,79 @@ pub fn integrate<S: HybridSystem>(
     sys.update(t, &mut y);
     w.resize(y.len());
     observe(t, &y, sys);
+    let mut ev_old = Vec::new();
+    let mut ev_new = Vec::new();
+    sys.events(t, &y, &mut ev_old);
+    let mut stalled = 0u32;
     match scheme {
         Scheme::Rk4 { h } => {
+            let event_tol = rk4_event_tol(h);
             let n_steps = ((t_end - t0) / h).round().max(0.0) as u64;
-            for i in 1..=n_steps {
-                if i % 512 == 0 && cancel.load(Ordering::Relaxed) {
+            let mut i = 0u64;
+            while i < n_steps {
+                if stats.steps % 512 == 0 && cancel.load(Ordering::Relaxed) {
                     return Err(StudyError::Cancelled);
                 }
-                rk4_step(sys, t, &y, h, &mut w);
+                let grid = t0 + (i + 1) as f64 * h;
+                // End the step at an input kink inside it.
+                let mut t_next = grid;
+                if let Some(s) = sys.next_stop(t) {
+                    if s > t + event_tol && s < grid - event_tol {
+                        t_next = s;
+                    }
+                }
+                let mut step = t_next - t;
+                rk4_step(sys, t, &y, step, &mut w);
                 stats.rhs_evaluations += 4;
-                t = t0 + i as f64 * h;
+                sys.events(t_next, &w.y_new, &mut ev_new);
+                let mut located = false;
+                if any_crossed(&ev_old, &ev_new) && step > event_tol && stalled < MAX_STALLED_EVENTS
+                {
+                    located = true;
+                    let y_start = y.clone();
+                    let mut evals = 0u64;
+                    let tau = locate(
+                        |tau, out| {
+                            rk4_step(sys, t, &y_start, tau, &mut w);
+                            evals += 4;
+                            sys.events(t + tau, &w.y_new, out);
+                        },
+                        step,
+                        &ev_old,
+                        &ev_new,
+                        event_tol,
+                    );
+                    stats.rhs_evaluations += evals;
+                    if tau < step {
+                        rk4_step(sys, t, &y_start, tau, &mut w);
+                        stats.rhs_evaluations += 4;
+                        step = tau;
+                        t_next = t + tau;
+                    }
+                    stats.events_located += 1;
+                    stalled = if tau <= event_tol { stalled + 1 } else { 0 };
+                } else {
+                    stalled = 0;
+                }
+                let on_grid = t_next == grid;
+                t = t_next;
                 std::mem::swap(&mut y, &mut w.y_new);
-                if sys.update(t, &mut y) {
+                let changed = sys.update(t, &mut y);
+                if changed {
                     w.resize(y.len());
                 }
                 check_finite(t, &y)?;
                 stats.steps += 1;
+                if changed || located {
+                    sys.events(t, &y, &mut ev_old);
+                } else {
+                    // Nothing switched: the values at the step end still hold.
+                    std::mem::swap(&mut ev_old, &mut ev_new);
+                }
                 observe(t, &y, sys);
+                if on_grid || step <= 0.0 {
+                    i += 1;
+                }
             }
         }
         Scheme::Dopri5 {
@@ -226,15 +365,22 @@ pub fn integrate<S: HybridSystem>(
             event_tol,
         } => {
             let mut h = (h_max * 0.1).min(1e-3);
-            let mut ev_old = Vec::new();
-            let mut ev_new = Vec::new();
-            sys.events(t, &y, &mut ev_old);
             let h_min = 1e-12_f64.max((t_end - t0) * 1e-14);
             while t < t_end - h_min {
                 if stats.steps % 256 == 0 && cancel.load(Ordering::Relaxed) {
                     return Err(StudyError::Cancelled);
                 }
                 h = h.min(t_end - t).min(h_max);
+                // End the step at an input kink inside it; the proposed step is kept for
+                // the step after.
+                let h_proposed = h;
+                let mut at_stop = false;
+                if let Some(s) = sys.next_stop(t) {
+                    if s > t + event_tol && s < t + h {
+                        h = s - t;
+                        at_stop = true;
+                    }
+                }
                 let err = dopri_step(sys, t, &y, h, rtol, atol, &mut w);
                 stats.rhs_evaluations += 7;
                 if !(err <= 1.0) {
@@ -244,7 +390,7 @@ pub fn integrate<S: HybridSystem>(
                     } else {
                         0.1
                     };
-                    h *= fac;
+                    h = h.min(h_proposed) * fac;
                     if h < h_min {
                         return Err(StudyError::Numerical(format!(
                             "adaptive step size fell below {h_min:e} s at t = {t:.6} s"
@@ -254,35 +400,31 @@ pub fn integrate<S: HybridSystem>(
                 }
                 // Accepted: look for switching events over [t, t + h].
                 sys.events(t + h, &w.y_new, &mut ev_new);
-                let crossing = ev_old.len() == ev_new.len()
-                    && ev_old
-                        .iter()
-                        .zip(&ev_new)
-                        .any(|(a, b)| (*a > 0.0) != (*b > 0.0));
                 let mut h_taken = h;
-                if crossing && h > event_tol {
-                    // Locate the earliest crossing by bisection on the step length.
-                    let (mut lo, mut hi) = (0.0, h);
+                if any_crossed(&ev_old, &ev_new) && h > event_tol && stalled < MAX_STALLED_EVENTS {
                     let y_start = y.clone();
-                    while hi - lo > event_tol {
-                        let mid = 0.5 * (lo + hi);
-                        dopri_step(sys, t, &y_start, mid, rtol, atol, &mut w);
+                    let mut evals = 0u64;
+                    let tau = locate(
+                        |tau, out| {
+                            dopri_step(sys, t, &y_start, tau, rtol, atol, &mut w);
+                            evals += 7;
+                            sys.events(t + tau, &w.y_new, out);
+                        },
+                        h,
+                        &ev_old,
+                        &ev_new,
+                        event_tol,
+                    );
+                    stats.rhs_evaluations += evals;
+                    if tau < h {
+                        dopri_step(sys, t, &y_start, tau, rtol, atol, &mut w);
                         stats.rhs_evaluations += 7;
-                        sys.events(t + mid, &w.y_new, &mut ev_new);
-                        let crossed = ev_old
-                            .iter()
-                            .zip(&ev_new)
-                            .any(|(a, b)| (*a > 0.0) != (*b > 0.0));
-                        if crossed {
-                            hi = mid;
-                        } else {
-                            lo = mid;
-                        }
+                        h_taken = tau;
                     }
-                    dopri_step(sys, t, &y_start, hi, rtol, atol, &mut w);
-                    stats.rhs_evaluations += 7;
-                    h_taken = hi;
                     stats.events_located += 1;
+                    stalled = if tau <= event_tol { stalled + 1 } else { 0 };
+                } else {
+                    stalled = 0;
                 }
                 t += h_taken;
                 std::mem::swap(&mut y, &mut w.y_new);
@@ -298,11 +440,13 @@ pub fn integrate<S: HybridSystem>(
                 } else {
                     5.0
                 };
-                if h_taken == h {
-                    h *= fac;
-                } else {
+                if h_taken < h {
                     // After an event the dynamics change: restart cautiously.
                     h = (h * 0.5).max(event_tol * 10.0);
+                } else if at_stop {
+                    h = h_proposed;
+                } else {
+                    h *= fac;
                 }
             }
         }

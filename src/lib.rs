@@ -21,6 +21,7 @@ pub mod scm;
 pub mod service;
 pub mod simulate;
 pub mod spec;
+pub mod stick_slip;
 pub mod study;
 pub mod track;
 pub mod track_psd;

@@ -27,8 +27,11 @@ pub struct Sample {
 
 /// A vehicle model that the simulation layer can run.
 pub trait VehicleModel: HybridSystem {
-    /// State at t = 0: static equilibrium on level track, at rest.
+    /// State at t = 0 consistent with the track: static equilibrium on the rails as they are
+    /// at t = 0, moving with them (docs/MODEL.md §6).
     fn initial_state(&self) -> Vec<f64>;
+    /// Static equilibrium on level track, at rest (ignores the rail input at t = 0).
+    fn level_state(&self) -> Vec<f64>;
     /// State at t = 0 with all springs unstrained and zero velocity (the seed's App. II start).
     fn unloaded_state(&self) -> Vec<f64>;
     /// Sampled outputs at (t, y).

@@ -8,6 +8,19 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::Validator;
 
+/// Where the SCM's gib stop (Table 5.1 spring 6) acts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ScmGib {
+    /// Between car body and bolster at the side-bearing level, z₆ = Y_c + b2θ_c − Y_t + C2θ_t
+    /// (Table 5.1, Table 7.1, eq. 7.24, the g₂ vector): the seed's SCM.
+    #[default]
+    CarBolster,
+    /// On the bolster – side frame lateral suspension deflection Y_t − hθ_t − Y_w + r2θ_w,
+    /// where the App. II (MCM) listing puts its gib.
+    Suspension,
+}
+
 /// Parameters of the car, trucks and suspension. JSON names are the seed's symbols in snake_case.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -80,6 +93,8 @@ pub struct VehicleParams {
     pub flangeway_clearance: f64,
     /// Gravitational acceleration g [in/s²].
     pub g: f64,
+    /// Placement of the SCM's gib stop (the MCM's is always on the lateral suspension).
+    pub scm_gib: ScmGib,
 }
 
 impl Default for VehicleParams {
@@ -120,6 +135,7 @@ impl Default for VehicleParams {
             gib_clearance: 0.375,
             flangeway_clearance: 0.0,
             g: 386.1,
+            scm_gib: ScmGib::CarBolster,
         }
     }
 }

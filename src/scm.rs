@@ -10,7 +10,8 @@
 use crate::config::{classify, Contact, LateralLevel};
 use crate::integrate::HybridSystem;
 use crate::model::{friction_sign, newton, Sample, VehicleModel};
-use crate::params::VehicleParams;
+use crate::stick_slip::{self, FrictionLaw, Phases, SolveCache, MAX_DOF, MAX_ELEMENTS};
+use crate::params::{ScmGib, VehicleParams};
 use crate::track::{RailInput, RailState};
 
 /// Generalized coordinate indices.
@@ -87,6 +88,75 @@ impl Row {
             d[self.idx[k]] += self.coef[k];
         }
         d
+    }
+}
+
+/// A row padded to four entries (unused ones with coefficient 0 on coordinate 0), so the
+/// hot loops have fixed trip counts.
+#[derive(Debug, Clone, Copy)]
+struct Row4 {
+    idx: [usize; 4],
+    coef: [f64; 4],
+}
+
+impl Row4 {
+    fn of(r: &Row) -> Self {
+        let mut out = Row4 {
+            idx: [0; 4],
+            coef: [0.0; 4],
+        };
+        out.idx[..r.len].copy_from_slice(&r.idx[..r.len]);
+        out.coef[..r.len].copy_from_slice(&r.coef[..r.len]);
+        out
+    }
+
+    #[inline(always)]
+    fn dot(&self, x: &[f64; 9]) -> f64 {
+        self.coef[0] * x[self.idx[0]]
+            + self.coef[1] * x[self.idx[1]]
+            + self.coef[2] * x[self.idx[2]]
+            + self.coef[3] * x[self.idx[3]]
+    }
+
+    #[inline(always)]
+    fn add(&self, f: &mut [f64; 9], force: f64) {
+        for k in 0..4 {
+            f[self.idx[k]] += self.coef[k] * force;
+        }
+    }
+}
+
+/// The force elements sorted by law, for the right-hand side (no per-element dispatch).
+#[derive(Debug, Clone, Default)]
+struct Compiled {
+    /// Linear springs (k, slot: L5 for K_pL).
+    linear: Vec<(Row4, f64, Slot)>,
+    viscous: Vec<(Row4, f64)>,
+    /// Regularized friction (the reference law only).
+    friction: Vec<(Row4, f64)>,
+    /// Compression-only contacts: row, k, clearance, input channel, input sign, slot.
+    compression: Vec<(Row4, f64, f64, Channel, f64, Slot)>,
+    /// Symmetric stops: row, k, clearance, slot.
+    gap: Vec<(Row4, f64, f64, Slot)>,
+}
+
+impl Compiled {
+    fn of(elements: &[Element]) -> Self {
+        let mut c = Compiled::default();
+        for e in elements {
+            let r = Row4::of(&e.row);
+            match e.law {
+                Law::Linear { k } => c.linear.push((r, k, e.slot)),
+                Law::Viscous { c: cv } => c.viscous.push((r, cv)),
+                Law::Friction { f } => c.friction.push((r, f)),
+                Law::Compression { k, clearance } => {
+                    c.compression
+                        .push((r, k, clearance, e.input, e.input_sign, e.slot))
+                }
+                Law::Gap { k, clearance } => c.gap.push((r, k, clearance, e.slot)),
+            }
+        }
+        c
     }
 }
 
@@ -207,15 +277,6 @@ impl Element {
             Law::Viscous { .. } | Law::Friction { .. } => 0.0,
         }
     }
-
-    /// Value whose sign change marks a kink of the force law.
-    fn kink(&self, d: f64) -> Option<f64> {
-        match self.law {
-            Law::Compression { clearance, .. } => Some(d + clearance),
-            Law::Gap { clearance, .. } => Some(d.abs() - clearance),
-            _ => None,
-        }
-    }
 }
 
 /// Element forces at one instant (for outputs and energy checks).
@@ -276,7 +337,8 @@ pub fn elements_of(p: &VehicleParams) -> Vec<Element> {
         v.push(el(name, row, Law::Viscous { c: p.c_t }, Slot::None));
         v.push(el(name, row, Law::Friction { f: p.f_t }, Slot::None));
     }
-    // Lateral suspension K_h, the gib stop (spring 6) on the same deflection, friction s4.
+    // Lateral suspension K_h and its friction s4; the gib stop (spring 6) either between car
+    // body and bolster at the b2/C2 level (Table 5.1, eq. 7.24) or on this deflection (App. II).
     let lateral = Row::new(&[(YT, 1.0), (THT, -p.h), (YW, -1.0), (THW, p.r2)]);
     v.push(el(
         "lateral_suspension",
@@ -284,9 +346,13 @@ pub fn elements_of(p: &VehicleParams) -> Vec<Element> {
         Law::Linear { k: p.k_h },
         Slot::None,
     ));
+    let gib_row = match p.scm_gib {
+        ScmGib::CarBolster => Row::from6(LateralLevel::SideBearing.row(p)),
+        ScmGib::Suspension => lateral,
+    };
     v.push(el(
         "gib_stop",
-        lateral,
+        gib_row,
         Law::Gap {
             k: p.k_g,
             clearance: p.gib_clearance,
@@ -370,39 +436,138 @@ pub fn elements_of(p: &VehicleParams) -> Vec<Element> {
     v
 }
 
+/// A friction element handled by the stick–slip layer (exact Coulomb law).
+#[derive(Debug, Clone, Copy)]
+struct FrictionRow {
+    row: Row,
+    f0: f64,
+}
+
 /// The SCM at one speed.
 #[derive(Debug, Clone)]
 pub struct Scm {
     p: VehicleParams,
     input: RailInput,
+    law: FrictionLaw,
+    /// Width of the regularized law [in/s] (unused by the exact law).
     width: f64,
+    /// Force elements; with the exact law the friction elements are in `friction` instead.
     elements: Vec<Element>,
+    friction: Vec<FrictionRow>,
+    solves: Option<SolveCache>,
+    phases: Phases,
     mass: [f64; 9],
-    /// Static equilibrium coordinates on level track.
+    /// Static equilibrium coordinates on level track (the reference of the outputs).
     x_static: [f64; 9],
+    /// Stick–slip transitions so far.
+    pub friction_switches: u32,
+    /// The elements sorted by law for the right-hand side.
+    compiled: Compiled,
+    /// The last full evaluation with the current phases (at a step end: shared by events,
+    /// update, sample and RK4's first stage of the next step).
+    last: std::cell::RefCell<Option<(f64, [f64; 18], Evaluation)>>,
+}
+
+/// Everything known at one (t, y) with the model's current phases.
+#[derive(Debug, Clone, Copy)]
+struct Evaluation {
+    a: [f64; 9],
+    lam: [f64; MAX_ELEMENTS],
+    el: Elements,
+    /// Kink values of the bilinear springs (compression contacts, then stops).
+    kinks: [f64; 12],
+    n_kinks: usize,
 }
 
 impl Scm {
-    /// The model for `p` on `input`, friction regularized over `friction_width` [in/s].
+    /// The model for `p` on `input` with the regularized friction law of width
+    /// `friction_width` [in/s] (the reference law; see [`Scm::with_law`]).
     pub fn new(p: VehicleParams, input: RailInput, friction_width: f64) -> Self {
+        Self::with_law(
+            p,
+            input,
+            FrictionLaw::Regularized {
+                width: friction_width,
+            },
+        )
+    }
+
+    /// The model for `p` on `input` with friction law `law`.
+    pub fn with_law(p: VehicleParams, input: RailInput, law: FrictionLaw) -> Self {
         let mass = [
             p.m_c, p.m_c, p.i_c, p.m_t, p.m_t, p.i_t, p.m_w, p.m_w, p.i_w,
         ];
+        let mut elements = elements_of(&p);
+        let mut friction = Vec::new();
+        let width = match law {
+            FrictionLaw::Regularized { width } => width,
+            FrictionLaw::Coulomb => {
+                elements.retain(|e| match e.law {
+                    Law::Friction { f } => {
+                        friction.push(FrictionRow { row: e.row, f0: f });
+                        false
+                    }
+                    _ => true,
+                });
+                0.0
+            }
+        };
+        let solves = (!friction.is_empty()).then(|| {
+            let rows = friction
+                .iter()
+                .map(|fr| {
+                    let mut r = [0.0; MAX_DOF];
+                    r.copy_from_slice(&fr.row.dense());
+                    r
+                })
+                .collect();
+            let m_inv = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(
+                9,
+                mass.iter().map(|m| 1.0 / m),
+            ));
+            SolveCache::new(rows, m_inv)
+        });
         let mut scm = Self {
-            elements: elements_of(&p),
+            phases: Phases::all_stuck(friction.len()),
+            elements,
+            friction,
+            solves,
             p,
             input,
-            width: friction_width,
+            law,
+            width,
             mass,
             x_static: [0.0; 9],
+            friction_switches: 0,
+            compiled: Compiled::default(),
+            last: std::cell::RefCell::new(None),
         };
-        scm.x_static = scm.static_equilibrium();
+        scm.compiled = Compiled::of(&scm.elements);
+        scm.x_static = scm.level_equilibrium();
         scm
     }
 
-    /// The force elements.
+    /// The force elements (with the exact law, without the friction elements).
     pub fn elements_list(&self) -> &[Element] {
         &self.elements
+    }
+
+    /// The friction law.
+    pub fn law(&self) -> FrictionLaw {
+        self.law
+    }
+
+    /// Phases of the friction elements (exact law).
+    pub fn phases(&self) -> Phases {
+        self.phases
+    }
+
+    /// Start with friction phases `phases` (a continuation's state).
+    pub fn with_phases(mut self, phases: Phases) -> Self {
+        if phases.n == self.phases.n {
+            self.phases = phases;
+        }
+        self
     }
 
     /// Diagonal mass matrix.
@@ -420,20 +585,26 @@ impl Scm {
         f
     }
 
-    fn static_equilibrium(&self) -> [f64; 9] {
+    /// Static equilibrium coordinates on level track, friction carrying nothing (Newton
+    /// from every contact compressed).
+    fn level_equilibrium(&self) -> [f64; 9] {
         let p = &self.p;
-        // Start with every contact compressed (linear estimate), then Newton.
         let zw = -(p.m_c + p.m_t + p.m_w) * p.g / (2.0 * p.k_r);
         let zt = zw - (p.m_c + p.m_t) * p.g / (2.0 * p.k);
         let zc = zt - p.m_c * p.g / (2.0 * p.k_p);
-        let guess = [zc, 0.0, 0.0, zt, 0.0, 0.0, zw, 0.0, 0.0];
-        let level = RailState::default();
+        self.equilibrium_from(&[zc, 0.0, 0.0, zt, 0.0, 0.0, zw, 0.0, 0.0], &RailState::default())
+    }
+
+    /// Static equilibrium on the rails in state `rail` (positions only), by Newton from
+    /// `guess`. From the level equilibrium the first step is exact for a rail change that
+    /// moves the car rigidly (no contact changes state: the model is piecewise linear).
+    fn equilibrium_from(&self, guess: &[f64; 9], rail: &RailState) -> [f64; 9] {
         let q = newton(
-            &guess,
+            guess,
             |x| {
                 let mut y = [0.0; 18];
                 y[..9].copy_from_slice(x);
-                let (f, _) = self.forces(&y, &level);
+                let (f, _) = self.static_forces(&y, rail);
                 f.iter().map(|v| v / 1e4).collect()
             },
             1e-10,
@@ -444,30 +615,93 @@ impl Scm {
         out
     }
 
-    /// Static equilibrium coordinates.
+    /// Generalized forces with every friction element carrying nothing.
+    fn static_forces(&self, y: &[f64], rail: &RailState) -> ([f64; 9], Elements) {
+        self.view_with(Phases::all_stuck(self.phases.n)).forces(y, rail)
+    }
+
+    /// The model seen with friction phases `phases`.
+    fn view_with(&self, phases: Phases) -> ScmView<'_> {
+        ScmView { scm: self, phases }
+    }
+
+    /// The state consistent with the track at `t`: static equilibrium on the rails as they
+    /// are at `t`, moving with them (every element at its static deflection and at rest
+    /// relative to its ends; velocities from the equilibrium's sensitivity to the rails).
+    pub fn track_equilibrium(&self, t: f64) -> Vec<f64> {
+        let rail = self.input.at(t);
+        let at_rest = RailState {
+            dz_r: 0.0,
+            dz_l: 0.0,
+            dy_r: 0.0,
+            dy_l: 0.0,
+            ..rail
+        };
+        let x = self.equilibrium_from(&self.x_static, &at_rest);
+        let mut y = vec![0.0; 18];
+        y[..9].copy_from_slice(&x);
+        // K ẋ = ∂f/∂u · u̇: the quasi-static rate of the equilibrium as the rails move.
+        let eps = 1e-6;
+        let mut moved = at_rest;
+        moved.z_r += eps * rail.dz_r;
+        moved.z_l += eps * rail.dz_l;
+        moved.y_r += eps * rail.dy_r;
+        moved.y_l += eps * rail.dy_l;
+        let (f0, _) = self.static_forces(&y, &at_rest);
+        let (f1, _) = self.static_forces(&y, &moved);
+        let (_, k) = self.stiffness_at(&x, &at_rest);
+        let rhs = nalgebra::DVector::from_iterator(9, (0..9).map(|i| (f1[i] - f0[i]) / eps));
+        if let Some(v) = k.lu().solve(&rhs) {
+            for i in 0..9 {
+                y[9 + i] = v[i];
+            }
+        }
+        y
+    }
+
+    /// Static equilibrium coordinates on level track.
     pub fn static_state(&self) -> [f64; 9] {
         self.x_static
     }
 
-    /// Generalized forces (all but inertia) and element forces at state y = [x, ẋ].
+    /// Generalized forces (all but inertia and stuck friction) and element forces at state
+    /// y = [x, ẋ].
     #[inline]
     fn forces(&self, y: &[f64], rail: &RailState) -> ([f64; 9], Elements) {
-        let (x, xd) = y.split_at(9);
-        let mut f = self.gravity();
-        let mut out = Elements::default();
-        for e in &self.elements {
-            let (d, v) = e.deflection(x, xd, rail);
-            let force = e.force(d, v, self.width);
-            e.row.add(&mut f, force);
-            match e.slot {
-                Slot::None => {}
-                Slot::L(k) => out.l[k] = force,
-                Slot::WheelRight => out.r_r = force,
-                Slot::WheelLeft => out.r_l = force,
-                Slot::LateralDeflection => out.delta_h = d,
+        self.view_with(self.phases).forces(y, rail)
+    }
+
+    /// The full evaluation at (t, y) with the current phases, cached.
+    fn evaluation(&self, t: f64, y: &[f64]) -> Evaluation {
+        if let Some((tc, yc, ev)) = &*self.last.borrow() {
+            if *tc == t && yc[..] == y[..18] {
+                return *ev;
             }
         }
-        (f, out)
+        let ev = self.view_with(self.phases).evaluate(y, &self.input.at(t));
+        if let Some(yc) = y.first_chunk::<18>() {
+            *self.last.borrow_mut() = Some((t, *yc, ev));
+        }
+        ev
+    }
+
+    fn clear_cache(&self) {
+        *self.last.borrow_mut() = None;
+    }
+
+    /// Stiffness −∂f/∂x at x (friction carrying nothing), with f.
+    fn stiffness_at(&self, x: &[f64; 9], rail: &RailState) -> ([f64; 9], nalgebra::DMatrix<f64>) {
+        let mut y0 = [0.0; 18];
+        y0[..9].copy_from_slice(x);
+        let (f0, _) = self.static_forces(&y0, rail);
+        let k = nalgebra::DMatrix::from_fn(9, 9, |i, j| {
+            let h = 1e-7;
+            let mut y = y0;
+            y[j] += h;
+            let (f, _) = self.static_forces(&y, rail);
+            -(f[i] - f0[i]) / h
+        });
+        (f0, k)
     }
 
     /// Total mechanical energy on level track (kinetic + gravity + elastic) [lbf·in].
@@ -501,20 +735,28 @@ impl Scm {
             .sum()
     }
 
+    /// Friction limits F₀ of the exact law's elements.
+    fn friction_limits(&self) -> [f64; MAX_ELEMENTS] {
+        let mut f0 = [0.0; MAX_ELEMENTS];
+        for (k, fr) in self.friction.iter().enumerate().take(MAX_ELEMENTS) {
+            f0[k] = fr.f0;
+        }
+        f0
+    }
+
+    /// Relative velocities of the friction elements (exact law).
+    pub fn friction_rates(&self, y: &[f64]) -> [f64; MAX_ELEMENTS] {
+        let mut v = [0.0; MAX_ELEMENTS];
+        for (k, fr) in self.friction.iter().enumerate().take(MAX_ELEMENTS) {
+            v[k] = fr.row.dot(&y[9..18]);
+        }
+        v
+    }
+
     /// Linear mass and stiffness about static equilibrium (contacts as they are there,
     /// friction off), for modal checks.
     pub fn linear_mk(&self) -> (nalgebra::DMatrix<f64>, nalgebra::DMatrix<f64>) {
-        let level = RailState::default();
-        let mut y0 = [0.0; 18];
-        y0[..9].copy_from_slice(&self.x_static);
-        let (f0, _) = self.forces(&y0, &level);
-        let k = nalgebra::DMatrix::from_fn(9, 9, |i, j| {
-            let h = 1e-7;
-            let mut y = y0;
-            y[j] += h;
-            let (f, _) = self.forces(&y, &level);
-            -(f[i] - f0[i]) / h
-        });
+        let (_, k) = self.stiffness_at(&self.x_static, &RailState::default());
         let m = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_row_slice(&self.mass));
         (m, k)
     }
@@ -531,36 +773,224 @@ impl Scm {
     }
 }
 
+/// The model with a given set of friction phases (to test a phase assignment).
+struct ScmView<'a> {
+    scm: &'a Scm,
+    phases: Phases,
+}
+
+impl ScmView<'_> {
+    /// Generalized forces (all but inertia and stuck friction) and the element outputs, by
+    /// the generic element list (analysis paths).
+    fn forces(&self, y: &[f64], rail: &RailState) -> ([f64; 9], Elements) {
+        let mut x = [0.0; 9];
+        let mut xd = [0.0; 9];
+        x.copy_from_slice(&y[..9]);
+        xd.copy_from_slice(&y[9..18]);
+        let (f, el, _, _) = self.compiled_forces::<true>(&x, &xd, rail);
+        (f, el)
+    }
+
+    /// Forces by the compiled element lists; with `OUT`, also the element outputs and the
+    /// kink values of the bilinear springs.
+    #[inline(always)]
+    fn compiled_forces<const OUT: bool>(
+        &self,
+        x: &[f64; 9],
+        xd: &[f64; 9],
+        rail: &RailState,
+    ) -> ([f64; 9], Elements, [f64; 12], usize) {
+        let m = self.scm;
+        let c = &m.compiled;
+        let mut f = m.gravity();
+        let mut out = Elements::default();
+        let mut kinks = [0.0; 12];
+        let mut nk = 0;
+        let put = |slot: Slot, force: f64, d: f64, out: &mut Elements| match slot {
+            Slot::None => {}
+            Slot::L(k) => out.l[k] = force,
+            Slot::WheelRight => out.r_r = force,
+            Slot::WheelLeft => out.r_l = force,
+            Slot::LateralDeflection => out.delta_h = d,
+        };
+        for (r, k, slot) in &c.linear {
+            let d = r.dot(x);
+            let force = -k * d;
+            r.add(&mut f, force);
+            if OUT {
+                put(*slot, force, d, &mut out);
+            }
+        }
+        for (r, cv) in &c.viscous {
+            r.add(&mut f, -cv * r.dot(xd));
+        }
+        for (r, f0) in &c.friction {
+            r.add(&mut f, -f0 * friction_sign(r.dot(xd), m.width));
+        }
+        for (r, k, clearance, ch, sign, slot) in &c.compression {
+            let (u, _) = ch.of(rail);
+            let d = r.dot(x) - sign * u;
+            let pen = d + clearance;
+            let force = if pen < 0.0 { -k * pen } else { 0.0 };
+            if force != 0.0 {
+                r.add(&mut f, force);
+            }
+            if OUT {
+                put(*slot, force, d, &mut out);
+                if nk < kinks.len() {
+                    kinks[nk] = pen;
+                    nk += 1;
+                }
+            }
+        }
+        for (r, k, clearance, slot) in &c.gap {
+            let d = r.dot(x);
+            let over = d.abs() - clearance;
+            let force = if over > 0.0 { -k * over * d.signum() } else { 0.0 };
+            if force != 0.0 {
+                r.add(&mut f, force);
+            }
+            if OUT {
+                put(*slot, force, d, &mut out);
+                if nk < kinks.len() {
+                    kinks[nk] = over;
+                    nk += 1;
+                }
+            }
+        }
+        for (k, fr) in m.friction.iter().enumerate() {
+            let force = self.phases.slip_force(k, fr.f0);
+            if force != 0.0 {
+                fr.row.add(&mut f, force);
+            }
+        }
+        (f, out, kinks, nk)
+    }
+
+    /// Accelerations from forces `f`, constrained by the stuck elements; returns λ.
+    #[inline(always)]
+    fn constrained(&self, f: &[f64; 9], a: &mut [f64; 9]) -> [f64; MAX_ELEMENTS] {
+        let m = self.scm;
+        for i in 0..9 {
+            a[i] = f[i] / m.mass[i];
+        }
+        if let Some(solves) = &m.solves {
+            let mask = self.phases.stuck_mask();
+            if mask != 0 {
+                return solves.get(mask).constrain(a, &[0.0; MAX_ELEMENTS]);
+            }
+        }
+        [0.0; MAX_ELEMENTS]
+    }
+
+    #[inline]
+    fn accelerations(&self, y: &[f64], rail: &RailState) -> ([f64; 9], [f64; MAX_ELEMENTS]) {
+        let mut x = [0.0; 9];
+        let mut xd = [0.0; 9];
+        x.copy_from_slice(&y[..9]);
+        xd.copy_from_slice(&y[9..18]);
+        let (f, _, _, _) = self.compiled_forces::<false>(&x, &xd, rail);
+        let mut a = [0.0; 9];
+        let lam = self.constrained(&f, &mut a);
+        (a, lam)
+    }
+
+    fn evaluate(&self, y: &[f64], rail: &RailState) -> Evaluation {
+        let mut x = [0.0; 9];
+        let mut xd = [0.0; 9];
+        x.copy_from_slice(&y[..9]);
+        xd.copy_from_slice(&y[9..18]);
+        let (f, el, kinks, n_kinks) = self.compiled_forces::<true>(&x, &xd, rail);
+        let mut a = [0.0; 9];
+        let lam = self.constrained(&f, &mut a);
+        Evaluation {
+            a,
+            lam,
+            el,
+            kinks,
+            n_kinks,
+        }
+    }
+}
+
 impl HybridSystem for Scm {
     #[inline]
     fn rhs(&self, t: f64, y: &[f64], dy: &mut [f64]) {
-        let rail = self.input.at(t);
-        let (f, _) = self.forces(y, &rail);
         dy[..9].copy_from_slice(&y[9..18]);
-        for i in 0..9 {
-            dy[9 + i] = f[i] / self.mass[i];
+        if let Some((tc, yc, ev)) = &*self.last.borrow() {
+            if *tc == t && yc[..] == y[..18] {
+                dy[9..18].copy_from_slice(&ev.a);
+                return;
+            }
         }
+        let (a, _) = self
+            .view_with(self.phases)
+            .accelerations(y, &self.input.at(t));
+        dy[9..18].copy_from_slice(&a);
     }
 
     fn events(&self, t: f64, y: &[f64], out: &mut Vec<f64>) {
-        // Kinks of the bilinear springs: stepping onto them keeps the adaptive step accurate.
+        // Kinks of the bilinear springs (stepping onto them keeps the step accurate) and
+        // the stick–slip transitions.
         out.clear();
-        let rail = self.input.at(t);
-        let (x, xd) = y.split_at(9);
-        for e in &self.elements {
-            if let Some(k) = e.kink(e.deflection(x, xd, &rail).0) {
-                out.push(k);
-            }
+        let ev = self.evaluation(t, y);
+        out.extend_from_slice(&ev.kinks[..ev.n_kinks]);
+        if !self.friction.is_empty() {
+            let v = self.friction_rates(y);
+            stick_slip::event_values(&self.phases, &self.friction_limits(), &v, &ev.lam, out);
         }
     }
 
-    fn update(&mut self, _t: f64, _y: &mut Vec<f64>) -> bool {
-        false
+    fn update(&mut self, t: f64, y: &mut Vec<f64>) -> bool {
+        let Some(solves) = &self.solves else {
+            return false;
+        };
+        let rail = self.input.at(t);
+        let v = self.friction_rates(y);
+        let f0 = self.friction_limits();
+        let mut phases = self.phases;
+        let current = self.phases;
+        let lam_now = self.evaluation(t, y).lam;
+        let changed = stick_slip::resolve(&mut phases, &f0, &v, |trial| {
+            if *trial == current {
+                lam_now
+            } else {
+                self.view_with(*trial).accelerations(y, &rail).1
+            }
+        });
+        // Hold the stuck elements exactly at rest relative to their ends (RK4 and
+        // Dormand–Prince keep them there to round-off; a state that left it is projected).
+        let mask = phases.stuck_mask();
+        if mask != 0 {
+            let drift = (0..phases.n)
+                .filter(|k| mask & (1 << k) != 0)
+                .fold(0.0_f64, |m, k| m.max(v[k].abs()));
+            if drift > 1e-12 {
+                solves
+                    .get(mask)
+                    .project(&mut y[9..18], &[0.0; MAX_ELEMENTS]);
+                self.clear_cache();
+            }
+        }
+        if changed {
+            self.friction_switches += 1;
+            self.phases = phases;
+            self.clear_cache();
+        }
+        changed
+    }
+
+    fn next_stop(&self, t: f64) -> Option<f64> {
+        self.input.next_kink(t)
     }
 }
 
 impl VehicleModel for Scm {
     fn initial_state(&self) -> Vec<f64> {
+        self.track_equilibrium(0.0)
+    }
+
+    fn level_state(&self) -> Vec<f64> {
         let mut y = vec![0.0; 18];
         y[..9].copy_from_slice(&self.x_static);
         y
@@ -572,7 +1002,7 @@ impl VehicleModel for Scm {
 
     fn sample(&self, t: f64, y: &[f64]) -> Sample {
         let rail = self.input.at(t);
-        let (_, el) = self.forces(y, &rail);
+        let el = self.evaluation(t, y).el;
         let mask = Contact::ALL
             .iter()
             .enumerate()

@@ -26,11 +26,23 @@ pub enum ModelKind {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum Method {
-    /// Classical fourth-order Runge–Kutta with a fixed step (the seed's method).
+    /// Classical fourth-order Runge–Kutta with a fixed step (the seed's method); switching
+    /// events (contacts, stick–slip) are located inside the step.
     #[default]
     Rk4,
     /// Dormand–Prince 5(4) with error control and event location of contact switches.
     Dopri5,
+}
+
+/// Friction law of the suspension and stabilizer friction elements.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum FrictionModel {
+    /// Exact Coulomb friction: event-driven stick and slip (`stick_slip`).
+    #[default]
+    Coulomb,
+    /// F₀ sat(v / `friction_width_in_s`): the regularized law, kept as the reference.
+    Regularized,
 }
 
 /// Solver options; echoed in every result.
@@ -38,27 +50,38 @@ pub enum Method {
 #[serde(default, deny_unknown_fields)]
 pub struct SolverSpec {
     pub method: Method,
+    /// Friction law (default the exact Coulomb law).
+    pub friction: FrictionModel,
     /// Fixed step of RK4 [s]; `None` = model default (MCM 0.0025 s as the seed, SCM 0.001 s).
     pub step_s: Option<f64>,
     /// Relative tolerance of the adaptive method.
     pub rtol: f64,
     /// Absolute tolerance of the adaptive method.
     pub atol: f64,
-    /// Width of the friction regularization [in/s]: friction force = F · sat(v / width).
+    /// Width of the regularized friction law [in/s] (`friction: "regularized"` only).
     pub friction_width_in_s: f64,
     /// Step of the returned time series [s] (the summary measures use every step).
     pub output_step_s: f64,
+    /// Check convergence with a second, coarser run (RK4 at twice the step, Dopri5 at ten
+    /// times the tolerances) and report the difference in `numerics` (docs/MODEL.md §6).
+    pub verify: bool,
+    /// Largest relative difference of the roll measures between the two runs for
+    /// `numerics.converged` (docs/MODEL.md §6).
+    pub convergence_tol: f64,
 }
 
 impl Default for SolverSpec {
     fn default() -> Self {
         Self {
             method: Method::Rk4,
+            friction: FrictionModel::Coulomb,
             step_s: None,
             rtol: 1e-6,
             atol: 1e-8,
             friction_width_in_s: 0.05,
             output_step_s: 0.02,
+            verify: true,
+            convergence_tol: 0.01,
         }
     }
 }
@@ -72,6 +95,7 @@ impl SolverSpec {
         v.range("atol", self.atol, 1e-14, 1e-2);
         v.range("friction_width_in_s", self.friction_width_in_s, 1e-6, 10.0);
         v.range("output_step_s", self.output_step_s, 1e-4, 10.0);
+        v.range("convergence_tol", self.convergence_tol, 1e-6, 1.0);
     }
 
     /// The fixed step used for `model`.
@@ -91,13 +115,20 @@ pub struct CriteriaSpec {
     pub max_roll_peak_to_peak_deg: f64,
     /// Minimum allowed vertical wheel load as a fraction of static (AAR M-1001 ch. XI: 0.10).
     pub min_wheel_load_fraction: f64,
+    /// Settling time [s]: criteria and the headline measures are taken over t ≥ settle_s
+    /// (docs/MODEL.md §7); the whole run's are reported under `whole_run`.
+    pub settle_s: f64,
 }
+
+/// Default settling time [s] (docs/MODEL.md §7).
+pub const DEFAULT_SETTLE_S: f64 = 5.0;
 
 impl Default for CriteriaSpec {
     fn default() -> Self {
         Self {
             max_roll_peak_to_peak_deg: 6.0,
             min_wheel_load_fraction: 0.10,
+            settle_s: DEFAULT_SETTLE_S,
         }
     }
 }
@@ -116,27 +147,129 @@ impl CriteriaSpec {
             0.0,
             1.0,
         );
+        v.range("settle_s", self.settle_s, 0.0, MAX_DURATION_S);
     }
 }
 
 /// State the run starts from.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum InitialCondition {
+    /// A named start (`"static_equilibrium"`, `"level_equilibrium"`, `"unloaded"`).
+    Named(StartKind),
+    /// An explicit state.
+    State(StartState),
+}
+
+/// The named starts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum InitialCondition {
-    /// At rest in static equilibrium on level track.
+pub enum StartKind {
+    /// Static equilibrium on the rails as they are at t = 0, moving with them: every
+    /// spring at its static deflection and at rest relative to its ends (the default).
     StaticEquilibrium,
+    /// Static equilibrium on level track, at rest (ignores the rail input at t = 0, so the
+    /// run begins with the rail step of the input at t = 0).
+    LevelEquilibrium,
     /// At rest with every spring unstrained, released under gravity at t = 0 — the seed's
     /// MCM start (App. II: all states zero, configuration 1).
     Unloaded,
 }
 
+/// An explicit start state: coordinates and velocities of the model (MCM
+/// [Z_c, Y_c, θ_c, Z_t, Y_t, θ_t], SCM the nine of `scm`), and the MCM's configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StartState {
+    /// Coordinates [in, rad].
+    pub x: Vec<f64>,
+    /// Velocities [in/s, rad/s]; zero if absent.
+    #[serde(default)]
+    pub v: Vec<f64>,
+    /// MCM configuration label (`"1"`, `"2a"`, …); default `"1"`.
+    #[serde(default)]
+    pub configuration: Option<String>,
+}
+
 impl InitialCondition {
-    /// The default of each model: the seed's App. II start for the MCM, static equilibrium
-    /// for the SCM (docs/MODEL.md § Initial conditions).
-    pub fn default_for(model: ModelKind) -> Self {
-        match model {
-            ModelKind::Mcm => InitialCondition::Unloaded,
-            ModelKind::Scm => InitialCondition::StaticEquilibrium,
+    pub const STATIC: InitialCondition = InitialCondition::Named(StartKind::StaticEquilibrium);
+    pub const UNLOADED: InitialCondition = InitialCondition::Named(StartKind::Unloaded);
+
+    /// The default of each model: static equilibrium consistent with the track for both
+    /// (docs/MODEL.md §6; `"unloaded"` reproduces the seed's MCM transients).
+    pub fn default_for(_model: ModelKind) -> Self {
+        InitialCondition::STATIC
+    }
+
+    /// Check an explicit state against the model's coordinates.
+    pub fn validate(&self, model: ModelKind, v: &mut Validator) {
+        let InitialCondition::State(s) = self else {
+            return;
+        };
+        let n = match model {
+            ModelKind::Mcm => 6,
+            ModelKind::Scm => 9,
+        };
+        if s.x.len() != n {
+            v.error(
+                "x",
+                format!("must have {n} coordinates for the {model:?} model, got {}", s.x.len()),
+            );
+        }
+        if !s.v.is_empty() && s.v.len() != n {
+            v.error(
+                "v",
+                format!("must be empty or have {n} velocities, got {}", s.v.len()),
+            );
+        }
+        for (name, vals) in [("x", &s.x), ("v", &s.v)] {
+            if let Some(i) = vals.iter().position(|x| !x.is_finite() || x.abs() > 1e3) {
+                v.error(
+                    &format!("{name}[{i}]"),
+                    format!("must be a finite number between -1000 and 1000, got {}", vals[i]),
+                );
+            }
+        }
+        match (&s.configuration, model) {
+            (Some(label), ModelKind::Mcm) => {
+                if crate::config::index_of(label).is_none() {
+                    v.error(
+                        "configuration",
+                        format!(
+                            "unknown configuration `{label}`; one of {}",
+                            crate::config::labels().join(", ")
+                        ),
+                    );
+                }
+            }
+            (Some(_), ModelKind::Scm) => {
+                v.error("configuration", "only the MCM has configurations");
+            }
+            (None, _) => {}
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for InitialCondition {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        let v = serde_json::Value::deserialize(d)?;
+        match v {
+            serde_json::Value::String(s) => serde_json::from_value(serde_json::Value::String(s))
+                .map(InitialCondition::Named)
+                .map_err(|_| {
+                    D::Error::custom(
+                        "unknown start; one of static_equilibrium, level_equilibrium, unloaded, \
+                         or an object {x, v, configuration}",
+                    )
+                }),
+            serde_json::Value::Object(_) => serde_json::from_value(v)
+                .map(InitialCondition::State)
+                .map_err(D::Error::custom),
+            other => Err(D::Error::custom(format!(
+                "must be one of static_equilibrium, level_equilibrium, unloaded, or an object \
+                 {{x, v, configuration}}; got {other}"
+            ))),
         }
     }
 }
@@ -185,6 +318,9 @@ impl SimulateSpec {
         v.nested("track", |v| self.track.validate(v));
         v.nested("solver", |v| self.solver.validate(v));
         v.nested("criteria", |v| self.criteria.validate(v));
+        if let Some(init) = &self.initial {
+            v.nested("initial", |v| init.validate(self.model, v));
+        }
         if self.time_series
             && self.solver.output_step_s.is_finite()
             && self.solver.output_step_s > 0.0

@@ -38,6 +38,25 @@ pub struct ProfileSamples {
     pub y_in: Vec<f64>,
 }
 
+/// Alignment input added to the rails' lateral positions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Alignment {
+    /// Only `alignment_in` (eq. 5.8 form; 0 by default).
+    #[default]
+    None,
+    /// The App. II listing's fundamental alignment Y = 0.1·(Z0/0.75)·cos ωt on both rails,
+    /// opposite in sign to the fundamental of Z_R − Z_L (its garbled `+.5` read as `*.5`;
+    /// docs/MODEL.md §3).
+    ListingApp2,
+}
+
+impl Alignment {
+    fn is_none(&self) -> bool {
+        *self == Alignment::None
+    }
+}
+
 /// Track input spec (`track` in a study spec).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -58,6 +77,9 @@ pub struct TrackSpec {
     pub harmonics: usize,
     /// Measured profile (shape = profile).
     pub profile: Option<ProfileSamples>,
+    /// Extra alignment input (`"listing_app2"`: the App. II listing's); none by default.
+    #[serde(skip_serializing_if = "Alignment::is_none")]
+    pub alignment: Alignment,
 }
 
 impl Default for TrackSpec {
@@ -71,6 +93,7 @@ impl Default for TrackSpec {
             shape: TrackShape::RectifiedSine,
             harmonics: 3,
             profile: None,
+            alignment: Alignment::None,
         }
     }
 }
@@ -161,11 +184,17 @@ impl TrackSpec {
             (TrackShape::Fourier, _) => InputKind::Fourier(self.harmonics),
             _ => InputKind::RectifiedSine,
         };
+        let y_fund = match self.alignment {
+            Alignment::None => 0.0,
+            // App. II: XY = 0.1·cos(ωt) for ZR, ZL built on Z0 = 0.75 in.
+            Alignment::ListingApp2 => 0.1 * 0.5 * (z_r0 + z_l0) / 0.75,
+        };
         RailInput {
             omega,
             z_r0,
             z_l0,
             y0: self.alignment_in,
+            y_fund,
             kind,
             last: std::cell::Cell::new((f64::NAN, RailState::default())),
         }
@@ -196,7 +225,10 @@ fn interp_time(s: &[f64], dt: f64, t: f64) -> (f64, f64) {
     if s.is_empty() {
         return (0.0, 0.0);
     }
-    let x = (t / dt).max(0.0);
+    let mut x = (t / dt).max(0.0);
+    if (x - x.round()).abs() < KINK_SNAP {
+        x = x.round();
+    }
     let i = (x.floor() as usize).min(s.len() - 1);
     if i + 1 >= s.len() {
         return (s[s.len() - 1], 0.0);
@@ -233,6 +265,18 @@ impl RailState {
     }
 }
 
+/// Rail accelerations at one instant (between kinks) [in/s²].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RailAccel {
+    pub z_r: f64,
+    pub z_l: f64,
+    pub y_r: f64,
+    pub y_l: f64,
+}
+
+/// Relative distance to a kink within which an instant counts as the kink itself.
+const KINK_SNAP: f64 = 1e-9;
+
 /// Periodic rail input at a fixed speed.
 #[derive(Debug, Clone)]
 pub struct RailInput {
@@ -241,6 +285,8 @@ pub struct RailInput {
     z_r0: f64,
     z_l0: f64,
     y0: f64,
+    /// Amplitude of the App. II fundamental alignment input [in] (0 = none).
+    y_fund: f64,
     kind: InputKind,
     /// Last evaluation: RK4 asks for each half step twice and for each step end twice
     /// (stage 4, then stage 1 of the next step), so this halves the trigonometry.
@@ -263,13 +309,29 @@ fn rectified_fourier(omega: f64, t: f64, n_harm: usize, left: bool) -> (f64, f64
     (scale * v, scale * dv)
 }
 
+/// Second derivative in time of [`rectified_fourier`].
+fn rectified_fourier_accel(omega: f64, t: f64, n_harm: usize, left: bool) -> f64 {
+    let mut a = 0.0;
+    for n in 1..=n_harm {
+        let nf = n as f64;
+        let sign = if left && n % 2 == 1 { -1.0 } else { 1.0 };
+        let coef = -2.0 * sign / (4.0 * nf * nf - 1.0);
+        a -= coef * nf * nf * omega * omega * (nf * omega * t).cos();
+    }
+    2.0 / std::f64::consts::PI * a
+}
+
 /// Periodic linear interpolation of `s` at phase `u` in [0, 1) of one period, and d/du.
 fn interp_periodic(s: &[f64], u: f64) -> (f64, f64) {
     if s.is_empty() {
         return (0.0, 0.0);
     }
     let n = s.len();
-    let x = u.rem_euclid(1.0) * n as f64;
+    let mut x = u.rem_euclid(1.0) * n as f64;
+    // At a sample (a kink) take the segment after it: rates are right-continuous.
+    if (x - x.round()).abs() < KINK_SNAP * n as f64 {
+        x = x.round() % n as f64;
+    }
     let i = (x.floor() as usize).min(n - 1);
     let j = (i + 1) % n;
     let frac = x - i as f64;
@@ -284,6 +346,7 @@ impl RailInput {
             z_r0: 0.0,
             z_l0: 0.0,
             y0: 0.0,
+            y_fund: 0.0,
             kind: InputKind::Time(std::sync::Arc::new(samples)),
             last: std::cell::Cell::new((f64::NAN, RailState::default())),
         }
@@ -302,13 +365,40 @@ impl RailInput {
     }
 
     fn eval(&self, t: f64) -> RailState {
+        let mut state = self.eval_profile(t);
+        if self.y_fund != 0.0 {
+            let (s, c) = (self.omega * t).sin_cos();
+            state.y_r += self.y_fund * c;
+            state.y_l += self.y_fund * c;
+            state.dy_r -= self.y_fund * self.omega * s;
+            state.dy_l -= self.y_fund * self.omega * s;
+        }
+        state
+    }
+
+    fn eval_profile(&self, t: f64) -> RailState {
         let half = 0.5 * self.omega;
         match &self.kind {
             InputKind::RectifiedSine => {
                 // One sin_cos serves both rails: |cos φ| has derivative −sin φ · sgn(cos φ).
-                let (s, c) = (half * t).sin_cos();
-                let (sr, dsr) = (s.abs(), if s >= 0.0 { c } else { -c });
-                let (sl, dsl) = (c.abs(), if c >= 0.0 { -s } else { s });
+                let phi = half * t;
+                let (s, c) = phi.sin_cos();
+                // At a joint (φ a multiple of π/2) the kinked rail's rate is the one after
+                // the joint (rising), whatever the rounding of sin_cos.
+                let q = (phi / std::f64::consts::FRAC_PI_2).round();
+                let at_joint = (phi - q * std::f64::consts::FRAC_PI_2).abs()
+                    <= KINK_SNAP * phi.abs().max(1.0);
+                let even = (q as i64).rem_euclid(2) == 0;
+                let (sr, dsr) = if at_joint && even {
+                    (0.0, 1.0)
+                } else {
+                    (s.abs(), c * s.signum())
+                };
+                let (sl, dsl) = if at_joint && !even {
+                    (0.0, 1.0)
+                } else {
+                    (c.abs(), -s * c.signum())
+                };
                 RailState {
                     z_r: self.z_r0 * sr,
                     dz_r: self.z_r0 * dsr * half,
@@ -369,6 +459,65 @@ impl RailInput {
                 }
             }
         }
+    }
+
+    /// Rail accelerations at `t` (the second derivative between kinks; piecewise-linear
+    /// inputs have none).
+    pub fn accel(&self, t: f64) -> RailAccel {
+        let half = 0.5 * self.omega;
+        let mut a = match &self.kind {
+            InputKind::RectifiedSine => {
+                // Z = Z0|sin(ωt/2)| between joints: Z̈ = −(ω/2)² Z, from the cached state.
+                let st = self.at(t);
+                let k = -half * half;
+                let (fy_r, fy_l) = if self.y_fund != 0.0 {
+                    let c = (self.omega * t).cos();
+                    (self.y_fund * c, self.y_fund * c)
+                } else {
+                    (0.0, 0.0)
+                };
+                RailAccel {
+                    z_r: k * st.z_r,
+                    z_l: k * st.z_l,
+                    y_r: k * (st.y_r - fy_r),
+                    y_l: k * (st.y_l - fy_l),
+                }
+            }
+            InputKind::Fourier(n) => {
+                let (fr, fl) = (
+                    rectified_fourier_accel(self.omega, t, *n, false),
+                    rectified_fourier_accel(self.omega, t, *n, true),
+                );
+                RailAccel {
+                    z_r: self.z_r0 * fr,
+                    z_l: self.z_l0 * fl,
+                    y_r: self.y0 * fr,
+                    y_l: self.y0 * fl,
+                }
+            }
+            InputKind::Profile(_) | InputKind::Time(_) => RailAccel::default(),
+        };
+        if self.y_fund != 0.0 {
+            let c = (self.omega * t).cos();
+            a.y_r -= self.y_fund * self.omega * self.omega * c;
+            a.y_l -= self.y_fund * self.omega * self.omega * c;
+        }
+        a
+    }
+
+    /// The first kink of the rail velocities after `t` (a joint of the rectified sine, a
+    /// sample of a profile or of a time series); None for the smooth Fourier form.
+    pub fn next_kink(&self, t: f64) -> Option<f64> {
+        let spacing = match &self.kind {
+            InputKind::RectifiedSine if self.z_r0 != 0.0 || self.z_l0 != 0.0 || self.y0 != 0.0 => {
+                std::f64::consts::PI / self.omega
+            }
+            InputKind::Profile(p) => self.period() / p.z_r_in.len().max(1) as f64,
+            InputKind::Time(ts) => ts.dt,
+            _ => return None,
+        };
+        let k = (t / spacing + KINK_SNAP).floor() + 1.0;
+        Some(k * spacing)
     }
 
     /// Period of the input [s].

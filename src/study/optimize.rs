@@ -12,7 +12,7 @@ use crate::params::VehicleParams;
 use crate::spec::{default_duration, CriteriaSpec, ModelKind, SolverSpec, StudySpec};
 use crate::study::fanout::{self, Batches, Variant};
 use crate::study::sensitivity::{apply_param, check_param_name, param_value};
-use crate::study::sweep::{SpeedRange, SweepMode, SweepPoint, SweepSpec};
+use crate::study::sweep::{NumericsSummary, SpeedRange, SweepMode, SweepPoint, SweepSpec};
 use crate::study::RunContext;
 use crate::track::TrackSpec;
 
@@ -235,7 +235,7 @@ impl OptimizeSpec {
             solver: self.solver.clone(),
             criteria: self.criteria.clone(),
             steady: Default::default(),
-            initial: self.initial,
+            initial: self.initial.clone(),
         }
     }
 
@@ -366,6 +366,8 @@ pub struct OptimizeResult {
     pub history: Vec<HistoryRow>,
     pub before: Vec<SweepPoint>,
     pub after: Vec<SweepPoint>,
+    /// Convergence verdicts of every point of every sweep the optimization ran.
+    pub numerics: NumericsSummary,
 }
 
 /// Run an optimization in process.
@@ -395,6 +397,7 @@ pub(crate) fn drive(spec: &OptimizeSpec, b: &Batches) -> Result<OptimizeResult, 
     };
     let mut before: Option<Vec<SweepPoint>> = None;
     let mut feasible_log: Vec<bool> = Vec::new();
+    let mut numerics = NumericsSummary::of(&[]);
     let result = minimax::minimize(
         spec.method,
         &bounds,
@@ -428,12 +431,16 @@ pub(crate) fn drive(spec: &OptimizeSpec, b: &Batches) -> Result<OptimizeResult, 
             let mut sweeps = fanout::sweeps(b.run(tasks)?, n)?.into_iter();
             let mut next = || sweeps.next().ok_or_else(|| fanout::unexpected("point"));
             if before.is_none() {
-                before = Some(next()?);
+                let b = next()?;
+                numerics.add(&b);
+                before = Some(b);
             }
             let mut values = Vec::with_capacity(points.len());
             for &f in &ok {
                 values.push(if f {
-                    spec.objective.of(&next()?)
+                    let sweep = next()?;
+                    numerics.add(&sweep);
+                    spec.objective.of(&sweep)
                 } else {
                     f64::INFINITY
                 });
@@ -445,12 +452,17 @@ pub(crate) fn drive(spec: &OptimizeSpec, b: &Batches) -> Result<OptimizeResult, 
     let before = match before {
         Some(p) => p,
         // The objective was never called: `before` gets a batch of its own.
-        None => fanout::one_sweep(b.run(fanout::sweep_tasks(&Variant::Base, n).collect())?, n)?,
+        None => {
+            let p = fanout::one_sweep(b.run(fanout::sweep_tasks(&Variant::Base, n).collect())?, n)?;
+            numerics.add(&p);
+            p
+        }
     };
     let baseline_objective = spec.objective.of(&before);
     let best_x = result.best_x.clone();
     let after_tasks = fanout::sweep_tasks(&Variant::Design { x: best_x.clone() }, n).collect();
     let after = fanout::one_sweep(b.run(after_tasks)?, n)?;
+    numerics.add(&after);
     let names: Vec<&String> = vars.iter().map(|(n, _)| n).collect();
     let to_map = |x: &[f64]| -> BTreeMap<String, f64> {
         names
@@ -498,5 +510,6 @@ pub(crate) fn drive(spec: &OptimizeSpec, b: &Batches) -> Result<OptimizeResult, 
         history,
         before,
         after,
+        numerics,
     })
 }

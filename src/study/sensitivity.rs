@@ -9,7 +9,7 @@ use crate::error::{StudyError, Validator};
 use crate::params::{VehicleParams, PARAM_NAMES};
 use crate::spec::{default_duration, CriteriaSpec, ModelKind, SolverSpec, StudySpec};
 use crate::study::fanout::{self, Batches, Variant};
-use crate::study::sweep::{self, Peak, SpeedRange, SweepMode, SweepPoint, SweepSpec};
+use crate::study::sweep::{self, NumericsSummary, Peak, SpeedRange, SweepMode, SweepPoint, SweepSpec};
 use crate::study::RunContext;
 use crate::track::TrackSpec;
 
@@ -117,7 +117,7 @@ impl SensitivitySpec {
             solver: self.solver.clone(),
             criteria: self.criteria.clone(),
             steady: Default::default(),
-            initial: self.initial,
+            initial: self.initial.clone(),
         }
     }
 
@@ -273,6 +273,8 @@ pub struct SensitivityResult {
     pub rows: Vec<Row>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub morris: Option<MorrisResult>,
+    /// Convergence verdicts of every point of every sweep of the study.
+    pub numerics: NumericsSummary,
 }
 
 /// The baseline sweep.
@@ -314,12 +316,14 @@ pub(crate) fn drive(spec: &SensitivitySpec, b: &Batches) -> Result<SensitivityRe
     let mut sweeps = fanout::sweeps(b.run(tasks)?, n)?.into_iter();
     let mut next = || sweeps.next().ok_or_else(|| fanout::unexpected("point"));
     let base_points = next()?;
+    let mut numerics = NumericsSummary::of(&base_points);
     let base_peak = sweep::peak(&base_points);
     let base = base_peak.max_abs_rock_angle_rad;
     let mut parameters: Vec<ParameterResult> = Vec::new();
     let mut rows = Vec::new();
     for (name, value) in jobs {
         let points = next()?;
+        numerics.add(&points);
         let peak = sweep::peak(&points);
         let change_pct = 100.0 * (peak.max_abs_rock_angle_rad - base) / base.max(1e-12);
         rows.push(Row {
@@ -349,7 +353,11 @@ pub(crate) fn drive(spec: &SensitivitySpec, b: &Batches) -> Result<SensitivityRe
             let peaks = d
                 .points
                 .iter()
-                .map(|_| Ok(sweep::peak(&next()?).max_abs_rock_angle_deg))
+                .map(|_| {
+                    let points = next()?;
+                    numerics.add(&points);
+                    Ok(sweep::peak(&points).max_abs_rock_angle_deg)
+                })
                 .collect::<Result<Vec<f64>, StudyError>>()?;
             Some(morris_effects(m, &d, &peaks))
         }
@@ -363,6 +371,7 @@ pub(crate) fn drive(spec: &SensitivitySpec, b: &Batches) -> Result<SensitivityRe
         parameters,
         rows,
         morris,
+        numerics,
     })
 }
 

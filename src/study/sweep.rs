@@ -203,7 +203,7 @@ impl SweepSpec {
             track: self.track.clone(),
             solver: self.solver.clone(),
             criteria: self.criteria.clone(),
-            initial: self.initial,
+            initial: self.initial.clone(),
             time_series: false,
         }
     }
@@ -232,6 +232,77 @@ pub struct SweepPoint {
     pub simulated_s: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub settled: Option<bool>,
+    /// How sure the point is (the run's convergence check).
+    pub numerics: PointNumerics,
+}
+
+/// The convergence verdict of one point (see `simulate::Numerics`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PointNumerics {
+    /// The check ran and the measures agree within `solver.convergence_tol`.
+    pub converged: bool,
+    /// Largest relative difference to the check run (null: not checked).
+    pub error_estimate: Option<f64>,
+}
+
+/// The convergence verdicts of a study's points, aggregated.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NumericsSummary {
+    /// Every point was checked and converged.
+    pub converged: bool,
+    pub points: usize,
+    /// Points not shown to be converged (not converged, or not checked).
+    pub not_converged: usize,
+    /// Speeds of those points (of the first sweep they occur in) [mph].
+    pub not_converged_speeds_mph: Vec<f64>,
+    /// Largest error estimate over the points (null: none checked).
+    pub max_error_estimate: Option<f64>,
+}
+
+impl NumericsSummary {
+    /// Aggregate the verdicts of `points`.
+    pub fn of<'a>(points: impl IntoIterator<Item = &'a SweepPoint>) -> Self {
+        let mut s = NumericsSummary {
+            converged: true,
+            points: 0,
+            not_converged: 0,
+            not_converged_speeds_mph: Vec::new(),
+            max_error_estimate: None,
+        };
+        for p in points {
+            s.points += 1;
+            if !p.numerics.converged {
+                s.converged = false;
+                s.not_converged += 1;
+                if !s.not_converged_speeds_mph.contains(&p.speed_mph) {
+                    s.not_converged_speeds_mph.push(p.speed_mph);
+                }
+            }
+            if let Some(e) = p.numerics.error_estimate {
+                s.max_error_estimate = Some(s.max_error_estimate.map_or(e, |m: f64| m.max(e)));
+            }
+        }
+        s.not_converged_speeds_mph.sort_by(f64::total_cmp);
+        s
+    }
+
+    /// Fold in the verdicts of `points` (another sweep of the same study).
+    pub fn add<'a>(&mut self, points: impl IntoIterator<Item = &'a SweepPoint>) {
+        let o = Self::of(points);
+        self.converged &= o.converged;
+        self.points += o.points;
+        self.not_converged += o.not_converged;
+        for v in o.not_converged_speeds_mph {
+            if !self.not_converged_speeds_mph.contains(&v) {
+                self.not_converged_speeds_mph.push(v);
+            }
+        }
+        self.not_converged_speeds_mph.sort_by(f64::total_cmp);
+        self.max_error_estimate = match (self.max_error_estimate, o.max_error_estimate) {
+            (Some(a), Some(b)) => Some(a.max(b)),
+            (a, b) => a.or(b),
+        };
+    }
 }
 
 impl SweepPoint {
@@ -252,6 +323,10 @@ impl SweepPoint {
             phase_lag_rad: None,
             simulated_s: None,
             settled: None,
+            numerics: PointNumerics {
+                converged: r.numerics.converged,
+                error_estimate: r.numerics.error_estimate,
+            },
         }
     }
 }
@@ -298,6 +373,8 @@ pub struct SweepResult {
     /// Speed range where the up and down branches differ by more than the jump threshold.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub hysteresis_mph: Option<[f64; 2]>,
+    /// Convergence verdicts of every point (both branches of a steady-state sweep).
+    pub numerics: NumericsSummary,
 }
 
 /// Peak of a curve (the first maximum).
@@ -352,6 +429,7 @@ pub(crate) fn transient(spec: &SweepSpec, b: &Batches) -> Result<SweepResult, St
         model: spec.model,
         mode: spec.mode,
         peak: peak(&points),
+        numerics: NumericsSummary::of(&points),
         points,
         branches: None,
         jumps: vec![],
@@ -387,6 +465,7 @@ pub(crate) fn steady_state(spec: &SweepSpec, ctx: &RunContext) -> Result<SweepRe
                 .collect::<Vec<_>>()
                 .as_slice(),
         ),
+        numerics: NumericsSummary::of(up.iter().chain(down.iter())),
         points: up.clone(),
         branches: Some(Branches { up, down }),
         jumps,
@@ -413,11 +492,17 @@ fn continuation(
         let block = period * opts.block_cycles as f64;
         let mut run_spec = spec.run_spec(v);
         run_spec.duration_s = block;
+        // Each block continues the previous one: the block test decides what is settled,
+        // and only the final block is checked for convergence.
+        run_spec.criteria.settle_s = 0.0;
+        let verify = run_spec.solver.verify;
+        run_spec.solver.verify = false;
         let mut simulated = 0.0;
         let mut last_amp: Option<f64> = None;
         let mut settled = false;
-        let mut last: Option<SimulateResult> = None;
+        let mut last: Option<(SimulateResult, Option<ModelState>)> = None;
         while simulated < opts.max_duration_s {
+            let block_start = state.clone();
             let r = simulate::run_from(&run_spec, state.as_ref(), ctx.cancel)?;
             simulated += block;
             state = r.final_state.clone();
@@ -426,15 +511,20 @@ fn continuation(
                 if let Some(a) = last_amp {
                     if (amp - a).abs() <= opts.tolerance * a.max(1e-6) {
                         settled = true;
-                        last = Some(r);
+                        last = Some((r, block_start));
                         break;
                     }
                 }
             }
             last_amp = Some(amp);
-            last = Some(r);
+            last = Some((r, block_start));
         }
-        let r = last.ok_or_else(|| StudyError::Numerical("empty continuation block".into()))?;
+        let (mut r, block_start) =
+            last.ok_or_else(|| StudyError::Numerical("empty continuation block".into()))?;
+        if verify {
+            run_spec.solver.verify = true;
+            simulate::verify(&run_spec, block_start.as_ref(), &mut r, ctx.cancel)?;
+        }
         let mut p = SweepPoint::from_run(&r);
         if let Some(ss) = &r.steady_state {
             p.amplitude_rad = Some(ss.amplitude_rad);
