@@ -32,8 +32,10 @@ fn single_runs(c: &mut Criterion) {
     for model in ["mcm", "scm"] {
         for speed in [10, 15, 20] {
             for verify in [false, true] {
-                let s = spec(json!({"kind": "simulate", "model": model, "speed_mph": speed,
-                    "duration_s": 15, "time_series": false, "solver": {"verify": verify}}));
+                let s = spec(
+                    json!({"kind": "simulate", "model": model, "speed_mph": speed,
+                    "duration_s": 15, "time_series": false, "solver": {"verify": verify}}),
+                );
                 let name = format!("{model}_{speed}mph{}", if verify { "_checked" } else { "" });
                 g.bench_function(name, |b| b.iter(|| run(&s)));
             }
@@ -44,11 +46,15 @@ fn single_runs(c: &mut Criterion) {
     let mut g = c.benchmark_group("reference_15s_15mph");
     g.sample_size(10);
     for model in ["mcm", "scm"] {
-        let s = spec(json!({"kind": "simulate", "model": model, "speed_mph": 15, "duration_s": 15,
-            "time_series": false, "solver": {"method": "dopri5", "rtol": 1e-9, "atol": 1e-12, "verify": false}}));
+        let s = spec(
+            json!({"kind": "simulate", "model": model, "speed_mph": 15, "duration_s": 15,
+            "time_series": false, "solver": {"method": "dopri5", "rtol": 1e-9, "atol": 1e-12, "verify": false}}),
+        );
         g.bench_function(format!("{model}_dopri5_1e-9"), |b| b.iter(|| run(&s)));
-        let s = spec(json!({"kind": "simulate", "model": model, "speed_mph": 15, "duration_s": 15,
-            "time_series": false, "solver": {"friction": "regularized", "verify": false}}));
+        let s = spec(
+            json!({"kind": "simulate", "model": model, "speed_mph": 15, "duration_s": 15,
+            "time_series": false, "solver": {"friction": "regularized", "verify": false}}),
+        );
         g.bench_function(format!("{model}_regularized_rk4"), |b| b.iter(|| run(&s)));
     }
     g.finish();

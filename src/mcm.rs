@@ -386,7 +386,6 @@ impl Rails {
     }
 }
 
-
 /// Suspension quantities needed besides the generalized forces (wheel loads).
 #[derive(Debug, Clone, Copy, Default)]
 struct Aux {
@@ -444,7 +443,11 @@ pub struct Mcm {
 impl Mcm {
     /// The model for `p` on `input` with the regularized friction law of width
     /// `friction_width` [in/s] (the reference law; see [`Mcm::with_law`]).
-    pub fn new(p: VehicleParams, input: RailInput, friction_width: f64) -> Result<Self, StudyError> {
+    pub fn new(
+        p: VehicleParams,
+        input: RailInput,
+        friction_width: f64,
+    ) -> Result<Self, StudyError> {
         Self::with_law(
             p,
             input,
@@ -455,7 +458,11 @@ impl Mcm {
     }
 
     /// The model for `p` on `input` with friction law `law`.
-    pub fn with_law(p: VehicleParams, input: RailInput, law: FrictionLaw) -> Result<Self, StudyError> {
+    pub fn with_law(
+        p: VehicleParams,
+        input: RailInput,
+        law: FrictionLaw,
+    ) -> Result<Self, StudyError> {
         let cfg = (0..CONFIGURATIONS.len())
             .map(|i| ConfigData::build(&p, i))
             .collect::<Result<Vec<_>, _>>()?;
@@ -678,7 +685,11 @@ impl Mcm {
         qdd: &mut [f64; 4],
     ) -> Dynamics {
         let (x, xd) = c.expand(y);
-        let mask = if self.coulomb() { phases.stuck_mask() } else { 0 };
+        let mask = if self.coulomb() {
+            phases.stuck_mask()
+        } else {
+            0
+        };
         let rails = Rails::of(&self.input, t, self.lift, mask != 0);
         let (mut f, aux) = self.forces_with(&x, &xd, &rails, phases);
         let mut b = [0.0; MAX_ELEMENTS];
@@ -711,7 +722,12 @@ impl Mcm {
     /// Multipliers for generalized forces `f` and the accelerations q̈ = P f they give
     /// (ẍ = T q̈, λ = W (Mẍ − f)).
     #[inline]
-    fn multipliers_from(p: &VehicleParams, c: &ConfigData, f: &[f64; 6], qdd: &[f64; 4]) -> [f64; 3] {
+    fn multipliers_from(
+        p: &VehicleParams,
+        c: &ConfigData,
+        f: &[f64; 6],
+        qdd: &[f64; 4],
+    ) -> [f64; 3] {
         let mdiag = mass_diag(p);
         let mut r = [0.0; 6];
         for i in 0..6 {
@@ -842,7 +858,11 @@ impl HybridSystem for Mcm {
         }
         let c = &self.cfg[self.mode];
         let (x, xd) = c.expand(y);
-        let mask = if self.coulomb() { self.phases.stuck_mask() } else { 0 };
+        let mask = if self.coulomb() {
+            self.phases.stuck_mask()
+        } else {
+            0
+        };
         let rails = Rails::of(&self.input, t, self.lift, mask != 0);
         let (f, _) = self.forces_with(&x, &xd, &rails, &self.phases);
         let l = c.lean(mask);
@@ -874,7 +894,13 @@ impl HybridSystem for Mcm {
         }
         out.push(ev.delta_h.abs() - self.p.gib_clearance);
         if self.coulomb() {
-            stick_slip::event_values(&self.phases, &self.friction_limits(), &ev.v, &ev.lam_fr, out);
+            stick_slip::event_values(
+                &self.phases,
+                &self.friction_limits(),
+                &ev.v,
+                &ev.lam_fr,
+                out,
+            );
         }
     }
 

@@ -10,8 +10,8 @@
 use crate::config::{classify, Contact, LateralLevel};
 use crate::integrate::HybridSystem;
 use crate::model::{friction_sign, newton, Sample, VehicleModel};
-use crate::stick_slip::{self, FrictionLaw, Phases, SolveCache, MAX_DOF, MAX_ELEMENTS};
 use crate::params::{ScmGib, VehicleParams};
+use crate::stick_slip::{self, FrictionLaw, Phases, SolveCache, MAX_DOF, MAX_ELEMENTS};
 use crate::track::{RailInput, RailState};
 
 /// Generalized coordinate indices.
@@ -592,7 +592,10 @@ impl Scm {
         let zw = -(p.m_c + p.m_t + p.m_w) * p.g / (2.0 * p.k_r);
         let zt = zw - (p.m_c + p.m_t) * p.g / (2.0 * p.k);
         let zc = zt - p.m_c * p.g / (2.0 * p.k_p);
-        self.equilibrium_from(&[zc, 0.0, 0.0, zt, 0.0, 0.0, zw, 0.0, 0.0], &RailState::default())
+        self.equilibrium_from(
+            &[zc, 0.0, 0.0, zt, 0.0, 0.0, zw, 0.0, 0.0],
+            &RailState::default(),
+        )
     }
 
     /// Static equilibrium on the rails in state `rail` (positions only), by Newton from
@@ -617,7 +620,8 @@ impl Scm {
 
     /// Generalized forces with every friction element carrying nothing.
     fn static_forces(&self, y: &[f64], rail: &RailState) -> ([f64; 9], Elements) {
-        self.view_with(Phases::all_stuck(self.phases.n)).forces(y, rail)
+        self.view_with(Phases::all_stuck(self.phases.n))
+            .forces(y, rail)
     }
 
     /// The model seen with friction phases `phases`.
@@ -846,7 +850,11 @@ impl ScmView<'_> {
         for (r, k, clearance, slot) in &c.gap {
             let d = r.dot(x);
             let over = d.abs() - clearance;
-            let force = if over > 0.0 { -k * over * d.signum() } else { 0.0 };
+            let force = if over > 0.0 {
+                -k * over * d.signum()
+            } else {
+                0.0
+            };
             if force != 0.0 {
                 r.add(&mut f, force);
             }

@@ -176,6 +176,9 @@ pub struct Numerics {
     pub convergence_tol: f64,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub check: Option<ConvergenceCheck>,
+    /// Why the check run failed, if it did (then `converged` is false).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub check_error: Option<String>,
 }
 
 /// Result of `kind: "simulate"`.
@@ -254,7 +257,15 @@ impl Acc {
         }
     }
 
-    fn observe(&mut self, t: f64, dt: f64, s: &Sample, last: &Sample, static_load: f64, c: &CriteriaSpec) {
+    fn observe(
+        &mut self,
+        t: f64,
+        dt: f64,
+        s: &Sample,
+        last: &Sample,
+        static_load: f64,
+        c: &CriteriaSpec,
+    ) {
         if t < self.from {
             return;
         }
@@ -465,10 +476,19 @@ pub fn verify(
     let coarse = coarse_solver(&spec.solver, spec.model);
     let mut quiet = spec.clone();
     quiet.time_series = false;
-    let check = run_once(&quiet, &coarse, start, cancel)?;
-    let mut numerics = result.numerics.clone();
-    numerics.attach_check(result, &check, &spec.solver);
-    result.numerics = numerics;
+    match run_once(&quiet, &coarse, start, cancel) {
+        Ok(check) => {
+            let mut numerics = result.numerics.clone();
+            numerics.attach_check(result, &check, &spec.solver);
+            result.numerics = numerics;
+        }
+        // A check run that fails numerically is a verdict on this run, not its failure.
+        Err(StudyError::Numerical(msg)) => {
+            result.numerics.converged = false;
+            result.numerics.check_error = Some(msg);
+        }
+        Err(e) => return Err(e),
+    }
     Ok(())
 }
 
@@ -498,11 +518,9 @@ impl Numerics {
             0.1,
         );
         let amp = match (&fine.steady_state, &coarse.steady_state) {
-            (Some(a), Some(b)) => Some(rel(
-                a.amplitude_rad,
-                b.amplitude_rad,
-                0.05_f64.to_radians(),
-            )),
+            (Some(a), Some(b)) => {
+                Some(rel(a.amplitude_rad, b.amplitude_rad, 0.05_f64.to_radians()))
+            }
             _ => None,
         };
         let wheel = (m.min_wheel_load_fraction - c.min_wheel_load_fraction).abs();
@@ -625,7 +643,10 @@ fn mcm_start(model: Mcm, spec: &SimulateSpec) -> Result<(Mcm, Vec<f64>), StudyEr
             let index = s
                 .configuration
                 .as_deref()
-                .map(|l| config::index_of(l).ok_or_else(|| StudyError::Numerical(format!("unknown configuration {l}"))))
+                .map(|l| {
+                    config::index_of(l)
+                        .ok_or_else(|| StudyError::Numerical(format!("unknown configuration {l}")))
+                })
                 .transpose()?
                 .unwrap_or(0);
             let model = model.in_configuration(index);
@@ -729,6 +750,7 @@ fn run_model<M: VehicleModel>(
         converged: false,
         convergence_tol: solver.convergence_tol,
         check: None,
+        check_error: None,
     };
     Ok((
         SimulateResult {
@@ -749,7 +771,13 @@ fn run_model<M: VehicleModel>(
     ))
 }
 
-fn criteria(c: &CriteriaSpec, settle_s: f64, m: &Measures, whole: &Measures, acc: &Acc) -> Criteria {
+fn criteria(
+    c: &CriteriaSpec,
+    settle_s: f64,
+    m: &Measures,
+    whole: &Measures,
+    acc: &Acc,
+) -> Criteria {
     let roll_pass = m.peak_to_peak_rock_angle_deg <= c.max_roll_peak_to_peak_deg;
     let wheel_load_pass = m.min_wheel_load_fraction >= c.min_wheel_load_fraction;
     let pass = roll_pass && wheel_load_pass;

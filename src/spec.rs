@@ -213,7 +213,10 @@ impl InitialCondition {
         if s.x.len() != n {
             v.error(
                 "x",
-                format!("must have {n} coordinates for the {model:?} model, got {}", s.x.len()),
+                format!(
+                    "must have {n} coordinates for the {model:?} model, got {}",
+                    s.x.len()
+                ),
             );
         }
         if !s.v.is_empty() && s.v.len() != n {
@@ -226,7 +229,10 @@ impl InitialCondition {
             if let Some(i) = vals.iter().position(|x| !x.is_finite() || x.abs() > 1e3) {
                 v.error(
                     &format!("{name}[{i}]"),
-                    format!("must be a finite number between -1000 and 1000, got {}", vals[i]),
+                    format!(
+                        "must be a finite number between -1000 and 1000, got {}",
+                        vals[i]
+                    ),
                 );
             }
         }

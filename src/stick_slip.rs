@@ -178,13 +178,22 @@ impl StuckSolve {
         let a = &mut a[..n];
         let mut res = [0.0; MAX_ELEMENTS];
         for ((r, row), idx) in res.iter_mut().zip(&self.j[..k]).zip(&self.idx[..k]) {
-            *r = b[*idx] - row[..n].iter().zip(a.iter()).map(|(j, a)| j * a).sum::<f64>();
+            *r = b[*idx]
+                - row[..n]
+                    .iter()
+                    .zip(a.iter())
+                    .map(|(j, a)| j * a)
+                    .sum::<f64>();
         }
         for (g, idx) in self.g[..k].iter().zip(&self.idx[..k]) {
             lam[*idx] = g[..k].iter().zip(&res[..k]).map(|(g, r)| g * r).sum();
         }
         for (ac, r) in a.iter_mut().zip(&self.r[..n]) {
-            *ac += r[..k].iter().zip(&res[..k]).map(|(r, s)| r * s).sum::<f64>();
+            *ac += r[..k]
+                .iter()
+                .zip(&res[..k])
+                .map(|(r, s)| r * s)
+                .sum::<f64>();
         }
         lam
     }

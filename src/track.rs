@@ -386,8 +386,8 @@ impl RailInput {
                 // At a joint (φ a multiple of π/2) the kinked rail's rate is the one after
                 // the joint (rising), whatever the rounding of sin_cos.
                 let q = (phi / std::f64::consts::FRAC_PI_2).round();
-                let at_joint = (phi - q * std::f64::consts::FRAC_PI_2).abs()
-                    <= KINK_SNAP * phi.abs().max(1.0);
+                let at_joint =
+                    (phi - q * std::f64::consts::FRAC_PI_2).abs() <= KINK_SNAP * phi.abs().max(1.0);
                 let even = (q as i64).rem_euclid(2) == 0;
                 let (sr, dsr) = if at_joint && even {
                     (0.0, 1.0)

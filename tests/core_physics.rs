@@ -9,7 +9,9 @@ use rockstudy::model::VehicleModel;
 use rockstudy::params::VehicleParams;
 use rockstudy::scm::Scm;
 use rockstudy::simulate;
-use rockstudy::spec::{InitialCondition, Method, ModelKind, SimulateSpec, SolverSpec};
+use rockstudy::spec::{
+    FrictionModel, InitialCondition, Method, ModelKind, SimulateSpec, SolverSpec,
+};
 use rockstudy::track::TrackSpec;
 
 fn never() -> AtomicBool {
@@ -42,7 +44,7 @@ fn spec(model: ModelKind) -> SimulateSpec {
         track: TrackSpec::default(),
         solver: SolverSpec::default(),
         criteria: Default::default(),
-        initial: Some(InitialCondition::StaticEquilibrium),
+        initial: Some(InitialCondition::STATIC),
         time_series: true,
     }
 }
@@ -91,24 +93,20 @@ fn zero_track_input_keeps_both_models_at_static_equilibrium() {
             ..spec(model)
         };
         let r = simulate::run(&s, &never()).unwrap();
-        // Tolerance: 1e-9 rad of roll for the MCM; the SCM's friction chatter (below) leaks
-        // ~1e-6 rad into roll through rounding, so 1e-5 rad there.
-        let roll_tol = if model == ModelKind::Scm { 1e-5 } else { 1e-9 };
+        // Tolerance 1e-9 rad / 1e-9 in for both models: stuck friction is exact (the
+        // regularized law's chatter of ~5e-5 in is gone, docs/MODEL.md §6).
         assert!(
-            r.measures.max_abs_rock_angle_rad < roll_tol,
+            r.measures.max_abs_rock_angle_rad < 1e-9,
             "{model:?}: {}",
             r.measures.max_abs_rock_angle_rad
         );
         let ts = r.time_series.unwrap();
         let zmax = ts.z_c_in.iter().fold(0.0f64, |a, b| a.max(b.abs()));
-        // The SCM's light bolster makes its regularized friction chatter at the RK4 step:
-        // bounded, ~5e-5 in (docs/MODEL.md § Friction); the MCM has no such mode.
-        let tol = if model == ModelKind::Scm { 2e-4 } else { 1e-9 };
-        assert!(zmax < tol, "{model:?}: bounce {zmax}");
+        assert!(zmax < 1e-9, "{model:?}: bounce {zmax}");
         // Static loads: the centre plate carries the car body's weight, wheels their share.
         let p = VehicleParams::default();
         let cp = ts.l1_lbf[10] + ts.l2_lbf[10];
-        let load_tol = if model == ModelKind::Scm { 1e-2 } else { 1e-6 };
+        let load_tol = 1e-6;
         assert!(
             (cp - p.m_c * p.g).abs() / (p.m_c * p.g) < load_tol,
             "{model:?}: centre plate {cp}"
@@ -171,7 +169,9 @@ fn free_vibration_frequency<S: rockstudy::integrate::HybridSystem>(
 fn mcm_free_vibration_in_configuration_1_matches_the_eigenvalues_of_m_and_k() {
     // Contacts held closed, friction and damping off: the reduced linear model of App. I.
     let input = level_track().at_speed(15.0);
-    let base = Mcm::new(frictionless(), input, 0.05).hold_configuration(true);
+    let base = Mcm::new(frictionless(), input, 0.05)
+        .unwrap()
+        .hold_configuration(true);
     let m = base.reduced_mass(0);
     let k = base.reduced_stiffness(0);
     let y_static = base.initial_state();
@@ -341,20 +341,23 @@ fn rk4_and_the_adaptive_method_agree_on_a_light_rocking_run() {
 }
 
 #[test]
-fn the_answer_converges_as_the_friction_width_shrinks() {
-    // Adaptive integration so the regularized friction is resolved; successive differences
-    // of the peak roll must shrink as the width halves (tolerance: each difference at most
-    // 0.7 of the previous one, and the last below 2 % of the value).
-    let run = |w: f64| {
+fn the_regularized_law_converges_to_exact_coulomb_friction_as_the_width_shrinks() {
+    // Dopri5 resolves the regularized law's band; its light-rocking peak must approach
+    // the exact stick–slip law's as the width halves. Tolerance: the distance to the exact
+    // answer shrinks by at least 30 % per halving until it reaches the measure's noise
+    // floor (0.2 % of the value: a maximum over samples) and is below 1 % at the last width.
+    let run = |friction: FrictionModel, w: f64| {
         let s = SimulateSpec {
             model: ModelKind::Scm,
             speed_mph: 10.0,
             duration_s: 3.0,
             solver: SolverSpec {
                 method: Method::Dopri5,
-                rtol: 1e-7,
-                atol: 1e-9,
+                friction,
+                rtol: 1e-8,
+                atol: 1e-10,
                 friction_width_in_s: w,
+                verify: false,
                 ..Default::default()
             },
             time_series: false,
@@ -365,14 +368,20 @@ fn the_answer_converges_as_the_friction_width_shrinks() {
             .measures
             .max_abs_rock_angle_rad
     };
+    let exact = run(FrictionModel::Coulomb, 0.0);
     let widths = [0.4, 0.2, 0.1, 0.05];
-    let vals: Vec<f64> = widths.iter().map(|w| run(*w)).collect();
-    let diffs: Vec<f64> = vals.windows(2).map(|w| (w[1] - w[0]).abs()).collect();
-    for d in diffs.windows(2) {
-        assert!(d[1] <= 0.7 * d[0] + 1e-6, "no convergence: {vals:?}");
+    let dist: Vec<f64> = widths
+        .iter()
+        .map(|w| (run(FrictionModel::Regularized, *w) - exact).abs())
+        .collect();
+    for d in dist.windows(2) {
+        assert!(
+            d[1] <= 0.7 * d[0] + 2e-3 * exact,
+            "no convergence: {dist:?} (exact {exact})"
+        );
     }
     assert!(
-        diffs.last().unwrap() / vals.last().unwrap() < 0.02,
-        "{vals:?}"
+        dist.last().unwrap() / exact < 0.01,
+        "{dist:?} (exact {exact})"
     );
 }

@@ -9,7 +9,9 @@ use crate::error::{StudyError, Validator};
 use crate::params::{VehicleParams, PARAM_NAMES};
 use crate::spec::{default_duration, CriteriaSpec, ModelKind, SolverSpec, StudySpec};
 use crate::study::fanout::{self, Batches, Variant};
-use crate::study::sweep::{self, NumericsSummary, Peak, SpeedRange, SweepMode, SweepPoint, SweepSpec};
+use crate::study::sweep::{
+    self, NumericsSummary, Peak, SpeedRange, SweepMode, SweepPoint, SweepSpec,
+};
 use crate::study::RunContext;
 use crate::track::TrackSpec;
 
