@@ -124,6 +124,71 @@ impl Default for VehicleParams {
     }
 }
 
+/// A named parameter set of the seed (`"vehicle_preset"` in a spec, `GET /v1/vehicles/{preset}`).
+/// The `vehicle` object of a spec overrides single fields on top of it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VehiclePreset {
+    /// Table IV.1, the 100-ton car of the deterministic chapters 4–6 ([`VehicleParams::default`]).
+    AppendixIv,
+    /// The car of the App. VIII listing, which chapters 7–8 analyse ([`VehicleParams::appendix_viii`]).
+    AppendixViii,
+}
+
+impl VehiclePreset {
+    /// Every preset, in the order of [`VehiclePreset::NAMES`].
+    pub const ALL: [VehiclePreset; 2] = [VehiclePreset::AppendixIv, VehiclePreset::AppendixViii];
+    /// The JSON names of the presets.
+    pub const NAMES: [&'static str; 2] = ["appendix_iv", "appendix_viii"];
+
+    /// The JSON name.
+    pub fn name(self) -> &'static str {
+        match self {
+            VehiclePreset::AppendixIv => "appendix_iv",
+            VehiclePreset::AppendixViii => "appendix_viii",
+        }
+    }
+
+    /// The preset of a JSON name.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|p| p.name() == name)
+    }
+
+    /// Its parameters.
+    pub fn params(self) -> VehicleParams {
+        match self {
+            VehiclePreset::AppendixIv => VehicleParams::default(),
+            VehiclePreset::AppendixViii => VehicleParams::appendix_viii(),
+        }
+    }
+}
+
+impl VehicleParams {
+    /// The car of the App. VIII listing (the response-PSD program of chapters 7–8), read
+    /// value by value; docs/MODEL.md §2.1 lists each value and the garbled ones. Fields the
+    /// listing does not set (g, the MCM-only K_h in gib contact, the flangeway clearance)
+    /// keep the Table IV.1 car's values.
+    pub fn appendix_viii() -> Self {
+        Self {
+            // WB=28.5 (Table IV.1: 28.25).
+            w_b: 28.5,
+            // B2=69.7 in the main program, B2=65.5 in its subroutine NAWAL; 69.7 breaks
+            // b1 + C1 = b2 + C2 (76.7 vs 80.7 in), 65.5 keeps it within 0.2 in.
+            b2: 65.5,
+            // KR=6000000 (Table IV.1: 2.64e6), KPL=55000 (App. III: 50000).
+            k_r: 6.0e6,
+            k_pl: 55000.0,
+            // CT=300 (Table IV.1: 200); the stabilizer CC=100, FC=1000 (Table IV.1: none).
+            c_t: 300.0,
+            c_c: 100.0,
+            f_c: 1000.0,
+            // Equal to Table IV.1: MC, IC, MT, IT, MW, IW, B1, C1, C2, D1 (d), E1 (e), F, H,
+            // R1, R2, KV (k), KH, KP, KB, KBL (k_g), KL (k_rl), FT, Z30 = Z40 (ε), Z60 (gib).
+            ..Self::default()
+        }
+    }
+}
+
 /// Names of every numeric vehicle parameter, as used in JSON and by studies that vary them.
 pub const PARAM_NAMES: &[&str] = &[
     "m_c",
@@ -324,6 +389,32 @@ mod tests {
         let errs = v.into_errors();
         assert_eq!(errs[0].field, "vehicle.m_c");
         assert!(errs[0].message.contains("> 0"));
+    }
+
+    #[test]
+    fn every_preset_is_valid_and_reachable_by_its_name() {
+        for (preset, name) in VehiclePreset::ALL.into_iter().zip(VehiclePreset::NAMES) {
+            assert_eq!(preset.name(), name);
+            assert_eq!(VehiclePreset::from_name(name), Some(preset));
+            let mut v = Validator::new();
+            preset.params().validate(&mut v);
+            assert!(v.finish().is_ok(), "{name}");
+        }
+        assert_eq!(VehiclePreset::from_name("appendix_ix"), None);
+        assert_eq!(VehiclePreset::AppendixIv.params(), VehicleParams::default());
+    }
+
+    #[test]
+    fn the_appendix_viii_car_differs_from_table_iv_1_where_the_listing_does() {
+        // App. VIII listing: WB=28.5, B2=65.5 (NAWAL), KR=6000000, KPL=55000, CT=300,
+        // CC=100, FC=1000; everything else as Table IV.1.
+        let (a, b) = (VehicleParams::default(), VehicleParams::appendix_viii());
+        let differ: Vec<&str> = PARAM_NAMES
+            .iter()
+            .copied()
+            .filter(|n| a.get(n) != b.get(n))
+            .collect();
+        assert_eq!(differ, ["b2", "w_b", "k_pl", "k_r", "c_t", "c_c", "f_c"]);
     }
 
     #[test]

@@ -5,7 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{FieldError, SpecError, Validator};
-use crate::params::VehicleParams;
+use crate::params::{VehicleParams, VehiclePreset};
 use crate::study::monte_carlo::MonteCarloSpec;
 use crate::study::stochastic::{StochasticOptimizeSpec, StochasticSpec};
 use crate::study::{OptimizeSpec, SensitivitySpec, SweepSpec};
@@ -275,6 +275,9 @@ impl StudySpec {
                 ))
             }
         };
+        if KINDS.contains(&kind.as_str()) {
+            apply_vehicle_preset(&mut obj, &kind)?;
+        }
         let rest = serde_json::Value::Object(obj);
         fn de<T: serde::de::DeserializeOwned>(v: serde_json::Value) -> Result<T, SpecError> {
             serde_path_to_error::deserialize(v).map_err(path_error)
@@ -348,6 +351,60 @@ impl StudySpec {
             StudySpec::MonteCarlo(s) => s.total_simulations(),
         }
     }
+}
+
+/// The vehicle preset a kind starts from when the spec names none: the seed's stochastic
+/// chapters 7–8 analyse the App. VIII listing's car, its deterministic chapters 4–6 the
+/// Table IV.1 car (docs/MODEL.md §2.1).
+pub fn default_vehicle_preset(kind: &str) -> VehiclePreset {
+    match kind {
+        "stochastic" | "stochastic_optimize" | "monte_carlo" => VehiclePreset::AppendixViii,
+        _ => VehiclePreset::AppendixIv,
+    }
+}
+
+/// Take `vehicle_preset` out of a spec object and put the preset's parameters under its
+/// `vehicle` object (whose fields win). A `vehicle` that is not an object is left for serde
+/// to report. The stored spec is the document as submitted, so it keeps `vehicle_preset`;
+/// the parsed spec carries the merged parameters in full.
+fn apply_vehicle_preset(
+    obj: &mut serde_json::Map<String, serde_json::Value>,
+    kind: &str,
+) -> Result<(), SpecError> {
+    let malformed =
+        |msg: String| SpecError::Malformed(vec![FieldError::new("vehicle_preset", msg)]);
+    let names = VehiclePreset::NAMES.join(", ");
+    let preset = match obj.remove("vehicle_preset") {
+        None => default_vehicle_preset(kind),
+        Some(serde_json::Value::String(name)) => VehiclePreset::from_name(&name)
+            .ok_or_else(|| malformed(format!("unknown preset `{name}`; one of {names}")))?,
+        Some(other) => {
+            return Err(malformed(format!(
+                "must be a string, one of {names}; got {other}"
+            )))
+        }
+    };
+    let serde_json::Value::Object(mut merged) = serde_json::to_value(preset.params())
+        .map_err(|e| malformed(format!("preset `{}`: {e}", preset.name())))?
+    else {
+        return Err(malformed(format!(
+            "preset `{}` is not an object",
+            preset.name()
+        )));
+    };
+    match obj.remove("vehicle") {
+        Some(serde_json::Value::Object(given)) => {
+            merged.extend(given);
+            obj.insert("vehicle".into(), serde_json::Value::Object(merged));
+        }
+        Some(other) => {
+            obj.insert("vehicle".into(), other);
+        }
+        None => {
+            obj.insert("vehicle".into(), serde_json::Value::Object(merged));
+        }
+    }
+    Ok(())
 }
 
 fn path_error(e: serde_path_to_error::Error<serde_json::Error>) -> SpecError {
@@ -428,6 +485,82 @@ mod tests {
         let e = StudySpec::from_json_str(r#"{"kind":"teleport"}"#).unwrap_err();
         assert_eq!(e.fields()[0].field, "kind");
         assert!(e.fields()[0].message.contains("simulate"), "{e}");
+    }
+
+    fn vehicle_of(s: &StudySpec) -> VehicleParams {
+        match s {
+            StudySpec::Simulate(s) => s.vehicle.clone(),
+            StudySpec::Sweep(s) => s.vehicle.clone(),
+            StudySpec::Sensitivity(s) => s.vehicle.clone(),
+            StudySpec::Optimize(s) => s.vehicle.clone(),
+            StudySpec::Stochastic(s) => s.vehicle.clone(),
+            StudySpec::StochasticOptimize(s) => s.vehicle.clone(),
+            StudySpec::MonteCarlo(s) => s.vehicle.clone(),
+        }
+    }
+
+    #[test]
+    fn each_kind_starts_from_its_preset_and_vehicle_fields_override_it() {
+        let viii = VehicleParams::appendix_viii();
+        for (spec, want) in [
+            (
+                r#"{"kind":"simulate","speed_mph":15}"#,
+                VehicleParams::default(),
+            ),
+            (r#"{"kind":"sweep"}"#, VehicleParams::default()),
+            (r#"{"kind":"stochastic","speed_mph":17}"#, viii.clone()),
+            (r#"{"kind":"stochastic_optimize"}"#, viii.clone()),
+            (r#"{"kind":"monte_carlo"}"#, viii.clone()),
+            (
+                r#"{"kind":"simulate","speed_mph":15,"vehicle_preset":"appendix_viii"}"#,
+                viii.clone(),
+            ),
+            (
+                r#"{"kind":"stochastic","speed_mph":17,"vehicle_preset":"appendix_iv"}"#,
+                VehicleParams::default(),
+            ),
+            (
+                r#"{"kind":"monte_carlo","vehicle_preset":"appendix_viii","vehicle":{"c_c":0,"f_c":0}}"#,
+                VehicleParams {
+                    c_c: 0.0,
+                    f_c: 0.0,
+                    ..viii.clone()
+                },
+            ),
+        ] {
+            let s = StudySpec::from_json_str(spec).unwrap_or_else(|e| panic!("{spec}: {e}"));
+            assert_eq!(vehicle_of(&s), want, "{spec}");
+        }
+    }
+
+    #[test]
+    fn the_parsed_spec_reproduces_itself_whatever_the_default_preset() {
+        // The parsed spec holds the merged vehicle in full, so its serialization parses
+        // back to the same spec under either default.
+        let s = StudySpec::from_json_str(
+            r#"{"kind":"stochastic","speed_mph":17,"vehicle_preset":"appendix_iv","vehicle":{"k":30000}}"#,
+        )
+        .unwrap();
+        let again = StudySpec::from_value(serde_json::to_value(&s).unwrap()).unwrap();
+        assert_eq!(s, again);
+    }
+
+    #[test]
+    fn an_unknown_or_mistyped_preset_names_the_field() {
+        for spec in [
+            r#"{"kind":"stochastic","speed_mph":17,"vehicle_preset":"appendix_ix"}"#,
+            r#"{"kind":"simulate","speed_mph":15,"vehicle_preset":4}"#,
+        ] {
+            let e = StudySpec::from_json_str(spec).unwrap_err();
+            assert_eq!(e.fields()[0].field, "vehicle_preset", "{e}");
+            assert!(e.fields()[0].message.contains("appendix_viii"), "{e}");
+        }
+        // A preset does not hide an unknown vehicle field.
+        let e = StudySpec::from_json_str(
+            r#"{"kind":"stochastic","speed_mph":17,"vehicle_preset":"appendix_viii","vehicle":{"mass":1}}"#,
+        )
+        .unwrap_err();
+        assert_eq!(e.fields()[0].field, "vehicle.mass", "{e}");
     }
 
     #[test]

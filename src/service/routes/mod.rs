@@ -28,6 +28,7 @@ pub const ROUTES: &[(&str, &str)] = &[
     ("GET", "/v1/studies/{id}/events"),
     ("POST", "/v1/studies/{id}/cancel"),
     ("GET", "/v1/vehicles/default"),
+    ("GET", "/v1/vehicles/{preset}"),
     ("GET", "/v1/examples"),
     ("GET", "/healthz"),
     ("GET", "/readyz"),
@@ -61,6 +62,7 @@ pub fn router(state: AppState) -> Router {
         ));
     let public = Router::new()
         .route("/v1/vehicles/default", get(catalog::default_vehicle))
+        .route("/v1/vehicles/{preset}", get(catalog::vehicle_preset))
         .route("/v1/examples", get(catalog::examples))
         .route("/healthz", get(health::healthz))
         .route("/readyz", get(health::readyz))
