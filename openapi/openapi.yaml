@@ -17,8 +17,8 @@ info:
 
     Browser clients (a dashboard) need their origin allowed with `--cors-origin`.
 
-    When the server has a token, every `/v1` route except `GET /v1/vehicles/default` and
-    `GET /v1/examples` needs `Authorization: Bearer <token>`.
+    When the server has a token, every `/v1` route except `GET /v1/vehicles/default`,
+    `GET /v1/vehicles/{preset}` and `GET /v1/examples` needs `Authorization: Bearer <token>`.
   license:
     name: MIT
 servers:
@@ -281,6 +281,27 @@ paths:
           content:
             application/json:
               schema: { $ref: "#/components/schemas/VehicleParams" }
+  /v1/vehicles/{preset}:
+    parameters:
+      - name: preset
+        in: path
+        required: true
+        schema: { $ref: "#/components/schemas/VehiclePreset" }
+    get:
+      tags: [reference]
+      operationId: getVehiclePreset
+      summary: The parameters of a vehicle preset (no token needed)
+      responses:
+        "200":
+          description: Vehicle parameters.
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/VehicleParams" }
+        "404":
+          description: No such preset (`vehicle-preset-not-found`; the detail lists the presets).
+          content:
+            application/problem+json:
+              schema: { $ref: "#/components/schemas/Problem" }
   /v1/examples:
     get:
       tags: [reference]
@@ -650,6 +671,7 @@ components:
         speed_mph: { type: number, minimum: 0.5, maximum: 150 }
         duration_s: { type: number, minimum: 0.01, maximum: 600, default: 15 }
         vehicle: { $ref: "#/components/schemas/VehicleParams" }
+        vehicle_preset: { $ref: "#/components/schemas/VehiclePreset" }
         track: { $ref: "#/components/schemas/TrackSpec" }
         solver: { $ref: "#/components/schemas/SolverSpec" }
         criteria: { $ref: "#/components/schemas/CriteriaSpec" }
@@ -666,6 +688,7 @@ components:
         speeds_mph: { $ref: "#/components/schemas/SpeedRange" }
         duration_s: { type: number, minimum: 0.01, maximum: 600, default: 15 }
         vehicle: { $ref: "#/components/schemas/VehicleParams" }
+        vehicle_preset: { $ref: "#/components/schemas/VehiclePreset" }
         track: { $ref: "#/components/schemas/TrackSpec" }
         solver: { $ref: "#/components/schemas/SolverSpec" }
         criteria: { $ref: "#/components/schemas/CriteriaSpec" }
@@ -682,6 +705,7 @@ components:
         speeds_mph: { $ref: "#/components/schemas/SpeedRange" }
         duration_s: { type: number, minimum: 0.01, maximum: 600, default: 15 }
         vehicle: { $ref: "#/components/schemas/VehicleParams" }
+        vehicle_preset: { $ref: "#/components/schemas/VehiclePreset" }
         track: { $ref: "#/components/schemas/TrackSpec" }
         solver: { $ref: "#/components/schemas/SolverSpec" }
         criteria: { $ref: "#/components/schemas/CriteriaSpec" }
@@ -723,6 +747,7 @@ components:
         speeds_mph: { $ref: "#/components/schemas/SpeedRange" }
         duration_s: { type: number, minimum: 0.01, maximum: 600, default: 15 }
         vehicle: { $ref: "#/components/schemas/VehicleParams" }
+        vehicle_preset: { $ref: "#/components/schemas/VehiclePreset" }
         track: { $ref: "#/components/schemas/TrackSpec" }
         solver: { $ref: "#/components/schemas/SolverSpec" }
         criteria: { $ref: "#/components/schemas/CriteriaSpec" }
@@ -766,13 +791,22 @@ components:
       enum: [seed, two_sided_per_rad_s, one_sided_per_rad_s, one_sided_per_hz]
       default: one_sided_per_rad_s
       description: "seed = two-sided per rad/s with variance (1/2π)∫S dω; integrating the PSD over its abscissa (ω, or f = ω/2π for per Hz) gives the variance."
+    PeakRange:
+      type: array
+      description: "[lo, hi] rad/s where the exact maximum of the rocking PSD (the `peak`, the stochastic minimax objective) is sought; default [1, 9], the App. VIII listing's frequencies."
+      minItems: 2
+      maxItems: 2
+      items: { type: number, minimum: 0.0001, maximum: 10000 }
+      default: [1, 9]
     LinearizeOptions:
       type: object
       additionalProperties: false
       properties:
-        tolerance: { type: number, minimum: 1.0e-12, maximum: 0.1, default: 1.0e-5 }
+        tolerance: { type: number, minimum: 1.0e-12, maximum: 0.1, default: 1.0e-7 }
         max_iterations: { type: integer, minimum: 1, maximum: 10000, default: 300 }
-        relaxation: { type: number, minimum: 0.01, maximum: 1, default: 1 }
+        relaxation: { type: number, minimum: 0.01, maximum: 1, default: 1, description: "First and largest relaxation of the σ update; the adaptive iteration halves and recovers it." }
+        adaptive: { type: boolean, default: true, description: "false keeps the relaxation fixed and stops at the first unusable iterate." }
+        anderson_depth: { type: integer, minimum: 0, maximum: 20, default: 5, description: "Anderson acceleration depth; 0 = plain relaxed iteration." }
         friction_width_in_s: { type: number, minimum: 0, maximum: 10, default: 0.05 }
     StochasticSpec:
       type: object
@@ -785,9 +819,11 @@ components:
         speed_mph: { type: [number, "null"], minimum: 0.5, maximum: 150 }
         speeds_mph: { oneOf: [{ $ref: "#/components/schemas/SpeedRange" }, { type: "null" }] }
         vehicle: { $ref: "#/components/schemas/VehicleParams" }
+        vehicle_preset: { $ref: "#/components/schemas/VehiclePreset" }
         track_psd: { $ref: "#/components/schemas/TrackPsdSpec" }
         frequency: { $ref: "#/components/schemas/FrequencyGrid" }
         convention: { $ref: "#/components/schemas/PsdConvention" }
+        peak_range_rad_s: { $ref: "#/components/schemas/PeakRange" }
         linearization: { $ref: "#/components/schemas/LinearizeOptions" }
     StochasticOptimizeSpec:
       type: object
@@ -799,9 +835,11 @@ components:
         model: { type: string, enum: [scm], default: scm }
         speed_mph: { type: number, minimum: 0.5, maximum: 150, default: 17 }
         vehicle: { $ref: "#/components/schemas/VehicleParams" }
+        vehicle_preset: { $ref: "#/components/schemas/VehiclePreset" }
         track_psd: { $ref: "#/components/schemas/TrackPsdSpec" }
         frequency: { $ref: "#/components/schemas/FrequencyGrid" }
         convention: { $ref: "#/components/schemas/PsdConvention" }
+        peak_range_rad_s: { $ref: "#/components/schemas/PeakRange" }
         linearization: { $ref: "#/components/schemas/LinearizeOptions" }
         design:
           type: object
@@ -822,13 +860,13 @@ components:
         model: { type: string, enum: [scm], default: scm }
         speed_mph: { type: number, minimum: 0.5, maximum: 150, default: 17 }
         vehicle: { $ref: "#/components/schemas/VehicleParams" }
+        vehicle_preset: { $ref: "#/components/schemas/VehiclePreset" }
         track_psd: { $ref: "#/components/schemas/TrackPsdSpec" }
         realizations: { type: integer, minimum: 2, maximum: 10000, default: 20 }
         duration_s: { type: number, minimum: 1, maximum: 3600, default: 60 }
         discard_s: { type: number, minimum: 0, maximum: 3600, default: 10 }
         seed: { type: integer, minimum: 0, default: 0 }
-        step_s: { type: number, minimum: 0.00001, maximum: 0.005, default: 0.001 }
-        friction_width_in_s: { type: number, minimum: 0.0001, maximum: 10, default: 0.05 }
+        solver: { $ref: "#/components/schemas/SolverSpec", description: "Integration of each realization; RK4 without step_s takes the largest step that resolves the friction band (h·ρ ≤ 2.5, ρ the spectral radius of the stuck-friction linearization; ≈ 15 µs for the App. VIII car)." }
         segment_s: { type: number, minimum: 1, maximum: 3600, default: 20 }
         max_omega_rad_s: { type: number, minimum: 0.1, default: 25 }
         linearization: { $ref: "#/components/schemas/LinearizeOptions" }
@@ -894,6 +932,10 @@ components:
             z_r_in: { type: array, items: { type: number } }
             z_l_in: { type: array, items: { type: number } }
             y_in: { type: array, items: { type: number } }
+    VehiclePreset:
+      type: string
+      enum: [appendix_iv, appendix_viii]
+      description: "Parameter set the spec's `vehicle` fields override: appendix_iv = Table IV.1 (default of simulate, sweep, sensitivity, optimize), appendix_viii = the App. VIII listing's car of chapters 7–8 (default of stochastic, stochastic_optimize, monte_carlo)."
     VehicleParams:
       type: object
       additionalProperties: false

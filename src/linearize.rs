@@ -104,11 +104,18 @@ pub fn equivalent(law: Law, mu: f64, sigma: f64, sigma_v: f64, width: f64) -> Eq
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LinearizeOptions {
-    /// Stop when every element's σ changes by less than this fraction between iterations.
+    /// Converged when every element's σ agrees with the σ its equivalent system implies
+    /// to this fraction (plus 1e-3 of the largest σ of its kind).
     pub tolerance: f64,
+    /// Budget of evaluations of the fixed-point map (each a mean solve and a Lyapunov solve).
     pub max_iterations: usize,
-    /// Under-relaxation of the σ update (1 = none); halved automatically on oscillation.
+    /// Relaxation β of the σ update (1 = none): the first and largest one; the adaptive
+    /// iteration halves it on growth or an unusable iterate and doubles it back.
     pub relaxation: f64,
+    /// Adapt β (default); `false` keeps it fixed and stops at the first unusable iterate.
+    pub adaptive: bool,
+    /// Anderson acceleration depth (previous iterates used); 0 = plain relaxed iteration.
+    pub anderson_depth: usize,
     /// Width of the friction regularization [in/s], as in the time-domain solver (so the
     /// Monte Carlo check compares like with like); 0 = pure Coulomb, eq. 7.32.
     pub friction_width_in_s: f64,
@@ -117,9 +124,11 @@ pub struct LinearizeOptions {
 impl Default for LinearizeOptions {
     fn default() -> Self {
         Self {
-            tolerance: 1e-5,
+            tolerance: 1e-7,
             max_iterations: 300,
             relaxation: 1.0,
+            adaptive: true,
+            anderson_depth: 5,
             friction_width_in_s: 0.05,
         }
     }
@@ -135,6 +144,12 @@ impl LinearizeOptions {
             );
         }
         v.range("relaxation", self.relaxation, 0.01, 1.0);
+        if self.anderson_depth > 20 {
+            v.error(
+                "anderson_depth",
+                format!("must be between 0 and 20, got {}", self.anderson_depth),
+            );
+        }
         v.range("friction_width_in_s", self.friction_width_in_s, 0.0, 10.0);
     }
 }
@@ -148,6 +163,8 @@ pub enum StochasticError {
     Lyapunov(String),
     #[error("track PSD: {0}")]
     Track(String),
+    #[error("{0}")]
+    Mean(String),
 }
 
 impl From<LyapunovError> for StochasticError {
@@ -187,9 +204,16 @@ pub struct Solution {
     pub mean_x: [f64; 9],
     pub static_x: [f64; 9],
     pub elements: Vec<ElementStats>,
+    /// Evaluations of the fixed-point map (accepted and rejected iterates).
     pub iterations: usize,
+    /// Iterates rejected (unstable, no mean, or no progress) and retried with a smaller β.
+    pub rejected: usize,
     pub converged: bool,
-    /// Largest relative σ change in the last iteration.
+    /// Why the iteration stopped unconverged.
+    pub reason: Option<String>,
+    /// The relaxation β in use at the end.
+    pub relaxation: f64,
+    /// Fixed-point σ residual of the solution (max over the elements, relative).
     pub last_change: f64,
     /// ‖A0 P + P A0ᵀ + B0 D B0ᵀ‖ / ‖B0 D B0ᵀ‖ at the solution.
     pub lyapunov_residual: f64,
@@ -197,9 +221,6 @@ pub struct Solution {
     /// cancellation that the stiff A0 (entries up to ~1e6 s⁻²) causes in the raw form.
     pub balanced_residual: f64,
 }
-
-/// A0, B0, P and the element equivalents of the latest iteration.
-type Iterate = (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, Vec<Equivalent>);
 
 /// Map of an input channel onto the filter outputs u = [Z_cr, Z_v, Z_A] (eq. 3.13):
 /// Z_R = Z_v + Z_cr, Z_L = Z_v − Z_cr, Y_R = Y_L = Z_A.
@@ -255,91 +276,138 @@ fn element_rows(
     (d, v)
 }
 
-/// Linearize the SCM for `vehicle` on `track` and solve its stationary response.
-pub fn solve(
-    vehicle: &VehicleParams,
-    track: &TrackPsd,
-    opts: &LinearizeOptions,
-) -> Result<Solution, StochasticError> {
-    let elements = elements_of(vehicle);
-    let filter = track.stacked_filter();
-    let scm = crate::scm::Scm::new(
-        vehicle.clone(),
-        crate::track::TrackSpec {
-            cross_level_in: 0.0,
-            ..Default::default()
-        }
-        .at_speed(10.0),
-        0.05,
-    );
-    let mass = scm.mass();
-    let gravity = scm.gravity();
-    let static_x = scm.static_state();
-    let rows: Vec<(DVector<f64>, DVector<f64>)> = elements
-        .iter()
-        .map(|e| element_rows(e, &filter.c_f, &filter.a_f))
-        .collect();
-    let dense: Vec<[f64; 9]> = elements.iter().map(|e| e.row.dense()).collect();
-    let n_el = elements.len();
+/// What the iteration holds fixed: the elements, their output rows, the mass, gravity and
+/// the shaping filter.
+struct Setup {
+    elements: Vec<Element>,
+    /// Deflection and rate rows over the 27 states (eq. 7.24 with the filter outputs).
+    rows: Vec<(DVector<f64>, DVector<f64>)>,
+    /// Dense deflection rows over the 9 coordinates.
+    dense: Vec<[f64; 9]>,
+    mass: [f64; 9],
+    gravity: [f64; 9],
+    filter: crate::track_psd::StackedFilter,
+    b0: DMatrix<f64>,
+    q: DMatrix<f64>,
+    width: f64,
+}
 
-    // State of the iteration: mean coordinates, σ of each element (deflection or rate).
-    let mut mean = static_x;
-    let mut sigma = vec![0.0; n_el];
-    for (k, e) in elements.iter().enumerate() {
-        sigma[k] = if is_rate(e.law) { 1.0 } else { 0.1 };
+/// One evaluation of the fixed-point map σ ↦ g(σ) (Fig. 7.1): the mean at σ, the
+/// equivalent system, its covariance and the σ's it implies.
+struct Eval {
+    mean: [f64; 9],
+    eqs: Vec<Equivalent>,
+    a0: DMatrix<f64>,
+    p: DMatrix<f64>,
+    g: Vec<f64>,
+}
+
+/// Why one evaluation of the fixed-point map failed.
+enum EvalFailure {
+    /// The equivalent system has no stationary response (or its Lyapunov solve failed).
+    System(StochasticError),
+    /// The mean equation (App. VII) has no solution the Newton iteration could find.
+    Mean(f64),
+}
+
+impl EvalFailure {
+    fn describe(&self) -> String {
+        match self {
+            EvalFailure::System(e) => e.to_string(),
+            EvalFailure::Mean(r) => {
+                format!("the mean response (App. VII) did not converge (relative residual {r:e})")
+            }
+        }
     }
-    let mut relax = opts.relaxation;
-    let mut history: Vec<(Vec<f64>, Vec<f64>)> = Vec::new();
-    let mut last_change = f64::INFINITY;
-    let mut iterations = 0;
-    let mut converged = false;
-    let mut result: Option<Iterate> = None;
-    for it in 1..=opts.max_iterations {
-        iterations = it;
-        // 1. Mean response with the expected element forces (App. VII), Newton on m.
-        for _ in 0..30 {
-            let mut resid = DVector::from_row_slice(&gravity);
-            let mut jac = DMatrix::<f64>::zeros(9, 9);
-            for (k, e) in elements.iter().enumerate() {
-                if is_rate(e.law) {
-                    continue;
-                }
-                let mu: f64 = (0..9).map(|i| dense[k][i] * mean[i]).sum();
-                let eq = equivalent(e.law, mu, sigma[k], sigma[k], opts.friction_width_in_s);
-                for i in 0..9 {
-                    resid[i] += dense[k][i] * eq.mean_force;
-                    for j in 0..9 {
-                        jac[(i, j)] -= eq.coefficient * dense[k][i] * dense[k][j];
-                    }
+}
+
+impl Setup {
+    fn mu(&self, k: usize, mean: &[f64; 9]) -> f64 {
+        (0..9).map(|i| self.dense[k][i] * mean[i]).sum()
+    }
+
+    /// Residual Σ a E[F] + gravity of the mean equation (App. VII) and K_eq = Σ η a aᵀ (the
+    /// residual's Jacobian is −K_eq).
+    fn mean_residual(&self, sigma: &[f64], mean: &[f64; 9]) -> (DVector<f64>, DMatrix<f64>) {
+        let mut resid = DVector::from_row_slice(&self.gravity);
+        let mut k_eq = DMatrix::<f64>::zeros(9, 9);
+        for (k, e) in self.elements.iter().enumerate() {
+            if is_rate(e.law) {
+                continue;
+            }
+            let eq = equivalent(e.law, self.mu(k, mean), sigma[k], sigma[k], self.width);
+            let a = &self.dense[k];
+            for i in 0..9 {
+                resid[i] += a[i] * eq.mean_force;
+                for j in 0..9 {
+                    k_eq[(i, j)] += eq.coefficient * a[i] * a[j];
                 }
             }
-            if resid.norm() < 1e-8 {
+        }
+        (resid, k_eq)
+    }
+
+    /// Newton on the mean equation from `start`, with a backtracking line search on the
+    /// residual norm and, where K_eq is singular, the Levenberg–Marquardt step
+    /// (K_eq + λ diag)⁻¹. Returns the mean and its residual relative to the weight.
+    fn mean(&self, sigma: &[f64], start: [f64; 9]) -> ([f64; 9], f64) {
+        let scale = DVector::from_row_slice(&self.gravity).norm().max(1e-300);
+        let mut m = start;
+        let (mut r, mut k) = self.mean_residual(sigma, &m);
+        let mut rn = r.norm();
+        for _ in 0..60 {
+            if rn <= 1e-13 * scale {
                 break;
             }
-            match jac.lu().solve(&(-&resid)) {
-                Some(dm) => {
-                    for i in 0..9 {
-                        mean[i] += dm[i];
-                    }
+            let Some(dm) = regularized_solve(&k, &r) else {
+                break;
+            };
+            // Armijo backtracking: the Newton direction descends ‖R‖² (dR/dα = −R).
+            let mut alpha = 1.0;
+            let mut accepted = None;
+            while alpha >= 1.0 / 1024.0 {
+                let mut trial = m;
+                for i in 0..9 {
+                    trial[i] += alpha * dm[i];
                 }
-                None => break,
+                let (rt, kt) = self.mean_residual(sigma, &trial);
+                let rtn = rt.norm();
+                if rtn.is_finite() && rtn <= (1.0 - 1e-4 * alpha) * rn {
+                    accepted = Some((trial, rt, kt, rtn));
+                    break;
+                }
+                alpha *= 0.5;
             }
+            let Some((trial, rt, kt, rtn)) = accepted else {
+                break;
+            };
+            m = trial;
+            r = rt;
+            k = kt;
+            rn = rtn;
         }
-        // 2. Equivalent coefficients at (mean, σ).
-        let eqs: Vec<Equivalent> = elements
+        (m, rn / scale)
+    }
+
+    /// The fixed-point map at σ: mean (warm-started at `mean0`), equivalents, A0 (eq. 7.49),
+    /// covariance (eq. 7.56) and the element σ's of that covariance.
+    fn evaluate(&self, sigma: &[f64], mean0: [f64; 9]) -> Result<Eval, EvalFailure> {
+        let (mean, mean_res) = self.mean(sigma, mean0);
+        if !(mean_res <= 1e-8) {
+            return Err(EvalFailure::Mean(mean_res));
+        }
+        let eqs: Vec<Equivalent> = self
+            .elements
             .iter()
             .enumerate()
-            .map(|(k, e)| {
-                let mu: f64 = (0..9).map(|i| dense[k][i] * mean[i]).sum();
-                equivalent(e.law, mu, sigma[k], sigma[k], opts.friction_width_in_s)
-            })
+            .map(|(k, e)| equivalent(e.law, self.mu(k, &mean), sigma[k], sigma[k], self.width))
             .collect();
-        // 3. The 27-state system (eqs. 7.43–7.49).
+        // The 27-state system (eqs. 7.43–7.49).
         let mut k_eq = DMatrix::<f64>::zeros(9, 9);
         let mut c_eq = DMatrix::<f64>::zeros(9, 9);
         let mut b_u = DMatrix::<f64>::zeros(9, 3);
-        for (k, e) in elements.iter().enumerate() {
-            let a = &dense[k];
+        for (k, e) in self.elements.iter().enumerate() {
+            let a = &self.dense[k];
             let coef = eqs[k].coefficient;
             let target = if is_rate(e.law) { &mut c_eq } else { &mut k_eq };
             for i in 0..9 {
@@ -357,94 +425,326 @@ pub fn solve(
             }
         }
         let mut a0 = DMatrix::<f64>::zeros(27, 27);
+        let bu_cf = &b_u * &self.filter.c_f;
         for i in 0..9 {
             a0[(i, 9 + i)] = 1.0;
             for j in 0..9 {
-                a0[(9 + i, j)] = -k_eq[(i, j)] / mass[i];
-                a0[(9 + i, 9 + j)] = -c_eq[(i, j)] / mass[i];
+                a0[(9 + i, j)] = -k_eq[(i, j)] / self.mass[i];
+                a0[(9 + i, 9 + j)] = -c_eq[(i, j)] / self.mass[i];
+                a0[(9 + i, 18 + j)] = bu_cf[(i, j)] / self.mass[i];
+                a0[(18 + i, 18 + j)] = self.filter.a_f[(i, j)];
             }
         }
-        let bu_cf = &b_u * &filter.c_f;
-        for i in 0..9 {
-            for j in 0..9 {
-                a0[(9 + i, 18 + j)] = bu_cf[(i, j)] / mass[i];
-                a0[(18 + i, 18 + j)] = filter.a_f[(i, j)];
-            }
-        }
-        let mut b0 = DMatrix::<f64>::zeros(27, 3);
-        for i in 0..9 {
-            for j in 0..3 {
-                b0[(18 + i, j)] = filter.b_f[(i, j)];
-            }
-        }
-        let q = &b0 * &filter.noise_intensity * b0.transpose();
-        // 4. Covariance, eq. 7.56 (stability of A0 is checked by the solver).
-        let p = solve_continuous_lyapunov(&a0, &q)?;
-        // 5. New σ's: the fixed-point map g(σ). Convergence is judged on |Δσ| relative to
-        // σ plus a floor of 1e-3 of the largest σ of the same kind (tiny σ's of elements that
-        // hardly move carry Lyapunov round-off, not information).
-        let mut g = vec![0.0; n_el];
-        for k in 0..n_el {
-            let r = if is_rate(elements[k].law) {
-                &rows[k].1
-            } else {
-                &rows[k].0
-            };
-            g[k] = (r.transpose() * &p * r)[(0, 0)].max(0.0).sqrt();
-        }
-        let floor = |rate: bool| {
-            1e-3 * elements
-                .iter()
-                .zip(&g)
-                .filter(|(e, _)| is_rate(e.law) == rate)
-                .fold(0.0f64, |m, (_, s)| m.max(*s))
-        };
-        let (floor_d, floor_v) = (floor(false).max(1e-12), floor(true).max(1e-12));
-        let change = (0..n_el)
+        // Covariance, eq. 7.56 (the solver checks the stability of A0), with one step of
+        // iterative refinement: relative deflections such as the stabilizer's (car body
+        // against side frame, which move almost together) cancel in aᵀPa and amplify the
+        // solver's ~1e-7 residual to ~1e-5 in σ, a noise floor above the tolerance.
+        let p =
+            solve_continuous_lyapunov(&a0, &self.q).map_err(|e| EvalFailure::System(e.into()))?;
+        let p = refine_once(&a0, p, &self.q);
+        let g = (0..self.elements.len())
             .map(|k| {
-                let fl = if is_rate(elements[k].law) {
+                let r = if is_rate(self.elements[k].law) {
+                    &self.rows[k].1
+                } else {
+                    &self.rows[k].0
+                };
+                (r.transpose() * &p * r)[(0, 0)].max(0.0).sqrt()
+            })
+            .collect();
+        Ok(Eval {
+            mean,
+            eqs,
+            a0,
+            p,
+            g,
+        })
+    }
+
+    /// Fixed-point residual max_k |g_k − σ_k| / (g_k + floor), the floor being 1e-3 of the
+    /// largest σ of the same kind (deflection or rate): tiny σ's of elements that hardly
+    /// move carry Lyapunov round-off, not information.
+    fn residual(&self, sigma: &[f64], g: &[f64]) -> f64 {
+        let floor = |rate: bool| {
+            let m = self
+                .elements
+                .iter()
+                .zip(g)
+                .filter(|(e, _)| is_rate(e.law) == rate)
+                .fold(0.0f64, |m, (_, s)| m.max(*s));
+            (1e-3 * m).max(1e-12)
+        };
+        let (floor_d, floor_v) = (floor(false), floor(true));
+        (0..sigma.len())
+            .map(|k| {
+                let fl = if is_rate(self.elements[k].law) {
                     floor_v
                 } else {
                     floor_d
                 };
                 (g[k] - sigma[k]).abs() / (g[k] + fl)
             })
-            .fold(0.0f64, f64::max);
-        // Anderson acceleration of the fixed point in log σ (keeps σ > 0), restarted when the
-        // update grows; plain relaxed iteration while the history is short.
-        let x: Vec<f64> = sigma.iter().map(|v| v.max(1e-15).ln()).collect();
-        let gx: Vec<f64> = g.iter().map(|v| v.max(1e-15).ln()).collect();
-        if change > last_change {
-            history.clear();
-            relax = (relax * 0.5).max(0.05);
-        } else {
-            relax = (relax * 1.25).min(opts.relaxation);
-        }
-        history.push((x.clone(), gx.clone()));
-        if history.len() > 6 {
-            history.remove(0);
-        }
-        let next = anderson(&history, relax);
-        for k in 0..n_el {
-            sigma[k] = next[k].exp();
-        }
-        last_change = change;
-        result = Some((a0, b0, p, eqs));
-        if change < opts.tolerance {
-            converged = true;
-            break;
+            .fold(
+                0.0f64,
+                |m, v| if v.is_nan() { f64::INFINITY } else { m.max(v) },
+            )
+    }
+}
+
+/// One step of iterative refinement of a Lyapunov solution P (kept when it lowers the
+/// accurately evaluated residual).
+fn refine_once(a0: &DMatrix<f64>, p: DMatrix<f64>, q: &DMatrix<f64>) -> DMatrix<f64> {
+    let r = accurate_residual(a0, &p, q);
+    let r_sym = (&r + r.transpose()) * 0.5;
+    let Ok(dp) = crate::lyapunov::bartels_stewart(a0, &r_sym) else {
+        return p;
+    };
+    let candidate = &p + dp;
+    if accurate_residual(a0, &candidate, q).norm() < r.norm() {
+        candidate
+    } else {
+        p
+    }
+}
+
+/// Solve K x = r; where K is numerically singular, (K + λ D) x = r with D = diag(K) (or
+/// the identity where a diagonal is 0) and λ raised from 1e-10 by decades.
+fn regularized_solve(k: &DMatrix<f64>, r: &DVector<f64>) -> Option<DVector<f64>> {
+    let ok = |x: &DVector<f64>| x.iter().all(|v| v.is_finite());
+    let kmax = k.diagonal().iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    // Reject pivots below ~1e-13 of the largest diagonal: a mode without stiffness.
+    let lu = k.clone().lu();
+    let min_pivot = lu
+        .u()
+        .diagonal()
+        .iter()
+        .fold(f64::INFINITY, |m, v| m.min(v.abs()));
+    if min_pivot > 1e-13 * kmax {
+        if let Some(x) = lu.solve(r).filter(ok) {
+            return Some(x);
         }
     }
-    let Some((a0, b0, p, eqs)) = result else {
-        return Err(StochasticError::Lyapunov("no iteration ran".into()));
-    };
+    let mut lambda = 1e-10;
+    while lambda <= 1.0 {
+        let mut kr = k.clone();
+        for i in 0..k.nrows() {
+            let d = k[(i, i)].abs();
+            kr[(i, i)] += lambda * if d > 0.0 { d } else { kmax.max(1.0) };
+        }
+        if let Some(x) = kr.lu().solve(r).filter(ok) {
+            return Some(x);
+        }
+        lambda *= 10.0;
+    }
+    None
+}
+
+/// Smallest relaxation the adaptive iteration tries before it reports non-convergence.
+const MIN_RELAXATION: f64 = 1.0 / 4096.0;
+
+/// Largest change of one log σ in one step (a factor e² ≈ 7.4).
+const MAX_LOG_STEP: f64 = 2.0;
+
+/// Linearize the SCM for `vehicle` on `track` and solve its stationary response.
+///
+/// The iteration of Fig. 7.1 runs on the element σ's (in log σ, so they stay positive) with
+/// Anderson acceleration and an adaptive relaxation β: it starts at `opts.relaxation`, is
+/// halved (and the Anderson history restarted) when the fixed-point residual grows, and a
+/// step is retried with half the relaxation when its iterate is unstable, has no mean
+/// solution, or does not lower the residual below the largest of the last five accepted
+/// ones; after a step that lowers the residual β is doubled again, up to
+/// `opts.relaxation`. Non-convergence (`converged: false`, with the reason) is reported
+/// only when no relaxation down to 1/4096 makes progress, or the iteration budget ends.
+pub fn solve(
+    vehicle: &VehicleParams,
+    track: &TrackPsd,
+    opts: &LinearizeOptions,
+) -> Result<Solution, StochasticError> {
+    let elements = elements_of(vehicle);
+    let filter = track.stacked_filter();
+    let scm = crate::scm::Scm::new(
+        vehicle.clone(),
+        crate::track::TrackSpec {
+            cross_level_in: 0.0,
+            ..Default::default()
+        }
+        .at_speed(10.0),
+        0.05,
+    );
+    let static_x = scm.static_state();
+    let mut b0 = DMatrix::<f64>::zeros(27, 3);
+    for i in 0..9 {
+        for j in 0..3 {
+            b0[(18 + i, j)] = filter.b_f[(i, j)];
+        }
+    }
     let q = &b0 * &filter.noise_intensity * b0.transpose();
+    let setup = Setup {
+        rows: elements
+            .iter()
+            .map(|e| element_rows(e, &filter.c_f, &filter.a_f))
+            .collect(),
+        dense: elements.iter().map(|e| e.row.dense()).collect(),
+        mass: scm.mass(),
+        gravity: scm.gravity(),
+        elements,
+        filter,
+        b0,
+        q,
+        width: opts.friction_width_in_s,
+    };
+    let n_el = setup.elements.len();
+
+    // Start: σ = 0.1 in (deflections), 1 in/s (rates) at static equilibrium; if that
+    // system has no stationary response, smaller σ's (closer to the static stiffnesses).
+    let mut start_sigma: Vec<f64> = setup
+        .elements
+        .iter()
+        .map(|e| if is_rate(e.law) { 1.0 } else { 0.1 })
+        .collect();
+    let mut first = setup.evaluate(&start_sigma, static_x);
+    for _ in 0..3 {
+        if first.is_ok() {
+            break;
+        }
+        start_sigma.iter_mut().for_each(|s| *s *= 0.1);
+        first = setup.evaluate(&start_sigma, static_x);
+    }
+    let mut cur = match first {
+        Ok(e) => e,
+        Err(EvalFailure::System(e)) => return Err(e),
+        Err(f) => return Err(StochasticError::Mean(f.describe())),
+    };
+    let mut sigma = start_sigma;
+    let mut r = setup.residual(&sigma, &cur.g);
+    let max_relax = opts.relaxation;
+    let mut relax = max_relax;
+    let logs = |v: &[f64]| -> Vec<f64> { v.iter().map(|s| s.max(1e-15).ln()).collect() };
+    let mut history: Vec<(Vec<f64>, Vec<f64>)> = vec![(logs(&sigma), logs(&cur.g))];
+    let mut recent: Vec<f64> = vec![r];
+    let mut evaluations = 1usize;
+    let mut rejected = 0usize;
+    let mut converged = r < opts.tolerance;
+    let mut reason: Option<String> = None;
+    while !converged {
+        if evaluations >= opts.max_iterations {
+            reason = Some(format!(
+                "max_iterations ({}) reached with the σ residual at {r:e} (tolerance {:e})",
+                opts.max_iterations, opts.tolerance
+            ));
+            break;
+        }
+        // Propose: Anderson on the history (plain relaxed step while it is one point long),
+        // each log σ moved by at most MAX_LOG_STEP.
+        let (x, _) = &history[history.len() - 1];
+        let mut next = if opts.anderson_depth > 0 {
+            anderson(&history, relax)
+        } else {
+            let (x, gx) = &history[history.len() - 1];
+            (0..n_el).map(|i| x[i] + relax * (gx[i] - x[i])).collect()
+        };
+        for (nx, xv) in next.iter_mut().zip(x) {
+            *nx = xv + (*nx - xv).clamp(-MAX_LOG_STEP, MAX_LOG_STEP);
+        }
+        let trial_sigma: Vec<f64> = next.iter().map(|v| v.exp()).collect();
+        evaluations += 1;
+        let step: Result<(Eval, f64), String> = match setup.evaluate(&trial_sigma, cur.mean) {
+            Ok(e) => {
+                let rt = setup.residual(&trial_sigma, &e.g);
+                let worst = recent.iter().fold(0.0f64, |m, v| m.max(*v));
+                if rt < worst || (!opts.adaptive && rt.is_finite()) {
+                    Ok((e, rt))
+                } else {
+                    Err(format!("the σ residual grew from {r:e} to {rt:e}"))
+                }
+            }
+            Err(f) => Err(f.describe()),
+        };
+        match step {
+            Ok((e, rt)) => {
+                if opts.adaptive {
+                    if rt > r {
+                        // The update grew: damp more, restart the acceleration from here.
+                        relax = (relax * 0.5).max(MIN_RELAXATION);
+                        history.clear();
+                    } else {
+                        relax = (relax * 2.0).min(max_relax);
+                    }
+                }
+                sigma = trial_sigma;
+                cur = e;
+                r = rt;
+                history.push((logs(&sigma), logs(&cur.g)));
+                let keep = opts.anderson_depth.max(1) + 1;
+                if history.len() > keep {
+                    history.drain(..history.len() - keep);
+                }
+                recent.push(r);
+                if recent.len() > 5 {
+                    recent.remove(0);
+                }
+                converged = r < opts.tolerance;
+            }
+            Err(why) if !opts.adaptive => {
+                reason = Some(format!("at the fixed relaxation {relax}: {why}"));
+                break;
+            }
+            Err(why) => {
+                rejected += 1;
+                history = vec![(logs(&sigma), logs(&cur.g))];
+                if relax <= MIN_RELAXATION {
+                    reason = Some(format!(
+                        "no relaxation down to {MIN_RELAXATION:e} made progress from the σ \
+                         residual {r:e}; last attempt: {why}"
+                    ));
+                    break;
+                }
+                relax = (relax * 0.5).max(MIN_RELAXATION);
+            }
+        }
+    }
+    finish(
+        &setup,
+        cur,
+        static_x,
+        Progress {
+            evaluations,
+            rejected,
+            converged,
+            residual: r,
+            relaxation: relax,
+            reason,
+        },
+    )
+}
+
+/// How the iteration ended.
+struct Progress {
+    evaluations: usize,
+    rejected: usize,
+    converged: bool,
+    residual: f64,
+    relaxation: f64,
+    reason: Option<String>,
+}
+
+/// Refine the covariance of the last accepted iterate and assemble the solution.
+fn finish(
+    setup: &Setup,
+    cur: Eval,
+    static_x: [f64; 9],
+    progress: Progress,
+) -> Result<Solution, StochasticError> {
+    let Eval {
+        mean, eqs, a0, p, ..
+    } = cur;
+    let q = &setup.q;
     // Iterative refinement: solve for the correction of the residual (each solve is cheap
     // next to the iteration) until ‖A P + P Aᵀ + Q‖/‖Q‖ < 1e-12 or it stops improving.
     // The residual is evaluated with error-free products and compensated sums: in plain
     // floating point, ‖A0‖‖P‖ ≫ ‖Q‖ buries it under cancellation.
     let mut p = p;
-    let mut r = accurate_residual(&a0, &p, &q);
+    let mut r = accurate_residual(&a0, &p, q);
     let q_norm = q.norm();
     let mut lyapunov_residual = r.norm() / q_norm;
     for _ in 0..3 {
@@ -456,7 +756,7 @@ pub fn solve(
             break;
         };
         let candidate = &p + dp;
-        let rc = accurate_residual(&a0, &candidate, &q);
+        let rc = accurate_residual(&a0, &candidate, q);
         let res = rc.norm() / q_norm;
         if res >= lyapunov_residual {
             break;
@@ -472,20 +772,24 @@ pub fn solve(
         let qb = DMatrix::from_fn(27, 27, |i, j| q[(i, j)] / (sc[i] * sc[j]));
         crate::lyapunov::relative_residual(&ab, &pb, &qb)
     };
-    let stats = elements
+    let stats = setup
+        .elements
         .iter()
         .enumerate()
         .map(|(k, e)| {
-            let mu: f64 = (0..9).map(|i| dense[k][i] * mean[i]).sum();
             let r = if is_rate(e.law) {
-                &rows[k].1
+                &setup.rows[k].1
             } else {
-                &rows[k].0
+                &setup.rows[k].0
             };
             ElementStats {
                 name: e.name,
                 law: law_name(e.law),
-                mean: if is_rate(e.law) { 0.0 } else { mu },
+                mean: if is_rate(e.law) {
+                    0.0
+                } else {
+                    setup.mu(k, &mean)
+                },
                 sigma: (r.transpose() * &p * r)[(0, 0)].max(0.0).sqrt(),
                 coefficient: eqs[k].coefficient,
                 p_active: eqs[k].p_active,
@@ -494,15 +798,18 @@ pub fn solve(
         .collect();
     Ok(Solution {
         a0,
-        b0,
-        d: filter.noise_intensity,
+        b0: setup.b0.clone(),
+        d: setup.filter.noise_intensity.clone(),
         p,
         mean_x: mean,
         static_x,
         elements: stats,
-        iterations,
-        converged,
-        last_change,
+        iterations: progress.evaluations,
+        rejected: progress.rejected,
+        converged: progress.converged,
+        reason: progress.reason,
+        relaxation: progress.relaxation,
+        last_change: progress.residual,
         lyapunov_residual,
         balanced_residual,
     })
@@ -512,6 +819,16 @@ pub fn solve(
 /// compensated (Neumaier), so the result is accurate to rounding of the residual itself.
 pub fn accurate_residual(a: &DMatrix<f64>, p: &DMatrix<f64>, q: &DMatrix<f64>) -> DMatrix<f64> {
     let n = a.nrows();
+    // A0 is sparse (identity block, filter blocks): only its nonzeros enter the sums, which
+    // is exact and ~3× cheaper.
+    let nz: Vec<Vec<(usize, f64)>> = (0..n)
+        .map(|i| {
+            (0..n)
+                .filter(|&k| a[(i, k)] != 0.0)
+                .map(|k| (k, a[(i, k)]))
+                .collect()
+        })
+        .collect();
     DMatrix::from_fn(n, n, |i, j| {
         let (mut sum, mut comp) = (q[(i, j)], 0.0);
         let mut add = |x: f64| {
@@ -523,12 +840,16 @@ pub fn accurate_residual(a: &DMatrix<f64>, p: &DMatrix<f64>, q: &DMatrix<f64>) -
             };
             sum = t;
         };
-        for k in 0..n {
-            for (u, v) in [(a[(i, k)], p[(k, j)]), (p[(i, k)], a[(j, k)])] {
-                let prod = u * v;
-                add(prod);
-                add(u.mul_add(v, -prod));
-            }
+        let mut term = |u: f64, v: f64| {
+            let prod = u * v;
+            add(prod);
+            add(u.mul_add(v, -prod));
+        };
+        for &(k, aik) in &nz[i] {
+            term(aik, p[(k, j)]);
+        }
+        for &(k, ajk) in &nz[j] {
+            term(p[(i, k)], ajk);
         }
         sum + comp
     })
@@ -588,12 +909,16 @@ impl Solution {
     /// Response PSDs (seed convention, two-sided per rad/s) of the coordinates `outputs`
     /// over `omegas`; column j holds output j.
     pub fn psd(&self, outputs: &[usize], omegas: &[f64]) -> Result<DMatrix<f64>, StochasticError> {
+        Ok(self.response(outputs)?.auto_psd_grid(omegas)?)
+    }
+
+    /// The response PSD evaluator (seed convention) of the coordinates `outputs`.
+    pub fn response(&self, outputs: &[usize]) -> Result<ResponsePsd, StochasticError> {
         let mut c = DMatrix::<f64>::zeros(outputs.len(), 27);
         for (r, &i) in outputs.iter().enumerate() {
             c[(r, i)] = 1.0;
         }
-        let rp = ResponsePsd::new(&self.a0, &self.b0, &c, &self.d)?;
-        Ok(rp.auto_psd_grid(omegas)?)
+        Ok(ResponsePsd::new(&self.a0, &self.b0, &c, &self.d)?)
     }
 }
 

@@ -836,6 +836,39 @@ impl ResponsePsd {
         self.n
     }
 
+    /// The eigenvalues of A (poles of the response), from the 1×1 and 2×2 diagonal blocks of
+    /// the Schur factor; a response peak lies near |Im λ| of a lightly damped pair.
+    pub fn poles(&self) -> Vec<Complex<f64>> {
+        let (n, t) = (self.n, &self.t);
+        let mut out = Vec::with_capacity(n);
+        let mut k = 0;
+        while k < n {
+            if k + 1 < n && t[(k + 1) * n + k] != 0.0 {
+                let (a, b, c, d) = (
+                    t[k * n + k],
+                    t[k * n + k + 1],
+                    t[(k + 1) * n + k],
+                    t[(k + 1) * n + k + 1],
+                );
+                let half_trace = 0.5 * (a + d);
+                let half_diff = 0.5 * (a - d);
+                let disc = half_diff * half_diff + b * c;
+                if disc >= 0.0 {
+                    out.push(Complex::new(half_trace + disc.sqrt(), 0.0));
+                    out.push(Complex::new(half_trace - disc.sqrt(), 0.0));
+                } else {
+                    out.push(Complex::new(half_trace, (-disc).sqrt()));
+                    out.push(Complex::new(half_trace, -(-disc).sqrt()));
+                }
+                k += 2;
+            } else {
+                out.push(Complex::new(t[k * n + k], 0.0));
+                k += 1;
+            }
+        }
+        out
+    }
+
     /// Number of noise inputs m.
     pub fn inputs(&self) -> usize {
         self.m

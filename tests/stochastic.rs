@@ -27,12 +27,16 @@ fn solve(vehicle: &VehicleParams, track: &TrackPsdSpec, speed: f64) -> linearize
 
 #[test]
 fn the_covariance_solves_the_lyapunov_equation_and_a_second_method_agrees() {
-    for h in [1.0, 0.05] {
+    for (vehicle, h) in [
+        (VehicleParams::appendix_viii(), 1.0),
+        (VehicleParams::appendix_viii(), 0.05),
+        (VehicleParams::default(), 0.05),
+    ] {
         let track = TrackPsdSpec {
             h,
             ..Default::default()
         };
-        let s = solve(&VehicleParams::default(), &track, 17.0);
+        let s = solve(&vehicle, &track, 17.0);
         assert!(s.converged, "h = {h}: did not converge");
         // Tolerance from the issue: ‖A0 P + P A0ᵀ + Q‖/‖Q‖ < 1e-10.
         assert!(
@@ -62,7 +66,7 @@ fn the_rocking_psd_integrates_to_the_lyapunov_variance() {
             h,
             ..Default::default()
         };
-        let s = solve(&VehicleParams::default(), &track, 17.0);
+        let s = solve(&VehicleParams::appendix_viii(), &track, 17.0);
         let n = 20_000;
         let w: Vec<f64> = (0..n)
             .map(|i| 1e-3 * 1e6f64.powf(i as f64 / (n - 1) as f64))
@@ -215,12 +219,20 @@ fn at_17_mph_the_rocking_psd_is_narrow_band_at_the_rocking_frequency() {
 
 #[test]
 fn the_stabilizer_and_a_random_only_track_lower_the_rocking_psd() {
-    // §8.2: F_c = 8000 with a soft C_c lowers the peak (seed −42 %); h = 1 lowers it a lot
-    // (seed ≈ −60 %). Tolerance: each lowers the peak by at least 20 %.
+    // §8.2.1: the stabilizer F_c = 8000 with a soft C_c lowers the peak of the unstabilized
+    // car (seed −42 %); h = 1 lowers it a lot (seed ≈ −60 %). Tolerance: each lowers the
+    // peak by at least 20 %.
+    let unstabilized = peak(&run(
+        json!({"kind": "stochastic", "speed_mph": 17, "vehicle": {"f_c": 0, "c_c": 0}}),
+    ));
     let base = peak(&run(json!({"kind": "stochastic", "speed_mph": 17})));
     let stab = peak(&run(
         json!({"kind": "stochastic", "speed_mph": 17, "vehicle": {"f_c": 8000, "c_c": 100}}),
     ));
+    assert!(
+        stab < 0.8 * unstabilized,
+        "stabilizer: {stab} vs {unstabilized}"
+    );
     let random = peak(&run(
         json!({"kind": "stochastic", "speed_mph": 17, "track_psd": {"h": 1.0}}),
     ));
@@ -279,12 +291,284 @@ fn monte_carlo_agrees_with_the_linearization_in_the_linear_limit() {
 
 #[test]
 fn monte_carlo_is_reproducible_from_its_seed() {
-    let spec = json!({"kind": "monte_carlo", "speed_mph": 15, "realizations": 4, "duration_s": 20, "discard_s": 5, "segment_s": 10, "seed": 11});
-    let a = run(spec.clone());
-    let b = run(spec);
+    // A 1-ms step keeps this fast; reproducibility does not depend on the step.
+    let spec = |seed: u64| {
+        json!({"kind": "monte_carlo", "speed_mph": 15, "realizations": 4, "duration_s": 20,
+               "discard_s": 5, "segment_s": 10, "seed": seed, "solver": {"step_s": 0.001}})
+    };
+    let a = run(spec(11));
+    let b = run(spec(11));
     assert_eq!(a["per_realization_rms_rad"], b["per_realization_rms_rad"]);
-    let c = run(
-        json!({"kind": "monte_carlo", "speed_mph": 15, "realizations": 4, "duration_s": 20, "discard_s": 5, "segment_s": 10, "seed": 12}),
-    );
+    let c = run(spec(12));
     assert_ne!(a["per_realization_rms_rad"], c["per_realization_rms_rad"]);
+}
+
+// ---- issue 18: the App. VIII car, a linearization that converges, the exact peak, a
+// ---- converged Monte Carlo.
+
+fn num(v: &Value) -> f64 {
+    v.as_f64().unwrap_or(f64::NAN)
+}
+
+#[test]
+fn the_linearization_converges_for_the_appendix_viii_car_at_every_speed() {
+    // App. VIII car, h = 1 and h = 0.05, 5–20 mph: every speed converges with the default
+    // options (before the adaptive relaxation, h = 1 at 17 mph stopped with "unstable,
+    // max Re λ = 0"). Where the plain iteration at a fixed relaxation 0.5 converges (to a
+    // tight 1e-9), the variances of all nine coordinates agree to 1e-6 relative.
+    let vehicle = VehicleParams::appendix_viii();
+    let fixed = LinearizeOptions {
+        relaxation: 0.5,
+        adaptive: false,
+        anderson_depth: 0,
+        tolerance: 1e-9,
+        max_iterations: 2000,
+        ..Default::default()
+    };
+    let mut compared = 0;
+    for h in [1.0, 0.05] {
+        let track = TrackPsdSpec {
+            h,
+            ..Default::default()
+        };
+        for speed in 5..=20 {
+            let at = track.at_speed(speed as f64);
+            let a = linearize::solve(&vehicle, &at, &LinearizeOptions::default())
+                .unwrap_or_else(|e| panic!("h = {h}, {speed} mph: {e}"));
+            assert!(a.converged, "h = {h}, {speed} mph: {:?}", a.reason);
+            let Ok(b) = linearize::solve(&vehicle, &at, &fixed) else {
+                continue;
+            };
+            if !b.converged {
+                continue;
+            }
+            compared += 1;
+            for i in 0..9 {
+                let (x, y) = (a.variance(i), b.variance(i));
+                assert!(
+                    (x - y).abs() <= 1e-6 * y.abs(),
+                    "h = {h}, {speed} mph, coordinate {i}: {x} vs {y} (fixed 0.5)"
+                );
+            }
+        }
+    }
+    // The comparison must not be vacuous.
+    assert!(compared >= 16, "only {compared} speeds compared");
+}
+
+#[test]
+fn non_convergence_is_reported_with_its_reason() {
+    // An iteration budget too small to converge: `converged: false` and the reason.
+    let opts = LinearizeOptions {
+        max_iterations: 2,
+        ..Default::default()
+    };
+    let track = TrackPsdSpec::default().at_speed(17.0);
+    let s = linearize::solve(&VehicleParams::appendix_viii(), &track, &opts).unwrap();
+    assert!(!s.converged);
+    assert!(
+        s.reason
+            .as_deref()
+            .is_some_and(|r| r.contains("max_iterations")),
+        "{:?}",
+        s.reason
+    );
+}
+
+fn stochastic_psd(preset: &str, points: usize) -> Value {
+    run(
+        json!({"kind": "stochastic", "speed_mph": 17, "vehicle_preset": preset,
+               "track_psd": {"h": 0.05}, "frequency": {"points": points}}),
+    )
+}
+
+#[test]
+fn the_psd_peak_is_the_exact_maximum_not_a_grid_sample() {
+    // The refined peak is ≥ every grid value in the peak range, and refining the grid ×10
+    // changes it by < 1e-6 relative. (The 500-point grid misses the peak by 6 % for the
+    // App. VIII car and by 16 % for the Table IV.1 car at 17 mph.)
+    for preset in ["appendix_viii", "appendix_iv"] {
+        let coarse = stochastic_psd(preset, 500);
+        let fine = stochastic_psd(preset, 5000);
+        for r in [&coarse, &fine] {
+            let p = num(&r["peak"]["rock_angle"]);
+            let w = r["psd"]["omega_rad_s"].as_array().unwrap();
+            let s = r["psd"]["rock_angle"].as_array().unwrap();
+            for (w, s) in w.iter().zip(s) {
+                if (1.0..=9.0).contains(&num(w)) {
+                    assert!(
+                        p >= num(s),
+                        "{preset}: peak {p} < grid value {} at {w}",
+                        num(s)
+                    );
+                }
+            }
+            assert!(p >= num(&r["peak"]["grid_rock_angle"]));
+            assert!(!r["peak"]["at_range_end"].as_bool().unwrap());
+            // Every convention: per Hz = 2 × seed, one-sided per rad/s = seed / π.
+            let inn = &r["peak"]["rock_angle_in"];
+            let seed = num(&inn["seed"]);
+            assert!((num(&inn["one_sided_per_hz"]) - 2.0 * seed).abs() <= 1e-12 * seed);
+            assert!((p - seed / std::f64::consts::PI).abs() <= 1e-12 * seed);
+        }
+        let (a, b) = (
+            num(&coarse["peak"]["rock_angle"]),
+            num(&fine["peak"]["rock_angle"]),
+        );
+        assert!((a - b).abs() <= 1e-6 * b, "{preset}: {a} vs {b}");
+        let (wa, wb) = (
+            num(&coarse["peak"]["omega_rad_s"]),
+            num(&fine["peak"]["omega_rad_s"]),
+        );
+        assert!(
+            (wa - wb).abs() <= 1e-4 * wb,
+            "{preset}: at {wa} vs {wb} rad/s"
+        );
+        // The coarse grid's sample is clearly below the peak: the refinement matters.
+        assert!(
+            num(&coarse["peak"]["grid_rock_angle"]) < 0.99 * a,
+            "{preset}"
+        );
+    }
+}
+
+#[test]
+fn the_stochastic_optimum_does_not_depend_on_the_output_grid() {
+    // E (eq. 8.1) is the exact peak over peak_range_rad_s: the output grid changes the
+    // reported PSDs, not the search. Identical results, bit for bit.
+    let opt = |points: usize, to: f64| {
+        run(
+            json!({"kind": "stochastic_optimize", "speed_mph": 17, "max_evaluations": 30,
+                   "frequency": {"points": points, "to_rad_s": to}}),
+        )
+    };
+    let a = opt(50, 25.0);
+    let b = opt(733, 12.0);
+    assert_eq!(a["best"], b["best"]);
+    assert_eq!(a["baseline_objective"], b["baseline_objective"]);
+    assert_eq!(a["history"], b["history"]);
+    assert_eq!(
+        num(&a["best"]["objective"]),
+        num(&a["after_point"]["peak"]["rock_angle"])
+    );
+}
+
+#[test]
+fn track_parameters_are_rejected_as_stochastic_design_variables() {
+    // Issue 14, defect 1: they were accepted and written into a throwaway track, so the
+    // optimizer searched a dimension that changed nothing.
+    for name in ["cross_level_in", "alignment_in"] {
+        let spec = json!({"kind": "stochastic_optimize", "design": {name: [0.25, 1.0], "k": [20000, 60000]}});
+        let e = rockstudy::StudySpec::from_value(spec).unwrap_err();
+        assert!(
+            e.fields()
+                .iter()
+                .any(|f| f.field == format!("design.{name}")),
+            "{name}: {e}"
+        );
+    }
+}
+
+#[test]
+fn an_unknown_vehicle_preset_exits_2_naming_the_field() {
+    use std::io::Write;
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_rockstudy"))
+        .args(["run", "-"])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(br#"{"kind":"stochastic","speed_mph":17,"vehicle_preset":"appendix_ix"}"#)
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("vehicle_preset"), "{err}");
+}
+
+fn monte_carlo(n: usize, duration: f64, solver: Value) -> Value {
+    run(
+        json!({"kind": "monte_carlo", "speed_mph": 17, "realizations": n,
+               "duration_s": duration, "discard_s": duration / 4.0, "segment_s": duration / 4.0,
+               "seed": 2, "track_psd": {"h": 1.0}, "solver": solver}),
+    )
+}
+
+#[test]
+fn the_default_monte_carlo_step_resolves_the_friction_band() {
+    // App. VIII car: stuck friction makes the fastest mode decay at ρ ≈ 1.7e5 1/s; the
+    // default RK4 step keeps h·ρ ≤ 2.5 (RK4 is stable to 2.6 on the left half-disk), a 1-ms
+    // step does not, and the verdict says so.
+    let d = monte_carlo(2, 4.0, json!({}));
+    let nd = &d["numerics"];
+    let (h, rate) = (num(&nd["step_s"]), num(&nd["friction_band_rate_1_s"]));
+    assert!((1.5e5..2.0e5).contains(&rate), "ρ = {rate}");
+    assert!(
+        h * rate <= 2.5 && h * rate > 2.3,
+        "h = {h}, h·ρ = {}",
+        h * rate
+    );
+    assert_eq!(nd["band_resolved"], true);
+    assert_eq!(nd["default_step"], true);
+    assert_eq!(nd["realizations_band_resolved"], 2);
+    let steps = (4.0 / h).round() as u64;
+    assert_eq!(num(&nd["steps_min"]) as u64, steps);
+    assert_eq!(num(&nd["steps_total"]) as u64, 2 * steps);
+    let coarse = monte_carlo(2, 4.0, json!({"step_s": 0.001}));
+    assert_eq!(coarse["numerics"]["band_resolved"], false);
+    assert_eq!(coarse["numerics"]["realizations_band_resolved"], 0);
+}
+
+#[test]
+fn a_monte_carlo_seed_drives_the_same_track_whatever_the_step() {
+    // Paired realizations: in the linear limit (no friction, an input too small to open a
+    // contact) the per-realization RMS at 1 ms and 0.25 ms agree to 1e-3, so both steps saw
+    // the same rail input (different draws would differ by ~10 %).
+    let run_at = |h: f64| {
+        run(
+            json!({"kind": "monte_carlo", "speed_mph": 17, "realizations": 2, "duration_s": 8,
+                   "discard_s": 2, "segment_s": 2, "seed": 4, "vehicle": {"f_t": 0, "f_c": 0},
+                   "track_psd": {"h": 0.3, "a_per_mph": 1e-6}, "solver": {"step_s": h}}),
+        )
+    };
+    let (a, b) = (run_at(0.001), run_at(0.00025));
+    for (x, y) in a["per_realization_rms_rad"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(b["per_realization_rms_rad"].as_array().unwrap())
+    {
+        assert!((num(x) / num(y) - 1.0).abs() < 1e-3, "{x} vs {y}");
+    }
+}
+
+/// Default-step Monte Carlo RMS against the same realizations at a 20-µs RK4 step.
+fn default_against_20_us(n: usize, duration: f64) -> (f64, f64, f64) {
+    let d = monte_carlo(n, duration, json!({}));
+    let r = monte_carlo(n, duration, json!({"step_s": 2e-5}));
+    let coarse = monte_carlo(n, duration, json!({"step_s": 0.001}));
+    let rms = |v: &Value| num(&v["rms_rock_angle_rad"]["monte_carlo"]["value"]);
+    (rms(&d), rms(&r), rms(&coarse))
+}
+
+#[test]
+fn the_default_monte_carlo_agrees_with_a_20_us_step_on_a_short_run() {
+    // h = 1, 17 mph, 2 paired realizations × 12 s: the default step within 3 % of 20 µs,
+    // while the old 1-ms default is far off. (The full check is the ignored test below.)
+    let (d, r, coarse) = default_against_20_us(2, 12.0);
+    assert!((d / r - 1.0).abs() < 0.03, "default {d} vs 20 µs {r}");
+    assert!((coarse / r - 1.0).abs() > 0.1, "1 ms {coarse} vs 20 µs {r}");
+}
+
+#[test]
+#[ignore = "about 1 min: 10 realizations × 60 s at 15 µs and 20 µs steps"]
+fn the_default_monte_carlo_rms_is_within_3_percent_of_a_20_us_rk4_step() {
+    // The issue's acceptance test: h = 1, 17 mph, default step against 20 µs.
+    let (d, r, _) = default_against_20_us(10, 60.0);
+    assert!((d / r - 1.0).abs() < 0.03, "default {d} vs 20 µs {r}");
 }

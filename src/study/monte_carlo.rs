@@ -15,8 +15,9 @@ use crate::lyapunov::{solve_continuous_lyapunov, PsdConvention};
 use crate::model::VehicleModel;
 use crate::params::VehicleParams;
 use crate::rng::Rng;
-use crate::scm::Scm;
-use crate::spec::{ModelKind, StudySpec};
+use crate::scm::{Law, Scm};
+use crate::simulate::scheme_for;
+use crate::spec::{Method, ModelKind, SolverSpec, StudySpec};
 use crate::study::fanout::{self, Batches, Task, TaskOutput};
 use crate::study::stochastic::{default_speed, scm, TrackPsdSpec};
 use crate::study::RunContext;
@@ -44,12 +45,11 @@ pub struct MonteCarloSpec {
     pub discard_s: f64,
     #[serde(default)]
     pub seed: u64,
-    /// RK4 step [s].
-    #[serde(default = "default_step")]
-    pub step_s: f64,
-    /// Friction regularization width [in/s], shared with the linearization.
-    #[serde(default = "default_width")]
-    pub friction_width_in_s: f64,
+    /// Time integration of each realization (`output_step_s` is not used: θ_c is sampled
+    /// every 0.02 s). RK4 without `step_s` takes the largest step that resolves the
+    /// friction band ([`default_step`]); the friction width is shared with the linearization.
+    #[serde(default)]
+    pub solver: SolverSpec,
     /// Welch segment length [s] (Hann window, 50 % overlap).
     #[serde(default = "default_segment")]
     pub segment_s: f64,
@@ -69,12 +69,6 @@ fn default_duration() -> f64 {
 fn default_discard() -> f64 {
     10.0
 }
-fn default_step() -> f64 {
-    0.001
-}
-fn default_width() -> f64 {
-    0.05
-}
 fn default_segment() -> f64 {
     20.0
 }
@@ -84,6 +78,109 @@ fn default_wmax() -> f64 {
 
 /// Output sampling step of θ_c [s].
 const DT_OUT: f64 = 0.02;
+
+/// Sampling step of the rail-input realizations [s], linearly interpolated in between. It
+/// does not depend on the solver, so the same seed gives the same track at every step.
+const DT_INPUT: f64 = 0.0005;
+
+/// Largest RK4 step of a Monte Carlo run [s] (the SCM's fixed step elsewhere).
+const MAX_STEP: f64 = 0.001;
+
+/// RK4 is stable for h·|λ| ≤ 2.6 on every eigenvalue λ in the closed left half-plane (its
+/// stability region holds that half-disk; on the real axis it reaches 2.785).
+pub const RK4_STABLE_RADIUS: f64 = 2.6;
+
+/// h·ρ of the default step: a 4 % margin inside [`RK4_STABLE_RADIUS`].
+const DEFAULT_STEP_RADIUS: f64 = 2.5;
+
+/// Spectral radius ρ [1/s] of the SCM linearized about static equilibrium with every
+/// friction element inside its band (stuck): damping F₀/w per friction element (the slope
+/// of F₀ sat(v/w)), its viscous dampers and the contacts engaged at equilibrium. With the
+/// seed's F_t = 8000 lbf and w = 0.05 in/s the fastest mode, the bolster's and side
+/// frames' roll against the stuck spring-group friction, decays at ≈ 1.7e5 1/s.
+pub fn friction_band_rate(model: &Scm, width: f64) -> f64 {
+    let x = model.static_state();
+    let rail = crate::track::RailState::default();
+    let mass = model.mass();
+    let mut stiff = nalgebra::DMatrix::<f64>::zeros(9, 9);
+    let mut damp = nalgebra::DMatrix::<f64>::zeros(9, 9);
+    for e in model.elements_list() {
+        let (d, _) = e.deflection(&x, &[0.0; 9], &rail);
+        let (target, coef) = match e.law {
+            Law::Linear { k } => (&mut stiff, k),
+            Law::Compression { k, clearance } if d + clearance < 0.0 => (&mut stiff, k),
+            Law::Gap { k, clearance } if d.abs() > clearance => (&mut stiff, k),
+            Law::Viscous { c } => (&mut damp, c),
+            Law::Friction { f } if width > 0.0 => (&mut damp, f / width),
+            _ => continue,
+        };
+        let a = e.row.dense();
+        for i in 0..9 {
+            for j in 0..9 {
+                target[(i, j)] += coef * a[i] * a[j];
+            }
+        }
+    }
+    let mut a = nalgebra::DMatrix::<f64>::zeros(18, 18);
+    for i in 0..9 {
+        a[(i, 9 + i)] = 1.0;
+        for j in 0..9 {
+            a[(9 + i, j)] = -stiff[(i, j)] / mass[i];
+            a[(9 + i, 9 + j)] = -damp[(i, j)] / mass[i];
+        }
+    }
+    a.complex_eigenvalues()
+        .iter()
+        .fold(0.0f64, |m, l| m.max(l.norm()))
+}
+
+/// The default RK4 step for a friction-band rate ρ: the largest divisor of the 0.02-s
+/// output step with h·ρ ≤ 2.5, at most 1 ms.
+pub fn default_step(rate: f64) -> f64 {
+    let n = (DT_OUT / MAX_STEP)
+        .ceil()
+        .max((DT_OUT * rate / DEFAULT_STEP_RADIUS).ceil());
+    DT_OUT / n
+}
+
+/// The integration scheme of `spec` for a model whose friction band has rate `rate`, and
+/// the RK4 step (`None` for the adaptive method).
+fn scheme(spec: &MonteCarloSpec, rate: f64) -> (Scheme, Option<f64>) {
+    match spec.solver.method {
+        Method::Rk4 => {
+            let h = spec.solver.step_s.unwrap_or_else(|| default_step(rate));
+            (Scheme::Rk4 { h }, Some(h))
+        }
+        Method::Dopri5 => (scheme_for(&spec.solver, ModelKind::Scm), None),
+    }
+}
+
+/// The one place a Monte Carlo realization integrates the nonlinear SCM: `spec.solver`'s
+/// scheme from `y0` over `duration_s`, `observe` after every step. Issue 12's exact
+/// stick–slip integration (once on main) replaces this body and [`scheme`]; the
+/// realizations, their statistics and the numerics verdict are built around it.
+fn integrate_scm(
+    spec: &MonteCarloSpec,
+    model: &mut Scm,
+    y0: Vec<f64>,
+    cancel: &AtomicBool,
+    observe: impl FnMut(f64, &[f64], &Scm),
+) -> Result<RealizationNumerics, StudyError> {
+    let rate = friction_band_rate(model, spec.solver.friction_width_in_s);
+    let (scheme, step) = scheme(spec, rate);
+    let (_, stats) = integrate(model, y0, 0.0, spec.duration_s, scheme, cancel, observe)?;
+    // Dopri5's error control keeps its steps inside its stability region; RK4 resolves the
+    // band when h·ρ is inside RK4's.
+    let band_resolved = step.is_none_or(|h| h * rate <= RK4_STABLE_RADIUS);
+    Ok(RealizationNumerics {
+        steps: stats.steps,
+        rejected: stats.rejected,
+        rhs_evaluations: stats.rhs_evaluations,
+        events_located: stats.events_located,
+        friction_band_rate_1_s: rate,
+        band_resolved,
+    })
+}
 
 impl MonteCarloSpec {
     pub fn validate(&self, v: &mut Validator) {
@@ -110,8 +207,7 @@ impl MonteCarloSpec {
                 format!("must be < duration_s ({})", self.duration_s),
             );
         }
-        v.range("step_s", self.step_s, 1e-5, 0.005);
-        v.range("friction_width_in_s", self.friction_width_in_s, 1e-4, 10.0);
+        v.nested("solver", |v| self.solver.validate(v));
         v.range("segment_s", self.segment_s, 1.0, 3600.0);
         if self.segment_s > self.duration_s - self.discard_s {
             v.error("segment_s", "must fit in duration_s − discard_s");
@@ -123,11 +219,30 @@ impl MonteCarloSpec {
             0.5 * std::f64::consts::PI / DT_OUT,
         );
         v.nested("linearization", |v| self.linearization.validate(v));
-        let work = self.realizations as f64 * self.duration_s / self.step_s;
+        // Bound the work: with the default step (taken also as the adaptive method's
+        // estimate) at most 5e9 steps. The band rate needs a valid vehicle.
+        if !v.is_empty_so_far() {
+            return;
+        }
+        let step = match (self.solver.method, self.solver.step_s) {
+            (Method::Rk4, Some(h)) => h,
+            _ => {
+                let model = Scm::new(
+                    self.vehicle.clone(),
+                    crate::track::TrackSpec::default().at_speed(self.speed_mph),
+                    self.solver.friction_width_in_s,
+                );
+                default_step(friction_band_rate(&model, self.solver.friction_width_in_s))
+            }
+        };
+        let work = self.realizations as f64 * self.duration_s / step;
         if work > 5e9 {
             v.error(
                 "realizations",
-                format!("realizations × duration_s / step_s = {work:.0} steps; at most 5e9"),
+                format!(
+                    "realizations × duration_s / step ({step:.3e} s) = {work:.0} steps; at \
+                     most 5e9"
+                ),
             );
         }
     }
@@ -166,6 +281,33 @@ pub struct PsdComparison {
     pub segments: usize,
 }
 
+/// How the realizations were integrated, aggregated over them.
+#[derive(Debug, Clone, Serialize)]
+pub struct MonteCarloNumerics {
+    pub method: Method,
+    /// RK4 step [s] (`null` for the adaptive method).
+    pub step_s: Option<f64>,
+    /// Whether the step is the default one (the largest that resolves the friction band).
+    pub default_step: bool,
+    /// Friction regularization width [in/s] (shared with the linearization).
+    pub friction_width_in_s: f64,
+    /// Spectral radius of the stuck-friction linearization [1/s] ([`friction_band_rate`]).
+    pub friction_band_rate_1_s: f64,
+    /// Largest RK4 step stable on it, 2.6/ρ [s].
+    pub band_stable_step_s: f64,
+    /// Every realization's step resolves the friction band.
+    pub band_resolved: bool,
+    pub realizations_band_resolved: usize,
+    pub steps_total: u64,
+    pub steps_min: u64,
+    pub steps_max: u64,
+    pub rejected_total: u64,
+    pub rhs_evaluations_total: u64,
+    pub events_located_total: u64,
+    /// Sampling step of the rail-input realizations [s].
+    pub input_step_s: f64,
+}
+
 /// Result of `kind: "monte_carlo"`.
 #[derive(Debug, Clone, Serialize)]
 pub struct MonteCarloResult {
@@ -177,6 +319,7 @@ pub struct MonteCarloResult {
     pub linearization_converged: bool,
     pub max_abs_rock_angle_rad: f64,
     pub wheel_lift_fraction: f64,
+    pub numerics: MonteCarloNumerics,
 }
 
 /// Two-sided 97.5 % Student t quantile for `dof` degrees of freedom.
@@ -258,6 +401,20 @@ fn rail_realization(
     Ok(out)
 }
 
+/// Integration statistics of one realization.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RealizationNumerics {
+    pub steps: u64,
+    pub rejected: u64,
+    pub rhs_evaluations: u64,
+    pub events_located: u64,
+    /// Spectral radius of the stuck-friction linearization [1/s] ([`friction_band_rate`]).
+    pub friction_band_rate_1_s: f64,
+    /// Whether the step resolves the friction band (RK4: h·ρ ≤ 2.6; Dopri5: always, its
+    /// error control keeps the step stable).
+    pub band_resolved: bool,
+}
+
 /// One realization's response: what the statistics of the study are assembled from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Realization {
@@ -267,55 +424,57 @@ pub struct Realization {
     pub max_abs_rock_angle_rad: f64,
     /// Whether a wheel lifted (sampled every output step) after the discarded transient.
     pub wheel_lift: bool,
+    pub numerics: RealizationNumerics,
 }
 
 /// Realization number `index` of `spec`: its own seed (the `index + 1`-th draw from the
-/// study seed), its own rail inputs, one RK4 run of the nonlinear SCM.
+/// study seed), its own rail inputs (sampled every 0.5 ms whatever the solver), one run of
+/// the nonlinear SCM.
 pub(crate) fn realization(
     spec: &MonteCarloSpec,
     index: usize,
     cancel: &AtomicBool,
 ) -> Result<Realization, StudyError> {
     let track = spec.track_psd.at_speed(spec.speed_mph);
-    let every = ((DT_OUT / spec.step_s).round() as u64).max(1);
     let mut seeder = Rng::new(spec.seed);
     for _ in 0..=index {
         seeder.next_u64();
     }
     let mut rng = Rng::new(seeder.next_u64());
-    // Inputs at half the RK4 step so every stage reads a sample.
-    let samples = rail_realization(&track, 0.5 * spec.step_s, spec.duration_s, &mut rng)?;
+    let samples = rail_realization(&track, DT_INPUT, spec.duration_s, &mut rng)?;
     let input = RailInput::from_time_samples(samples, track.cross_level.omega_c);
-    let mut model = Scm::new(spec.vehicle.clone(), input, spec.friction_width_in_s);
+    let mut model = Scm::new(spec.vehicle.clone(), input, spec.solver.friction_width_in_s);
     let y0 = model.initial_state();
     let mut theta = Vec::new();
-    let mut step = 0u64;
+    // θ_c at the output instants discard_s + k·0.02 s, interpolated linearly between the
+    // steps around each (exact for an RK4 step dividing 0.02 s).
+    let mut next_out = spec.discard_s;
+    let mut prev = (0.0f64, y0.get(2).copied().unwrap_or(0.0));
     let (mut max_abs, mut lifted) = (0.0f64, false);
-    integrate(
-        &mut model,
-        y0,
-        0.0,
-        spec.duration_s,
-        Scheme::Rk4 { h: spec.step_s },
-        cancel,
-        |t, y, m: &Scm| {
-            if t >= spec.discard_s {
-                if step % every == 0 {
-                    theta.push(y[2]);
-                }
-                max_abs = max_abs.max(y[2].abs());
-                if step % every == 0 {
-                    let e = m.elements(t, y);
-                    lifted |= e.r_r <= 0.0 || e.r_l <= 0.0;
-                }
-            }
-            step += 1;
-        },
-    )?;
+    let numerics = integrate_scm(spec, &mut model, y0, cancel, |t, y, m: &Scm| {
+        let eps = 1e-9 * DT_OUT;
+        while t >= next_out - eps {
+            let (t0, th0) = prev;
+            let w = if t > t0 {
+                ((next_out - t0) / (t - t0)).clamp(0.0, 1.0)
+            } else {
+                1.0
+            };
+            theta.push(th0 + w * (y[2] - th0));
+            let e = m.elements(t, y);
+            lifted |= e.r_r <= 0.0 || e.r_l <= 0.0;
+            next_out = spec.discard_s + theta.len() as f64 * DT_OUT;
+        }
+        if t >= spec.discard_s {
+            max_abs = max_abs.max(y[2].abs());
+        }
+        prev = (t, y[2]);
+    })?;
     Ok(Realization {
         theta_c_rad: theta,
         max_abs_rock_angle_rad: max_abs,
         wheel_lift: lifted,
+        numerics,
     })
 }
 
@@ -329,7 +488,7 @@ pub fn run(spec: &MonteCarloSpec, ctx: &RunContext) -> Result<MonteCarloResult, 
 pub(crate) fn drive(spec: &MonteCarloSpec, b: &Batches) -> Result<MonteCarloResult, StudyError> {
     let track = spec.track_psd.at_speed(spec.speed_mph);
     let lin_opts = LinearizeOptions {
-        friction_width_in_s: spec.friction_width_in_s,
+        friction_width_in_s: spec.solver.friction_width_in_s,
         ..spec.linearization.clone()
     };
     let sol = linearize::solve(&spec.vehicle, &track, &lin_opts)
@@ -410,6 +569,33 @@ pub(crate) fn drive(spec: &MonteCarloSpec, b: &Batches) -> Result<MonteCarloResu
         .psd(&[2], &omegas)
         .map_err(|e| StudyError::Numerical(e.to_string()))?;
     let scale = PsdConvention::OneSidedPerRadS.scale_from_seed();
+    let nums: Vec<&RealizationNumerics> = realizations.iter().map(|r| &r.numerics).collect();
+    let rate = nums
+        .iter()
+        .map(|x| x.friction_band_rate_1_s)
+        .fold(0.0f64, f64::max);
+    let (_, step) = scheme(spec, rate);
+    let numerics = MonteCarloNumerics {
+        method: spec.solver.method,
+        step_s: step,
+        default_step: spec.solver.method == Method::Rk4 && spec.solver.step_s.is_none(),
+        friction_width_in_s: spec.solver.friction_width_in_s,
+        friction_band_rate_1_s: rate,
+        band_stable_step_s: if rate > 0.0 {
+            RK4_STABLE_RADIUS / rate
+        } else {
+            f64::INFINITY
+        },
+        band_resolved: nums.iter().all(|x| x.band_resolved),
+        realizations_band_resolved: nums.iter().filter(|x| x.band_resolved).count(),
+        steps_total: nums.iter().map(|x| x.steps).sum(),
+        steps_min: nums.iter().map(|x| x.steps).min().unwrap_or(0),
+        steps_max: nums.iter().map(|x| x.steps).max().unwrap_or(0),
+        rejected_total: nums.iter().map(|x| x.rejected).sum(),
+        rhs_evaluations_total: nums.iter().map(|x| x.rhs_evaluations).sum(),
+        events_located_total: nums.iter().map(|x| x.events_located).sum(),
+        input_step_s: DT_INPUT,
+    };
     Ok(MonteCarloResult {
         speed_mph: spec.speed_mph,
         realizations: spec.realizations,
@@ -440,5 +626,6 @@ pub(crate) fn drive(spec: &MonteCarloSpec, b: &Batches) -> Result<MonteCarloResu
             .map(|r| r.max_abs_rock_angle_rad)
             .fold(0.0, f64::max),
         wheel_lift_fraction: realizations.iter().filter(|r| r.wheel_lift).count() as f64 / n,
+        numerics,
     })
 }

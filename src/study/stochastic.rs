@@ -15,7 +15,6 @@ use crate::minimax::{self, OptMethod, OptOptions};
 use crate::params::VehicleParams;
 use crate::spec::ModelKind;
 use crate::study::optimize::{validate_design, validate_search};
-use crate::study::sensitivity::{apply_param, param_value};
 use crate::study::sweep::SpeedRange;
 use crate::study::{Counter, RunContext};
 use crate::track::TrackSpec;
@@ -149,7 +148,29 @@ pub struct Psd {
     pub lateral: Vec<f64>,
 }
 
-/// Peak of the rocking PSD.
+/// A PSD value in every convention (`PsdConvention`; per Hz at f = ω/2π).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct InEveryConvention {
+    /// Two-sided per rad/s, variance = (1/2π)∫S dω (the seed's eqs. 3.8–3.9).
+    pub seed: f64,
+    pub two_sided_per_rad_s: f64,
+    pub one_sided_per_rad_s: f64,
+    pub one_sided_per_hz: f64,
+}
+
+impl InEveryConvention {
+    fn of_seed(s: f64) -> Self {
+        Self {
+            seed: s,
+            two_sided_per_rad_s: s * PsdConvention::TwoSidedPerRadS.scale_from_seed(),
+            one_sided_per_rad_s: s * PsdConvention::OneSidedPerRadS.scale_from_seed(),
+            one_sided_per_hz: s * PsdConvention::OneSidedPerHz.scale_from_seed(),
+        }
+    }
+}
+
+/// Peak of the rocking PSD: the exact maximum of the analytic PSD over the frequency
+/// range (see [`rocking_peak`]), with the largest output-grid sample beside it.
 #[derive(Debug, Clone, Serialize)]
 pub struct PsdPeak {
     pub omega_rad_s: f64,
@@ -158,6 +179,149 @@ pub struct PsdPeak {
     pub rock_angle: f64,
     /// One-sided per Hz (the unit of the seed's Fig. 7.3, rad²/Hz).
     pub rock_angle_one_sided_per_hz: f64,
+    /// The peak value in every convention.
+    pub rock_angle_in: InEveryConvention,
+    /// The maximum lies on an end of `peak_range_rad_s` (no resonance peak inside it).
+    pub at_range_end: bool,
+    /// The largest output-grid value inside `peak_range_rad_s` (result's convention) and
+    /// where: the peak as a grid sample, before refinement (`null` if no grid point is in
+    /// the range).
+    pub grid_rock_angle: f64,
+    pub grid_omega_rad_s: f64,
+}
+
+/// Points of the fixed log-spaced search grid of [`rocking_peak`].
+const PEAK_SEARCH_POINTS: usize = 160;
+
+/// Brent's minimization (golden section with parabolic steps) of −f on [a, b] from the
+/// interior point x0 (f(x0) = fx0 ≥ f(a), f(b)); returns the maximizer and the maximum.
+fn brent_max(
+    f: &mut impl FnMut(f64) -> Result<f64, StudyError>,
+    bracket: (f64, f64),
+    x0: f64,
+    fx0: f64,
+) -> Result<(f64, f64), StudyError> {
+    const CGOLD: f64 = 0.381_966_011_250_105;
+    let (mut a, mut b) = bracket;
+    let (mut x, mut w, mut v) = (x0, x0, x0);
+    let (mut fx, mut fw, mut fv) = (-fx0, -fx0, -fx0);
+    let (mut d, mut e) = (0.0f64, 0.0f64);
+    for _ in 0..200 {
+        let xm = 0.5 * (a + b);
+        let tol1 = 1e-10 * x.abs() + 1e-300;
+        let tol2 = 2.0 * tol1;
+        if (x - xm).abs() <= tol2 - 0.5 * (b - a) {
+            break;
+        }
+        let golden = |x: f64| if x >= xm { a - x } else { b - x };
+        if e.abs() > tol1 {
+            let r = (x - w) * (fx - fv);
+            let mut q = (x - v) * (fx - fw);
+            let mut p = (x - v) * q - (x - w) * r;
+            q = 2.0 * (q - r);
+            if q > 0.0 {
+                p = -p;
+            }
+            q = q.abs();
+            let e_old = e;
+            e = d;
+            if p.abs() >= (0.5 * q * e_old).abs() || p <= q * (a - x) || p >= q * (b - x) {
+                e = golden(x);
+                d = CGOLD * e;
+            } else {
+                d = p / q;
+                let u = x + d;
+                if u - a < tol2 || b - u < tol2 {
+                    d = tol1.copysign(xm - x);
+                }
+            }
+        } else {
+            e = golden(x);
+            d = CGOLD * e;
+        }
+        let u = if d.abs() >= tol1 {
+            x + d
+        } else {
+            x + tol1.copysign(d)
+        };
+        let fu = -f(u)?;
+        if fu <= fx {
+            if u >= x {
+                a = x;
+            } else {
+                b = x;
+            }
+            (v, fv, w, fw, x, fx) = (w, fw, x, fx, u, fu);
+        } else {
+            if u < x {
+                a = u;
+            } else {
+                b = u;
+            }
+            if fu <= fw || w == x {
+                (v, fv, w, fw) = (w, fw, u, fu);
+            } else if fu <= fv || v == x || v == w {
+                (v, fv) = (u, fu);
+            }
+        }
+    }
+    Ok((x, -fx))
+}
+
+/// The maximum of the rocking PSD S_θc(ω) = |H(jω)|² S_u (seed convention) over
+/// [lo, hi] rad/s — the objective E of eq. 8.1 — independent of any output grid. S_θc is
+/// evaluated on a fixed log-spaced grid merged with `extra` frequencies and the pole
+/// frequencies |Im λ(A0)| in the range (so a resonance narrower than the grid is not
+/// missed); each local maximum is refined by Brent's method between its neighbours, and the
+/// largest refined value wins. Returns (ω [rad/s], S).
+pub fn rocking_peak(
+    sol: &Solution,
+    lo: f64,
+    hi: f64,
+    extra: &[f64],
+) -> Result<(f64, f64), StudyError> {
+    let num = |e: crate::linearize::StochasticError| StudyError::Numerical(e.to_string());
+    let rp = sol.response(&[2]).map_err(num)?;
+    let mut f = |w: f64| -> Result<f64, StudyError> {
+        rp.auto_psd(w)
+            .map(|v| v[0])
+            .map_err(|e| StudyError::Numerical(e.to_string()))
+    };
+    let n = PEAK_SEARCH_POINTS;
+    let mut ws: Vec<f64> = (0..n)
+        .map(|i| lo * (hi / lo).powf(i as f64 / (n - 1) as f64))
+        .collect();
+    ws.extend(
+        rp.poles()
+            .iter()
+            .map(|l| l.im.abs())
+            .chain(extra.iter().copied())
+            .filter(|w| *w > lo && *w < hi),
+    );
+    ws.sort_by(f64::total_cmp);
+    ws.dedup();
+    let vals: Vec<f64> = ws.iter().map(|&w| f(w)).collect::<Result<_, _>>()?;
+    let mut best = (ws[0], vals[0]);
+    for i in 0..ws.len() {
+        let left = if i > 0 {
+            vals[i - 1]
+        } else {
+            f64::NEG_INFINITY
+        };
+        let right = vals.get(i + 1).copied().unwrap_or(f64::NEG_INFINITY);
+        if !(vals[i] >= left && vals[i] >= right) {
+            continue;
+        }
+        let cand = if i == 0 || i + 1 == ws.len() {
+            (ws[i], vals[i])
+        } else {
+            brent_max(&mut f, (ws[i - 1], ws[i + 1]), ws[i], vals[i])?
+        };
+        if cand.1 > best.1 {
+            best = cand;
+        }
+    }
+    Ok(best)
 }
 
 /// Probabilities from the Gaussian response.
@@ -178,6 +342,9 @@ pub struct Probabilities {
 pub struct StochasticPoint {
     pub speed_mph: f64,
     pub converged: bool,
+    /// Why the linearization did not converge.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
     pub iterations: usize,
     pub rms_rock_angle_rad: f64,
     pub rms_rock_angle_deg: f64,
@@ -228,6 +395,9 @@ pub struct StochasticSpec {
     pub frequency: FrequencyGrid,
     #[serde(default = "default_convention")]
     pub convention: PsdConvention,
+    /// Frequency range [rad/s] of `peak`: where the exact maximum of S_θc is sought.
+    #[serde(default = "default_peak_range")]
+    pub peak_range_rad_s: [f64; 2],
     #[serde(default)]
     pub linearization: LinearizeOptions,
 }
@@ -238,6 +408,26 @@ pub(crate) fn scm() -> ModelKind {
 
 fn default_convention() -> PsdConvention {
     PsdConvention::OneSidedPerRadS
+}
+
+/// 1–9 rad/s: the frequencies at which the App. VIII listing evaluates the response PSD
+/// (subroutine ALIA, OS = 1 to 9 in steps of 0.2), around the 3.5–4 rad/s rocking mode.
+/// Below it the car follows the cross level quasi-statically (S_θc → S_Zcr(0)/W_B²), which
+/// is no rocking: with h = 1 that plateau would otherwise be the "peak".
+fn default_peak_range() -> [f64; 2] {
+    [1.0, 9.0]
+}
+
+fn validate_peak_range(v: &mut Validator, range: [f64; 2]) {
+    let [lo, hi] = range;
+    v.range("peak_range_rad_s", lo, 1e-4, 1e4);
+    v.range("peak_range_rad_s", hi, 1e-4, 1e4);
+    if lo.is_finite() && hi.is_finite() && lo >= hi {
+        v.error(
+            "peak_range_rad_s",
+            format!("must be [lo, hi] with lo < hi, got [{lo}, {hi}]"),
+        );
+    }
 }
 
 fn validate_common(
@@ -270,6 +460,7 @@ impl StochasticSpec {
             &self.frequency,
             &self.linearization,
         );
+        validate_peak_range(v, self.peak_range_rad_s);
         match (self.speed_mph, &self.speeds_mph) {
             (Some(s), None) => v.range("speed_mph", s, 0.5, 150.0),
             (None, Some(r)) => v.nested("speeds_mph", |v| r.validate(v)),
@@ -325,7 +516,12 @@ fn psd_of(
     })
 }
 
-fn point(speed: f64, sol: &Solution, psd: &Psd) -> StochasticPoint {
+fn point(
+    speed: f64,
+    sol: &Solution,
+    psd: &Psd,
+    range: [f64; 2],
+) -> Result<StochasticPoint, StudyError> {
     let prob = |pred: &dyn Fn(&ElementStats) -> bool, active: bool| {
         // Union bound over the matching elements, capped at 1 (they are mirror images).
         sol.elements
@@ -335,23 +531,30 @@ fn point(speed: f64, sol: &Solution, psd: &Psd) -> StochasticPoint {
             .fold(0.0f64, |a, b| a.max(b))
             .min(1.0)
     };
-    let (i, peak) =
-        psd.rock_angle
-            .iter()
-            .enumerate()
-            .fold((0, f64::NEG_INFINITY), |(bi, bv), (i, v)| {
-                if *v > bv {
-                    (i, *v)
-                } else {
-                    (bi, bv)
-                }
-            });
-    let w = psd.omega_rad_s.get(i).copied().unwrap_or(0.0);
-    let seed_peak = peak / psd.convention.scale_from_seed();
+    let [lo, hi] = range;
+    // The largest output-grid sample inside the range (NaN if none falls in it).
+    let (grid_w, grid_peak) = psd
+        .omega_rad_s
+        .iter()
+        .zip(&psd.rock_angle)
+        .filter(|(w, _)| (lo..=hi).contains(*w))
+        .fold((f64::NAN, f64::NAN), |(bw, bv), (w, v)| {
+            if bv.is_nan() || *v > bv {
+                (*w, *v)
+            } else {
+                (bw, bv)
+            }
+        });
+    // The exact peak; the grid's best sample joins the candidates only as a safeguard (the
+    // peak is then never below a grid value in the range).
+    let extra: Vec<f64> = [grid_w].into_iter().filter(|w| w.is_finite()).collect();
+    let (w, seed_peak) = rocking_peak(sol, lo, hi, &extra)?;
     let var_theta = sol.variance(2);
-    StochasticPoint {
+    let values = InEveryConvention::of_seed(seed_peak);
+    Ok(StochasticPoint {
         speed_mph: speed,
         converged: sol.converged,
+        reason: sol.reason.clone(),
         iterations: sol.iterations,
         rms_rock_angle_rad: var_theta.sqrt(),
         rms_rock_angle_deg: var_theta.sqrt().to_degrees(),
@@ -372,11 +575,15 @@ fn point(speed: f64, sol: &Solution, psd: &Psd) -> StochasticPoint {
         peak: PsdPeak {
             omega_rad_s: w,
             frequency_hz: w / (2.0 * std::f64::consts::PI),
-            rock_angle: peak,
-            rock_angle_one_sided_per_hz: PsdConvention::OneSidedPerHz.scale_from_seed() * seed_peak,
+            rock_angle: seed_peak * psd.convention.scale_from_seed(),
+            rock_angle_one_sided_per_hz: values.one_sided_per_hz,
+            rock_angle_in: values,
+            at_range_end: w <= lo || w >= hi,
+            grid_rock_angle: grid_peak,
+            grid_omega_rad_s: grid_w,
         },
         lyapunov_residual: sol.lyapunov_residual,
-    }
+    })
 }
 
 /// Run a `stochastic` study.
@@ -389,7 +596,7 @@ pub fn run(spec: &StochasticSpec, ctx: &RunContext) -> Result<StochasticResult, 
         StochasticResult {
             model: spec.model,
             speed_mph: Some(speed),
-            single: Some(point(speed, &sol, &psd)),
+            single: Some(point(speed, &sol, &psd, spec.peak_range_rad_s)?),
             psd: Some(psd),
             elements: Some(sol.elements.clone()),
             points: None,
@@ -402,8 +609,9 @@ pub fn run(spec: &StochasticSpec, ctx: &RunContext) -> Result<StochasticResult, 
                 ctx.check()?;
                 let sol = solve_at(&spec.vehicle, &spec.track_psd, v, &spec.linearization)?;
                 let psd = psd_of(&sol, &spec.frequency, spec.convention)?;
+                let pt = point(v, &sol, &psd, spec.peak_range_rad_s)?;
                 counter.tick(1);
-                Ok(point(v, &sol, &psd))
+                Ok(pt)
             })
             .collect::<Result<Vec<_>, StudyError>>()?;
         StochasticResult {
@@ -435,6 +643,10 @@ pub struct StochasticOptimizeSpec {
     pub frequency: FrequencyGrid,
     #[serde(default = "default_convention")]
     pub convention: PsdConvention,
+    /// Frequency range [rad/s] of the objective E = max S_θc (eq. 8.1), independent of the
+    /// output grid `frequency`.
+    #[serde(default = "default_peak_range")]
+    pub peak_range_rad_s: [f64; 2],
     #[serde(default)]
     pub linearization: LinearizeOptions,
     /// Design variables [lo, hi]; default Z = [K, K_h, C_t, C_c] (§8.3).
@@ -495,6 +707,7 @@ impl StochasticOptimizeSpec {
             &self.frequency,
             &self.linearization,
         );
+        validate_peak_range(v, self.peak_range_rad_s);
         v.range("speed_mph", self.speed_mph, 0.5, 150.0);
         if self.design.is_empty() || self.design.len() > 20 {
             v.error(
@@ -505,6 +718,20 @@ impl StochasticOptimizeSpec {
         let vars: Vec<(String, [f64; 2])> =
             self.design.iter().map(|(k, b)| (k.clone(), *b)).collect();
         validate_design(v, "design", &vars, &self.vehicle, &TrackSpec::default());
+        // §8.3: Z holds suspension elements only, and the stochastic input is `track_psd`,
+        // not the deterministic track those names belong to (issue 14, defect 1).
+        v.nested("design", |v| {
+            for name in self.design.keys() {
+                if matches!(name.as_str(), "cross_level_in" | "alignment_in") {
+                    v.error(
+                        name,
+                        "a parameter of the deterministic track, which stochastic studies do \
+                         not use (their input is track_psd); design variables must be vehicle \
+                         parameters",
+                    );
+                }
+            }
+        });
         validate_search(
             v,
             self.starts,
@@ -556,24 +783,29 @@ pub fn optimize(
     let counter = Counter::new(ctx, spec.total_simulations());
     let with = |x: &[f64]| {
         let mut veh = spec.vehicle.clone();
-        let mut tr = TrackSpec::default();
         for ((name, _), v) in vars.iter().zip(x) {
-            apply_param(&mut veh, &mut tr, name, *v);
+            if let Some(slot) = veh.get_mut(name) {
+                *slot = *v;
+            }
         }
         veh
     };
-    let evaluate = |veh: &VehicleParams| -> Result<(Solution, Psd), StudyError> {
-        let sol = solve_at(veh, &spec.track_psd, spec.speed_mph, &spec.linearization)?;
-        let psd = psd_of(&sol, &spec.frequency, spec.convention)?;
-        Ok((sol, psd))
+    let solve =
+        |veh: &VehicleParams| solve_at(veh, &spec.track_psd, spec.speed_mph, &spec.linearization);
+    // E of eq. 8.1 in the result's convention: the exact peak over the frequency range,
+    // which does not depend on the output grid's points.
+    let objective = |sol: &Solution| -> Result<f64, StudyError> {
+        let [lo, hi] = spec.peak_range_rad_s;
+        let (_, s) = rocking_peak(sol, lo, hi, &[])?;
+        Ok(s * spec.convention.scale_from_seed())
     };
-    let peak = |psd: &Psd| psd.rock_angle.iter().fold(0.0f64, |a, b| a.max(*b));
-    let (sol0, psd0) = evaluate(&spec.vehicle)?;
+    let sol0 = solve(&spec.vehicle)?;
+    let psd0 = psd_of(&sol0, &spec.frequency, spec.convention)?;
     counter.tick(1);
-    let baseline_objective = peak(&psd0);
+    let baseline_objective = objective(&sol0)?;
     let x0: Vec<f64> = vars
         .iter()
-        .map(|(n, [lo, hi])| param_value(&spec.vehicle, &TrackSpec::default(), n).clamp(*lo, *hi))
+        .map(|(n, [lo, hi])| spec.vehicle.get(n).unwrap_or(f64::NAN).clamp(*lo, *hi))
         .collect();
     let bounds: Vec<(f64, f64)> = vars.iter().map(|(_, [lo, hi])| (*lo, *hi)).collect();
     let opts = OptOptions {
@@ -592,10 +824,11 @@ pub fn optimize(
             pts.par_iter()
                 .map(|x| {
                     ctx.check()?;
-                    // A design whose equivalent system has no stationary response scores +∞.
-                    let v = match evaluate(&with(x)) {
-                        Ok((_, psd)) => peak(&psd),
-                        Err(StudyError::Numerical(_)) => f64::INFINITY,
+                    // A design whose equivalent system has no stationary response, or whose
+                    // linearization does not converge, scores +∞ (extreme barrier).
+                    let v = match solve(&with(x)) {
+                        Ok(sol) if sol.converged => objective(&sol)?,
+                        Ok(_) | Err(StudyError::Numerical(_)) => f64::INFINITY,
                         Err(e) => return Err(e),
                     };
                     counter.tick(1);
@@ -604,7 +837,8 @@ pub fn optimize(
                 .collect::<Result<Vec<f64>, StudyError>>()
         },
     )?;
-    let (sol1, psd1) = evaluate(&with(&result.best_x))?;
+    let sol1 = solve(&with(&result.best_x))?;
+    let psd1 = psd_of(&sol1, &spec.frequency, spec.convention)?;
     counter.tick(1);
     let names: Vec<&String> = vars.iter().map(|(n, _)| n).collect();
     let to_map = |x: &[f64]| -> BTreeMap<String, f64> {
@@ -638,8 +872,8 @@ pub fn optimize(
             / baseline_objective.max(1e-300),
         evaluations: result.evaluations,
         history,
-        before_point: point(spec.speed_mph, &sol0, &psd0),
-        after_point: point(spec.speed_mph, &sol1, &psd1),
+        before_point: point(spec.speed_mph, &sol0, &psd0, spec.peak_range_rad_s)?,
+        after_point: point(spec.speed_mph, &sol1, &psd1, spec.peak_range_rad_s)?,
         before: psd0,
         after: psd1,
     })
