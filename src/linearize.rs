@@ -208,6 +208,8 @@ pub struct Solution {
     pub iterations: usize,
     /// Iterates rejected (unstable, no mean, or no progress) and retried with a smaller β.
     pub rejected: usize,
+    /// Starts abandoned before the one that converged (see [`solve`]).
+    pub restarts: usize,
     pub converged: bool,
     /// Why the iteration stopped unconverged.
     pub reason: Option<String>,
@@ -545,6 +547,100 @@ const MIN_RELAXATION: f64 = 1.0 / 4096.0;
 /// Largest change of one log σ in one step (a factor e² ≈ 7.4).
 const MAX_LOG_STEP: f64 = 2.0;
 
+/// Relaxation below which a rejected step hands over to Newton's method.
+const NEWTON_SWITCH: f64 = 1.0 / 64.0;
+
+/// The iterate Newton's method works on.
+struct NewtonState {
+    sigma: Vec<f64>,
+    cur: Eval,
+    residual: f64,
+    evaluations: usize,
+}
+
+/// Newton's method on F(x) = (g − σ)/(g + floor), x = log σ, with a forward-difference
+/// Jacobian (one evaluation per element), a least-squares step (SVD, so that directions the
+/// σ's do not influence drop out) and an Armijo line search on ‖F‖₂ that also rejects
+/// unusable iterates. Returns once the residual of [`Setup::residual`] is below the
+/// tolerance.
+fn newton(setup: &Setup, opts: &LinearizeOptions, st: &mut NewtonState) -> Result<(), String> {
+    let n = st.sigma.len();
+    // Floors as in Setup::residual, frozen so that F is smooth.
+    let floor_of = |g: &[f64]| -> Vec<f64> {
+        let mut m = [0.0f64; 2];
+        for (e, s) in setup.elements.iter().zip(g) {
+            let i = usize::from(is_rate(e.law));
+            m[i] = m[i].max(*s);
+        }
+        setup
+            .elements
+            .iter()
+            .map(|e| (1e-3 * m[usize::from(is_rate(e.law))]).max(1e-12))
+            .collect()
+    };
+    let floors = floor_of(&st.cur.g);
+    let f_of = |sigma: &[f64], g: &[f64]| -> DVector<f64> {
+        DVector::from_fn(n, |k, _| (g[k] - sigma[k]) / (g[k] + floors[k]))
+    };
+    let mut f = f_of(&st.sigma, &st.cur.g);
+    let eps = 1e-6;
+    while st.residual >= opts.tolerance {
+        if st.evaluations + n + 1 > opts.max_iterations {
+            return Err(format!(
+                "max_iterations ({}) would be exceeded by another Jacobian",
+                opts.max_iterations
+            ));
+        }
+        let x: Vec<f64> = st.sigma.iter().map(|s| s.max(1e-15).ln()).collect();
+        let mut jac = DMatrix::<f64>::zeros(n, n);
+        for j in 0..n {
+            let mut sp = st.sigma.clone();
+            sp[j] = (x[j] + eps).exp();
+            st.evaluations += 1;
+            let e = setup
+                .evaluate(&sp, st.cur.mean)
+                .map_err(|e| format!("a Jacobian column is unusable: {}", e.describe()))?;
+            let fj = f_of(&sp, &e.g);
+            for i in 0..n {
+                jac[(i, j)] = (fj[i] - f[i]) / eps;
+            }
+        }
+        let dx = jac
+            .svd(true, true)
+            .solve(&(-&f), 1e-12)
+            .map_err(|e| format!("the Jacobian could not be factored: {e}"))?;
+        let scale = dx.amax().max(1e-300);
+        let dx = if scale > MAX_LOG_STEP {
+            dx * (MAX_LOG_STEP / scale)
+        } else {
+            dx
+        };
+        let f_norm = f.norm();
+        let mut alpha = 1.0;
+        let mut accepted = false;
+        while alpha >= 1.0 / 64.0 {
+            let trial: Vec<f64> = (0..n).map(|k| (x[k] + alpha * dx[k]).exp()).collect();
+            st.evaluations += 1;
+            if let Ok(e) = setup.evaluate(&trial, st.cur.mean) {
+                let ft = f_of(&trial, &e.g);
+                if ft.norm() <= (1.0 - 1e-4 * alpha) * f_norm {
+                    st.residual = setup.residual(&trial, &e.g);
+                    st.sigma = trial;
+                    st.cur = e;
+                    f = ft;
+                    accepted = true;
+                    break;
+                }
+            }
+            alpha *= 0.5;
+        }
+        if !accepted {
+            return Err("the line search found no step that lowers the residual".into());
+        }
+    }
+    Ok(())
+}
+
 /// Linearize the SCM for `vehicle` on `track` and solve its stationary response.
 ///
 /// The iteration of Fig. 7.1 runs on the element σ's (in log σ, so they stay positive) with
@@ -559,6 +655,17 @@ pub fn solve(
     vehicle: &VehicleParams,
     track: &TrackPsd,
     opts: &LinearizeOptions,
+) -> Result<Solution, StochasticError> {
+    solve_from(vehicle, track, opts, None)
+}
+
+/// [`solve`] started from the element σ's and the mean of `start` (a solution for the same
+/// vehicle, e.g. at a neighbouring speed: continuation) instead of the default start.
+pub fn solve_from(
+    vehicle: &VehicleParams,
+    track: &TrackPsd,
+    opts: &LinearizeOptions,
+    start: Option<&Solution>,
 ) -> Result<Solution, StochasticError> {
     let elements = elements_of(vehicle);
     let filter = track.stacked_filter();
@@ -593,22 +700,71 @@ pub fn solve(
         q,
         width: opts.friction_width_in_s,
     };
-    let n_el = setup.elements.len();
 
-    // Start: σ = 0.1 in (deflections), 1 in/s (rates) at static equilibrium; if that
-    // system has no stationary response, smaller σ's (closer to the static stiffnesses).
-    let mut start_sigma: Vec<f64> = setup
+    // Starts: the given one, then σ = 0.1 in (deflections), 1 in/s (rates) at static
+    // equilibrium, then that scaled ×3, ×10 and ×0.1. Where the RMS jumps with speed two
+    // solutions coexist (docs/MODEL.md §11) and the default start can lie in the basin of
+    // one that has just ceased to exist; a larger start finds the other.
+    let default_sigma: Vec<f64> = setup
         .elements
         .iter()
         .map(|e| if is_rate(e.law) { 1.0 } else { 0.1 })
         .collect();
-    let mut first = setup.evaluate(&start_sigma, static_x);
+    let mut starts: Vec<(Vec<f64>, [f64; 9])> = Vec::new();
+    if let Some(s) = start.filter(|s| s.elements.len() == setup.elements.len()) {
+        starts.push((s.elements.iter().map(|e| e.sigma.max(1e-12)).collect(), s.mean_x));
+    }
+    for factor in [1.0, 3.0, 10.0, 0.1] {
+        starts.push((default_sigma.iter().map(|v| v * factor).collect(), static_x));
+    }
+    let mut first: Option<Result<(Eval, Progress), StochasticError>> = None;
+    let mut evaluations = 0;
+    for (restarts, (sigma0, mean0)) in starts.into_iter().enumerate() {
+        let attempt = iterate(&setup, opts, sigma0, mean0);
+        if let Ok((_, p)) = &attempt {
+            evaluations += p.evaluations;
+        }
+        match attempt {
+            Ok((cur, mut p)) if p.converged => {
+                p.evaluations = evaluations;
+                p.restarts = restarts;
+                return finish(&setup, cur, static_x, p);
+            }
+            other if first.is_none() => first = Some(other),
+            _ => {}
+        }
+        if !opts.adaptive {
+            break;
+        }
+    }
+    match first {
+        Some(Ok((cur, mut p))) => {
+            p.evaluations = evaluations;
+            finish(&setup, cur, static_x, p)
+        }
+        Some(Err(e)) => Err(e),
+        None => Err(StochasticError::Lyapunov("no start was tried".into())),
+    }
+}
+
+/// The iteration of Fig. 7.1 from one start (see [`solve`]).
+fn iterate(
+    setup: &Setup,
+    opts: &LinearizeOptions,
+    start_sigma: Vec<f64>,
+    start_mean: [f64; 9],
+) -> Result<(Eval, Progress), StochasticError> {
+    let n_el = setup.elements.len();
+    // If the start has no stationary response, smaller σ's (closer to the static
+    // stiffnesses).
+    let mut start_sigma = start_sigma;
+    let mut first = setup.evaluate(&start_sigma, start_mean);
     for _ in 0..3 {
         if first.is_ok() {
             break;
         }
         start_sigma.iter_mut().for_each(|s| *s *= 0.1);
-        first = setup.evaluate(&start_sigma, static_x);
+        first = setup.evaluate(&start_sigma, start_mean);
     }
     let mut cur = match first {
         Ok(e) => e,
@@ -626,6 +782,7 @@ pub fn solve(
     let mut rejected = 0usize;
     let mut converged = r < opts.tolerance;
     let mut reason: Option<String> = None;
+    let mut stalled: Option<String> = None;
     while !converged {
         if evaluations >= opts.max_iterations {
             reason = Some(format!(
@@ -692,36 +849,61 @@ pub fn solve(
             Err(why) => {
                 rejected += 1;
                 history = vec![(logs(&sigma), logs(&cur.g))];
-                if relax <= MIN_RELAXATION {
-                    reason = Some(format!(
-                        "no relaxation down to {MIN_RELAXATION:e} made progress from the σ \
-                         residual {r:e}; last attempt: {why}"
-                    ));
+                if relax <= NEWTON_SWITCH {
+                    stalled = Some(why);
                     break;
                 }
                 relax = (relax * 0.5).max(MIN_RELAXATION);
             }
         }
     }
-    finish(
-        &setup,
+    if let Some(why) = stalled {
+        // No relaxation makes progress: the fixed point repels the iteration along some
+        // direction (e.g. near a jump of the RMS with speed). Newton's method on the residual
+        // does not care.
+        let mut state = NewtonState {
+            sigma,
+            cur,
+            residual: r,
+            evaluations,
+        };
+        match newton(setup, opts, &mut state) {
+            Ok(()) => converged = true,
+            Err(newton_why) => {
+                reason = Some(format!(
+                    "no relaxation down to {NEWTON_SWITCH} made progress from the σ residual \
+                     {r:e} (last attempt: {why}), and Newton's method stopped at the residual \
+                     {:e}: {newton_why}",
+                    state.residual
+                ))
+            }
+        }
+        NewtonState {
+            sigma: _,
+            cur,
+            residual: r,
+            evaluations,
+        } = state;
+    }
+    Ok((
         cur,
-        static_x,
         Progress {
             evaluations,
             rejected,
+            restarts: 0,
             converged,
             residual: r,
             relaxation: relax,
             reason,
         },
-    )
+    ))
 }
 
 /// How the iteration ended.
 struct Progress {
     evaluations: usize,
     rejected: usize,
+    restarts: usize,
     converged: bool,
     residual: f64,
     relaxation: f64,
@@ -806,6 +988,7 @@ fn finish(
         elements: stats,
         iterations: progress.evaluations,
         rejected: progress.rejected,
+        restarts: progress.restarts,
         converged: progress.converged,
         reason: progress.reason,
         relaxation: progress.relaxation,

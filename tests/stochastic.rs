@@ -357,6 +357,29 @@ fn the_linearization_converges_for_the_appendix_viii_car_at_every_speed() {
 }
 
 #[test]
+fn where_two_solutions_coexist_the_linearization_still_finds_one() {
+    // h = 0.05, 14.5 mph: the small-response solution that the default start follows has
+    // ended (near 14.1 mph) while the large one, continued down from 15 mph, goes on; the
+    // fixed point and Newton stall in the ghost of the first, a larger start finds the
+    // second. It equals the continuation from 15 mph (1e-6).
+    let vehicle = VehicleParams::appendix_viii();
+    let track = TrackPsdSpec::default();
+    let opts = LinearizeOptions::default();
+    let cold = linearize::solve(&vehicle, &track.at_speed(14.5), &opts).unwrap();
+    assert!(cold.converged, "{:?}", cold.reason);
+    assert!(cold.restarts > 0);
+    let mut prev = linearize::solve(&vehicle, &track.at_speed(15.0), &opts).unwrap();
+    for k in 1..=10 {
+        let v = 15.0 - 0.05 * k as f64;
+        prev = linearize::solve_from(&vehicle, &track.at_speed(v), &opts, Some(&prev)).unwrap();
+        assert!(prev.converged, "{v} mph");
+    }
+    let (a, b) = (cold.variance(2), prev.variance(2));
+    assert!((a - b).abs() <= 1e-6 * b, "{a} vs {b}");
+    assert!(a.sqrt() > 0.15, "the large-response solution: {}", a.sqrt());
+}
+
+#[test]
 fn non_convergence_is_reported_with_its_reason() {
     // An iteration budget too small to converge: `converged: false` and the reason.
     let opts = LinearizeOptions {

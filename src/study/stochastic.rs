@@ -345,7 +345,11 @@ pub struct StochasticPoint {
     /// Why the linearization did not converge.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
+    /// Evaluations of the fixed-point map, over every start tried.
     pub iterations: usize,
+    /// Starts of the linearization abandoned before the one that converged (> 0 where two
+    /// solutions coexist and the default start lies near the end of one: docs/MODEL.md §11).
+    pub restarts: usize,
     pub rms_rock_angle_rad: f64,
     pub rms_rock_angle_deg: f64,
     pub rms_lateral_in: f64,
@@ -556,6 +560,7 @@ fn point(
         converged: sol.converged,
         reason: sol.reason.clone(),
         iterations: sol.iterations,
+        restarts: sol.restarts,
         rms_rock_angle_rad: var_theta.sqrt(),
         rms_rock_angle_deg: var_theta.sqrt().to_degrees(),
         rms_lateral_in: sol.variance(1).sqrt(),
