@@ -541,7 +541,7 @@ fn regularized_solve(k: &DMatrix<f64>, r: &DVector<f64>) -> Option<DVector<f64>>
     None
 }
 
-/// Smallest relaxation the adaptive iteration tries before it reports non-convergence.
+/// Smallest relaxation the adaptive iteration halves to when the residual grows.
 const MIN_RELAXATION: f64 = 1.0 / 4096.0;
 
 /// Largest change of one log σ in one step (a factor e² ≈ 7.4).
@@ -649,8 +649,11 @@ fn newton(setup: &Setup, opts: &LinearizeOptions, st: &mut NewtonState) -> Resul
 /// step is retried with half the relaxation when its iterate is unstable, has no mean
 /// solution, or does not lower the residual below the largest of the last five accepted
 /// ones; after a step that lowers the residual β is doubled again, up to
-/// `opts.relaxation`. Non-convergence (`converged: false`, with the reason) is reported
-/// only when no relaxation down to 1/4096 makes progress, or the iteration budget ends.
+/// `opts.relaxation`. When a step is still rejected at β = 1/64, Newton's method on the
+/// residual takes over; when that fails, the iteration restarts from larger and smaller
+/// σ's (two solutions coexist where the RMS jumps with speed, docs/MODEL.md §11).
+/// Non-convergence (`converged: false`, with the reason) is reported only when every start
+/// fails or its budget of `max_iterations` evaluations ends.
 pub fn solve(
     vehicle: &VehicleParams,
     track: &TrackPsd,
@@ -712,38 +715,46 @@ pub fn solve_from(
         .collect();
     let mut starts: Vec<(Vec<f64>, [f64; 9])> = Vec::new();
     if let Some(s) = start.filter(|s| s.elements.len() == setup.elements.len()) {
-        starts.push((s.elements.iter().map(|e| e.sigma.max(1e-12)).collect(), s.mean_x));
+        starts.push((
+            s.elements.iter().map(|e| e.sigma.max(1e-12)).collect(),
+            s.mean_x,
+        ));
     }
     for factor in [1.0, 3.0, 10.0, 0.1] {
         starts.push((default_sigma.iter().map(|v| v * factor).collect(), static_x));
     }
-    let mut first: Option<Result<(Eval, Progress), StochasticError>> = None;
+    // The first unconverged attempt (for its reason) or, failing any, the first error.
+    let mut fallback: Option<(Eval, Progress)> = None;
+    let mut first_err: Option<StochasticError> = None;
     let mut evaluations = 0;
     for (restarts, (sigma0, mean0)) in starts.into_iter().enumerate() {
-        let attempt = iterate(&setup, opts, sigma0, mean0);
-        if let Ok((_, p)) = &attempt {
-            evaluations += p.evaluations;
-        }
-        match attempt {
-            Ok((cur, mut p)) if p.converged => {
-                p.evaluations = evaluations;
-                p.restarts = restarts;
-                return finish(&setup, cur, static_x, p);
+        match iterate(&setup, opts, sigma0, mean0) {
+            Ok((cur, mut p)) => {
+                evaluations += p.evaluations;
+                if p.converged {
+                    p.evaluations = evaluations;
+                    p.restarts = restarts;
+                    return finish(&setup, cur, static_x, p);
+                }
+                if fallback.is_none() {
+                    fallback = Some((cur, p));
+                }
             }
-            other if first.is_none() => first = Some(other),
-            _ => {}
+            Err(e) => {
+                first_err.get_or_insert(e);
+            }
         }
         if !opts.adaptive {
             break;
         }
     }
-    match first {
-        Some(Ok((cur, mut p))) => {
+    match (fallback, first_err) {
+        (Some((cur, mut p)), _) => {
             p.evaluations = evaluations;
             finish(&setup, cur, static_x, p)
         }
-        Some(Err(e)) => Err(e),
-        None => Err(StochasticError::Lyapunov("no start was tried".into())),
+        (None, Some(e)) => Err(e),
+        (None, None) => Err(StochasticError::Lyapunov("no start was tried".into())),
     }
 }
 

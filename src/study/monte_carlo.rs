@@ -293,8 +293,8 @@ pub struct MonteCarloNumerics {
     pub friction_width_in_s: f64,
     /// Spectral radius of the stuck-friction linearization [1/s] ([`friction_band_rate`]).
     pub friction_band_rate_1_s: f64,
-    /// Largest RK4 step stable on it, 2.6/ρ [s].
-    pub band_stable_step_s: f64,
+    /// Largest RK4 step stable on it, 2.6/ρ [s] (`null` without friction and dampers).
+    pub band_stable_step_s: Option<f64>,
     /// Every realization's step resolves the friction band.
     pub band_resolved: bool,
     pub realizations_band_resolved: usize,
@@ -581,11 +581,7 @@ pub(crate) fn drive(spec: &MonteCarloSpec, b: &Batches) -> Result<MonteCarloResu
         default_step: spec.solver.method == Method::Rk4 && spec.solver.step_s.is_none(),
         friction_width_in_s: spec.solver.friction_width_in_s,
         friction_band_rate_1_s: rate,
-        band_stable_step_s: if rate > 0.0 {
-            RK4_STABLE_RADIUS / rate
-        } else {
-            f64::INFINITY
-        },
+        band_stable_step_s: (rate > 0.0).then(|| RK4_STABLE_RADIUS / rate),
         band_resolved: nums.iter().all(|x| x.band_resolved),
         realizations_band_resolved: nums.iter().filter(|x| x.band_resolved).count(),
         steps_total: nums.iter().map(|x| x.steps).sum(),

@@ -186,8 +186,8 @@ pub struct PsdPeak {
     /// The largest output-grid value inside `peak_range_rad_s` (result's convention) and
     /// where: the peak as a grid sample, before refinement (`null` if no grid point is in
     /// the range).
-    pub grid_rock_angle: f64,
-    pub grid_omega_rad_s: f64,
+    pub grid_rock_angle: Option<f64>,
+    pub grid_omega_rad_s: Option<f64>,
 }
 
 /// Points of the fixed log-spaced search grid of [`rocking_peak`].
@@ -584,8 +584,8 @@ fn point(
             rock_angle_one_sided_per_hz: values.one_sided_per_hz,
             rock_angle_in: values,
             at_range_end: w <= lo || w >= hi,
-            grid_rock_angle: grid_peak,
-            grid_omega_rad_s: grid_w,
+            grid_rock_angle: grid_peak.is_finite().then_some(grid_peak),
+            grid_omega_rad_s: grid_w.is_finite().then_some(grid_w),
         },
         lyapunov_residual: sol.lyapunov_residual,
     })
@@ -887,4 +887,19 @@ pub fn optimize(
 /// Probability that a Gaussian with mean `mu` and deviation `sigma` exceeds `x`.
 pub fn exceedance(mu: f64, sigma: f64, x: f64) -> f64 {
     1.0 - phi_cdf((x - mu) / sigma.max(1e-300))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn brent_finds_the_maximum_between_grid_points() {
+        // A narrow Lorentzian peak between two samples of a coarse grid.
+        let peak = |x: f64| 1.0 / (1e-4 + (x - 1.234_567_89).powi(2));
+        let mut f = |x: f64| Ok(peak(x));
+        let (x, v) = brent_max(&mut f, (1.0, 1.5), 1.25, peak(1.25)).unwrap();
+        assert!((x - 1.234_567_89).abs() < 1e-8, "{x}");
+        assert!((v - 1e4).abs() < 1e-8 * 1e4, "{v}");
+    }
 }
