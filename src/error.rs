@@ -67,6 +67,30 @@ pub enum StudyError {
     Remote(String),
 }
 
+/// Numbers longer than 24 characters in `msg` in scientific notation: an f64 prints in
+/// full, so `1e300` would otherwise be 301 digits in a range error.
+pub fn compact_numbers(msg: &str) -> String {
+    let mut out = String::with_capacity(msg.len());
+    let mut token = String::new();
+    let flush = |token: &mut String, out: &mut String| {
+        match token.parse::<f64>() {
+            Ok(x) if token.len() > 24 && x.is_finite() => out.push_str(&format!("{x:e}")),
+            _ => out.push_str(token),
+        }
+        token.clear();
+    };
+    for c in msg.chars() {
+        if c.is_ascii_digit() || (c == '.' && !token.is_empty()) {
+            token.push(c);
+        } else {
+            flush(&mut token, &mut out);
+            out.push(c);
+        }
+    }
+    flush(&mut token, &mut out);
+    out
+}
+
 /// Collects field errors while validating.
 #[derive(Debug, Default)]
 pub struct Validator {
@@ -99,7 +123,8 @@ impl Validator {
 
     pub fn error(&mut self, field: &str, message: impl Into<String>) {
         let path = self.path(field);
-        self.errors.push(FieldError::new(path, message));
+        self.errors
+            .push(FieldError::new(path, compact_numbers(&message.into())));
     }
 
     /// `value` must be finite and > 0.
@@ -138,5 +163,26 @@ impl Validator {
 
     pub fn into_errors(self) -> Vec<FieldError> {
         self.errors
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn huge_and_tiny_numbers_print_compactly_and_ordinary_ones_unchanged() {
+        let mut v = Validator::new();
+        v.range("speed_mph", 1e300, 0.5, 150.0);
+        v.range("duration_s", -1e-300, 0.01, 600.0);
+        v.range("x", 12345678901234567890.0, 0.5, 150.5);
+        let e = v.into_errors();
+        assert_eq!(e[0].message, "must be between 0.5 and 150, got 1e300");
+        assert_eq!(e[1].message, "must be between 0.01 and 600, got -1e-300");
+        assert_eq!(
+            e[2].message,
+            "must be between 0.5 and 150.5, got 12345678901234567000"
+        );
+        assert_eq!(compact_numbers("a 1.5. b"), "a 1.5. b");
     }
 }

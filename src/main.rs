@@ -36,13 +36,14 @@ enum Command {
     Worker(rockstudy::service::WorkerArgs),
     /// Probe a running service's /healthz (exit 0 when healthy); for container healthchecks.
     Healthcheck {
-        /// Address of the service.
+        /// Address of the service: IP:PORT or HOST:PORT.
         #[arg(
             long,
             env = "ROCKSTUDY_HEALTHCHECK_ADDR",
-            default_value = "127.0.0.1:8080"
+            default_value = "127.0.0.1:8080",
+            value_name = "HOST:PORT"
         )]
-        addr: std::net::SocketAddr,
+        addr: String,
     },
 }
 
@@ -54,6 +55,13 @@ fn main() -> ExitCode {
         Command::Serve(args) => service(rockstudy::service::serve(args)),
         Command::Worker(args) => service(rockstudy::service::worker(args)),
         Command::Healthcheck { addr } => {
+            let addr = match rockstudy::service::config::resolve_addr(&addr) {
+                Ok(a) => a,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
             match rockstudy::service::healthcheck::probe(addr, "/healthz") {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) => {

@@ -384,6 +384,28 @@ impl<'de> Deserialize<'de> for StudySpec {
     }
 }
 
+/// Deserialize `T` (a struct) only from a JSON object, `expected` naming the form in
+/// the error. serde's derived struct impls also accept a sequence, reading
+/// `[10, 11, 12]` by position as the fields; where the contract says object, an array
+/// must be refused (the error names the field through the caller's path).
+pub fn object_only<'de, D, T>(d: D, expected: &'static str) -> Result<T, D::Error>
+where
+    D: serde::Deserializer<'de>,
+    T: Deserialize<'de>,
+{
+    struct V<T>(std::marker::PhantomData<T>, &'static str);
+    impl<'de, T: Deserialize<'de>> serde::de::Visitor<'de> for V<T> {
+        type Value = T;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str(self.1)
+        }
+        fn visit_map<A: serde::de::MapAccess<'de>>(self, map: A) -> Result<T, A::Error> {
+            T::deserialize(serde::de::value::MapAccessDeserializer::new(map))
+        }
+    }
+    d.deserialize_map(V(std::marker::PhantomData, expected))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -12,9 +12,16 @@ use crate::service::store::Backend;
 /// Flags of `rockstudy serve`.
 #[derive(Debug, Clone, Args)]
 pub struct ServeArgs {
-    /// Address to listen on (port 0 picks a free port; the bound address is printed).
-    #[arg(long, env = "ROCKSTUDY_ADDR", default_value = "127.0.0.1:8080")]
-    pub addr: SocketAddr,
+    /// Address to listen on: IP:PORT or HOST:PORT (a host name is resolved at start, its
+    /// first IPv4 address preferred); port 0 picks a free port (the bound address is
+    /// printed).
+    #[arg(
+        long,
+        env = "ROCKSTUDY_ADDR",
+        default_value = "127.0.0.1:8080",
+        value_name = "HOST:PORT"
+    )]
+    pub addr: String,
     /// Database: a SQLite file (created and migrated at start), a `sqlite://` URL, or a
     /// `postgres://` URL shared by many nodes.
     #[arg(long, env = "ROCKSTUDY_DB", default_value = "./rockstudy.db")]
@@ -40,7 +47,58 @@ pub struct ServeArgs {
     )]
     pub cors_origins: Vec<String>,
     #[command(flatten)]
+    pub http: HttpArgs,
+    #[command(flatten)]
+    pub retention: RetentionArgs,
+    #[command(flatten)]
     pub node: NodeArgs,
+}
+
+/// Connection hygiene and read limits of `rockstudy serve`.
+#[derive(Debug, Clone, Args)]
+pub struct HttpArgs {
+    /// Seconds a client has to send a request's complete head (request line and
+    /// headers) once its first byte arrived; slower connections are closed.
+    #[arg(long, env = "ROCKSTUDY_HEADER_TIMEOUT_S", default_value_t = 10.0)]
+    pub header_timeout_s: f64,
+    /// Seconds a connection may stay open with no request in progress and no traffic
+    /// (idle keep-alive, or a new connection that sends nothing) before it is closed.
+    #[arg(long, env = "ROCKSTUDY_KEEP_ALIVE_S", default_value_t = 30.0)]
+    pub keep_alive_s: f64,
+    /// Seconds a client has to send a whole request body; 408 past it.
+    #[arg(long, env = "ROCKSTUDY_BODY_TIMEOUT_S", default_value_t = 30.0)]
+    pub body_timeout_s: f64,
+    /// Most connections open at once (lowered to fit the open-file limit). At the limit
+    /// a new connection closes the oldest one that has no request in progress; when
+    /// every connection is busy it is answered 503.
+    #[arg(long, env = "ROCKSTUDY_MAX_CONNECTIONS", default_value_t = 1024)]
+    pub max_connections: usize,
+    /// Most event streams (`/events`) one client address may hold open; 429 past it.
+    #[arg(long, env = "ROCKSTUDY_MAX_STREAMS_PER_CLIENT", default_value_t = 32)]
+    pub max_streams_per_client: usize,
+    /// Results, CSV tables and plots read and decoded at the same time (further reads
+    /// wait their turn); bounds the memory large results take.
+    #[arg(long, env = "ROCKSTUDY_HEAVY_READS", default_value_t = 2)]
+    pub heavy_reads: usize,
+    /// Bytes of rendered plots and decoded tables kept in memory for repeated reads.
+    #[arg(long, env = "ROCKSTUDY_READ_CACHE_BYTES", default_value_t = 96 * 1_048_576)]
+    pub read_cache_bytes: usize,
+}
+
+/// Retention of ended studies (`rockstudy serve`).
+#[derive(Debug, Clone, Args)]
+pub struct RetentionArgs {
+    /// Delete studies that ended more than this many days ago (with their results and
+    /// chunks); 0 keeps them forever.
+    #[arg(long, env = "ROCKSTUDY_RETAIN_DAYS", default_value_t = 365.0)]
+    pub retain_days: f64,
+    /// Delete the oldest ended studies while the database keeps more than this many
+    /// bytes of specs, results and chunks; 0 = no limit.
+    #[arg(long, env = "ROCKSTUDY_RETAIN_BYTES", default_value_t = 10 * (1u64 << 30))]
+    pub retain_bytes: u64,
+    /// Seconds between retention passes (one also runs at start).
+    #[arg(long, env = "ROCKSTUDY_RETAIN_CHECK_S", default_value_t = 600.0)]
+    pub retain_check_s: f64,
 }
 
 /// Flags of `rockstudy worker`: a node that runs studies without serving HTTP.
@@ -60,6 +118,11 @@ pub struct NodeArgs {
     /// (default: available cores). `serve --workers 0` is a pure API node.
     #[arg(long, env = "ROCKSTUDY_WORKERS")]
     pub workers: Option<usize>,
+    /// Quick-lane slots (each one compute slot and one coordinator more) that take only
+    /// studies of at most 64 simulations, so a quick study never waits behind long ones;
+    /// a study that outlasts the lane's budget moves to the normal slots. 0 = none.
+    #[arg(long, env = "ROCKSTUDY_QUICK_SLOTS", default_value_t = 1)]
+    pub quick_slots: usize,
     /// Wall-clock limit of one study [s]; a study past it fails with "time limit".
     #[arg(long, env = "ROCKSTUDY_TIME_LIMIT_S", default_value_t = 3600.0)]
     pub time_limit_s: f64,
@@ -87,6 +150,8 @@ pub struct NodeConfig {
     pub db: String,
     pub backend: Backend,
     pub workers: usize,
+    /// Quick-lane slots (0 on an API-only node).
+    pub quick_slots: usize,
     pub time_limit: Duration,
     pub result_limit_bytes: usize,
     pub max_attempts: u32,
@@ -137,6 +202,11 @@ impl NodeConfig {
                 "--lease-s must be between 1 and 3600".into(),
             ));
         }
+        if args.quick_slots > 64 {
+            return Err(ConfigError::Invalid(
+                "--quick-slots must be between 0 and 64".into(),
+            ));
+        }
         if !(1..=100_000).contains(&args.chunk_size) {
             return Err(ConfigError::Invalid(
                 "--chunk-size must be between 1 and 100000".into(),
@@ -146,6 +216,7 @@ impl NodeConfig {
             db: db.to_string(),
             backend,
             workers,
+            quick_slots: if workers == 0 { 0 } else { args.quick_slots },
             time_limit: Duration::from_secs_f64(args.time_limit_s),
             result_limit_bytes: args.result_limit_bytes,
             max_attempts: args.max_attempts,
@@ -186,6 +257,26 @@ impl std::fmt::Debug for Secret {
     }
 }
 
+/// Resolved connection and read limits.
+#[derive(Debug, Clone)]
+pub struct HttpLimits {
+    pub header_timeout: Duration,
+    pub keep_alive: Duration,
+    pub body_timeout: Duration,
+    pub max_connections: usize,
+    pub max_streams_per_client: usize,
+    pub heavy_reads: usize,
+    pub read_cache_bytes: usize,
+}
+
+/// Resolved retention (`None` = rule off).
+#[derive(Debug, Clone)]
+pub struct Retention {
+    pub max_age: Option<Duration>,
+    pub max_bytes: Option<u64>,
+    pub every: Duration,
+}
+
 /// Resolved settings of `serve`.
 #[derive(Debug, Clone)]
 pub struct Settings {
@@ -202,6 +293,8 @@ pub struct Settings {
     /// Bearer token required on protected routes; `None` = no authentication.
     pub token: Option<Secret>,
     pub cors_origins: Vec<axum::http::HeaderValue>,
+    pub http: HttpLimits,
+    pub retention: Retention,
 }
 
 impl Settings {
@@ -241,9 +334,13 @@ impl Settings {
                 })
             })
             .collect::<Result<Vec<_>, _>>()?;
+        let http = HttpLimits::resolve(&args.http)?;
+        let retention = Retention::resolve(&args.retention)?;
         Ok(Self {
             cors_origins,
-            addr: args.addr,
+            http,
+            retention,
+            addr: resolve_addr(&args.addr)?,
             database_url: database_url(&args.db),
             db: args.db,
             queue_limit: args.queue_limit,
@@ -253,6 +350,79 @@ impl Settings {
             token: token.map(Secret),
         })
     }
+}
+
+/// A positive, finite number of seconds named by `flag`.
+fn seconds(flag: &str, s: f64, max: f64) -> Result<Duration, ConfigError> {
+    if s.is_finite() && s > 0.0 && s <= max {
+        Ok(Duration::from_secs_f64(s))
+    } else {
+        Err(ConfigError::Invalid(format!(
+            "{flag} must be a number of seconds > 0 and <= {max}, got {s}"
+        )))
+    }
+}
+
+impl HttpLimits {
+    fn resolve(a: &HttpArgs) -> Result<Self, ConfigError> {
+        let positive = |flag: &str, n: usize| {
+            if n == 0 {
+                Err(ConfigError::Invalid(format!("{flag} must be at least 1")))
+            } else {
+                Ok(n)
+            }
+        };
+        Ok(Self {
+            header_timeout: seconds("--header-timeout-s", a.header_timeout_s, 3600.0)?,
+            keep_alive: seconds("--keep-alive-s", a.keep_alive_s, 86_400.0)?,
+            body_timeout: seconds("--body-timeout-s", a.body_timeout_s, 3600.0)?,
+            max_connections: positive("--max-connections", a.max_connections)?,
+            max_streams_per_client: positive("--max-streams-per-client", a.max_streams_per_client)?,
+            heavy_reads: positive("--heavy-reads", a.heavy_reads)?,
+            read_cache_bytes: a.read_cache_bytes,
+        })
+    }
+}
+
+impl Retention {
+    fn resolve(a: &RetentionArgs) -> Result<Self, ConfigError> {
+        if !(a.retain_days.is_finite() && a.retain_days >= 0.0 && a.retain_days <= 36_500.0) {
+            return Err(ConfigError::Invalid(format!(
+                "--retain-days must be between 0 (keep forever) and 36500, got {}",
+                a.retain_days
+            )));
+        }
+        Ok(Self {
+            max_age: (a.retain_days > 0.0)
+                .then(|| Duration::from_secs_f64(a.retain_days * 86_400.0)),
+            max_bytes: (a.retain_bytes > 0).then_some(a.retain_bytes),
+            every: seconds("--retain-check-s", a.retain_check_s, 86_400.0)?,
+        })
+    }
+}
+
+/// `--addr`: `IP:PORT`, or `HOST:PORT` resolved now (its first IPv4 address preferred,
+/// as clients of `localhost` usually try 127.0.0.1 first).
+pub fn resolve_addr(addr: &str) -> Result<SocketAddr, ConfigError> {
+    use std::net::ToSocketAddrs;
+    if let Ok(a) = addr.parse::<SocketAddr>() {
+        return Ok(a);
+    }
+    let bad = |why: String| {
+        ConfigError::Invalid(format!(
+            "--addr must be IP:PORT or HOST:PORT (e.g. 127.0.0.1:8080, localhost:8080), \
+             got `{addr}`: {why}"
+        ))
+    };
+    let all: Vec<SocketAddr> = addr
+        .to_socket_addrs()
+        .map_err(|e| bad(e.to_string()))?
+        .collect();
+    all.iter()
+        .find(|a| a.is_ipv4())
+        .or(all.first())
+        .copied()
+        .ok_or_else(|| bad("the host name has no address".into()))
 }
 
 /// `./rockstudy.db` → `sqlite://./rockstudy.db?mode=rwc`; URLs pass through, with a
@@ -319,12 +489,32 @@ mod tests {
     }
 
     #[test]
+    fn host_names_resolve_and_bad_addresses_name_the_flag() {
+        assert_eq!(
+            resolve_addr("localhost:8080").unwrap().to_string(),
+            "127.0.0.1:8080"
+        );
+        assert_eq!(resolve_addr("[::1]:9").unwrap().to_string(), "[::1]:9");
+        let e = resolve_addr("localhost").unwrap_err().to_string();
+        assert!(e.contains("--addr") && e.contains("HOST:PORT"), "{e}");
+        let cli = Cli::parse_from(["x", "--keep-alive-s", "0"]);
+        let e = Settings::resolve(cli.serve, None).unwrap_err().to_string();
+        assert!(e.contains("--keep-alive-s"), "{e}");
+        let cli = Cli::parse_from(["x", "--retain-days", "0", "--retain-bytes", "0"]);
+        let s = Settings::resolve(cli.serve, None).unwrap();
+        assert!(s.retention.max_age.is_none() && s.retention.max_bytes.is_none());
+    }
+
+    #[test]
     fn defaults_resolve() {
         let cli = Cli::parse_from(["x"]);
         let s = Settings::resolve(cli.serve, None).unwrap();
         assert_eq!(s.addr.to_string(), "127.0.0.1:8080");
         assert!(s.node.workers >= 1);
+        assert_eq!(s.node.quick_slots, 1);
         assert!(s.token.is_none());
+        assert_eq!(s.retention.max_age, Some(Duration::from_secs(365 * 86_400)));
+        assert_eq!(s.http.header_timeout, Duration::from_secs(10));
     }
 
     #[test]

@@ -16,11 +16,12 @@ use tokio::sync::watch;
 use crate::error::StudyError;
 use crate::service::bus::{Change, Snapshot};
 use crate::service::store::{
-    int, BatchState, Liveness, NewChunk, Outcome, Status, StoreError, StudyRow,
+    int, BatchState, Lane, Liveness, NewChunk, Outcome, Status, StoreError, StudyRow,
 };
 use crate::service::telemetry::state_change;
 use crate::service::worker::{
     claim_loop, retry_transient, Drive, RunFlags, Step, StopReason, WorkerContext,
+    QUICK_STUDY_BUDGET,
 };
 use crate::spec::StudySpec;
 use crate::study::fanout::{self, Executor, Task, TaskOutput};
@@ -30,14 +31,28 @@ use crate::study::{self, RunContext};
 /// notification arrives (it wakes at once on one, from this or, on PostgreSQL, any node).
 const BATCH_POLL: Duration = Duration::from_millis(250);
 
-/// One coordinator: claim a study, coordinate it, record it, repeat until shutdown.
-pub async fn run_coordinator(n: usize, ctx: WorkerContext, shutdown: watch::Receiver<bool>) {
+/// One coordinator: claim a study (of `lane`), coordinate it, record it, repeat until
+/// shutdown.
+pub async fn run_coordinator(
+    n: usize,
+    ctx: WorkerContext,
+    shutdown: watch::Receiver<bool>,
+    lane: Lane,
+) {
     let claim = || {
-        ctx.store
-            .claim_study(&ctx.node.id, ctx.node.lease_until(), ctx.node.max_attempts)
+        ctx.store.claim_study(
+            &ctx.node.id,
+            ctx.node.lease_until(),
+            ctx.node.max_attempts,
+            lane,
+        )
     };
-    let run = |row, shutdown| coordinate(&ctx, row, shutdown);
-    claim_loop("coordinator", n, &ctx, &ctx.wake, shutdown, claim, run).await;
+    let run = |row, shutdown| coordinate(&ctx, row, shutdown, lane);
+    let role = match lane {
+        Lane::Normal => "coordinator",
+        Lane::Quick => "quick coordinator",
+    };
+    claim_loop(role, n, &ctx, &ctx.wake, shutdown, claim, run).await;
 }
 
 /// Digest of a chunk's task list (FNV-1a, 64 bit): a rerun must plan the same chunks.
@@ -91,6 +106,11 @@ struct ChunkExecutor<'a> {
     flags: &'a RunFlags,
     handle: Handle,
     next_batch: AtomicI64,
+    /// The study is quick: its chunks may run on the quick lane.
+    quick: bool,
+    /// This coordinator is the quick lane's: a chunk moved to the normal lane moves the
+    /// study there too.
+    lane: Lane,
 }
 
 impl ChunkExecutor<'_> {
@@ -156,7 +176,7 @@ impl Executor for ChunkExecutor<'_> {
         let digest = digest(&format!("[{}]", texts.join(",")));
         let claim = self.ctx.node.claim(self.attempt);
         self.db("planning chunks", || {
-            store.ensure_batch(self.study, claim, batch, &digest, &chunks)
+            store.ensure_batch(self.study, claim, batch, &digest, &chunks, self.quick)
         })?;
         self.ctx.chunks_planned.notify_waiters();
         loop {
@@ -176,6 +196,10 @@ impl Executor for ChunkExecutor<'_> {
             }
             if state.complete() {
                 break;
+            }
+            if self.lane == Lane::Quick && state.slow > 0 {
+                self.flags.stop(StopReason::Demoted);
+                return Err(StudyError::Cancelled);
             }
             self.handle.block_on(async {
                 let _ = tokio::time::timeout(BATCH_POLL, finished).await;
@@ -202,7 +226,12 @@ impl Executor for ChunkExecutor<'_> {
     }
 }
 
-async fn coordinate(ctx: &WorkerContext, row: StudyRow, mut shutdown: watch::Receiver<bool>) {
+async fn coordinate(
+    ctx: &WorkerContext,
+    row: StudyRow,
+    mut shutdown: watch::Receiver<bool>,
+    lane: Lane,
+) {
     let id = row.id.clone();
     let claim = ctx.node.claim(row.attempts);
     ctx.bus.updated(&row);
@@ -236,6 +265,7 @@ async fn coordinate(ctx: &WorkerContext, row: StudyRow, mut shutdown: watch::Rec
         let id = id.clone();
         let handle = Handle::current();
         let attempt = row.attempts;
+        let quick = row.quick;
         tokio::task::spawn_blocking(move || {
             let exec = ChunkExecutor {
                 ctx: &ctx,
@@ -245,6 +275,8 @@ async fn coordinate(ctx: &WorkerContext, row: StudyRow, mut shutdown: watch::Rec
                 flags: &flags,
                 handle,
                 next_batch: AtomicI64::new(0),
+                quick,
+                lane,
             };
             // Progress is counted from the chunks, wherever they run.
             let progress = |_: u64, _: u64| {};
@@ -265,6 +297,9 @@ async fn coordinate(ctx: &WorkerContext, row: StudyRow, mut shutdown: watch::Rec
             Step::Tick => {
                 if started.elapsed() > ctx.node.time_limit {
                     flags.stop(StopReason::TimeLimit);
+                }
+                if lane == Lane::Quick && started.elapsed() > QUICK_STUDY_BUDGET {
+                    flags.stop(StopReason::Demoted);
                 }
                 if let Ok(n) = ctx.store.chunk_progress(&id).await {
                     // A chunk taken over restarts from zero: never show progress going back.
@@ -322,9 +357,10 @@ async fn coordinate(ctx: &WorkerContext, row: StudyRow, mut shutdown: watch::Rec
                     ctx.node.time_limit.as_secs_f64()
                 ),
             },
-            StopReason::Shutdown | StopReason::Unreachable => {
+            StopReason::Shutdown | StopReason::Unreachable | StopReason::Demoted => {
+                let demote = flags.reason() == StopReason::Demoted;
                 let requeued = retry_transient("giving a study back", ctx.node.lease, || {
-                    ctx.store.requeue_interrupted(&id, claim)
+                    ctx.store.requeue_interrupted(&id, claim, demote)
                 })
                 .await;
                 match requeued {
@@ -332,16 +368,21 @@ async fn coordinate(ctx: &WorkerContext, row: StudyRow, mut shutdown: watch::Rec
                         if let Ok(Some(r)) = ctx.store.get(&id).await {
                             ctx.bus.updated(&r);
                         }
+                        if demote {
+                            ctx.wake.notify_waiters();
+                        }
                         state_change(
                             &id,
                             &row.kind,
                             Status::Running,
                             Status::Queued,
                             row.attempts,
-                            Some(if flags.reason() == StopReason::Shutdown {
-                                "server shutting down"
-                            } else {
-                                "database unreachable"
+                            Some(match flags.reason() {
+                                StopReason::Shutdown => "server shutting down",
+                                StopReason::Demoted => {
+                                    "outlasted the quick lane; moved to the normal lane"
+                                }
+                                _ => "database unreachable",
                             }),
                         );
                     }

@@ -5,7 +5,7 @@ use std::collections::HashMap;
 use std::fmt::Write;
 use std::sync::Mutex;
 
-use crate::service::store::Status;
+use crate::service::store::{Retained, Status};
 
 /// Upper bounds of the duration histogram buckets [s].
 const BUCKETS: [f64; 12] = [
@@ -22,6 +22,10 @@ struct Inner {
     requeued_on_start: u64,
     chunks_done: u64,
     chunks_failed: u64,
+    retained_by_age: u64,
+    retained_by_bytes: u64,
+    /// Bytes kept in the database as of the last retention pass.
+    stored_bytes: Option<u64>,
 }
 
 /// The cluster as the database shows it.
@@ -76,6 +80,15 @@ impl Metrics {
             } else {
                 m.chunks_failed += 1;
             }
+        }
+    }
+
+    /// A retention pass ran.
+    pub fn record_retention(&self, r: &Retained) {
+        if let Ok(mut m) = self.inner.lock() {
+            m.retained_by_age += r.by_age;
+            m.retained_by_bytes += r.by_bytes;
+            m.stored_bytes = Some(r.stored_bytes);
         }
     }
 
@@ -181,6 +194,21 @@ impl Metrics {
         );
         let _ = writeln!(
             out,
+            "# HELP rockstudy_retention_deleted_total Ended studies deleted by retention in this process, by rule.\n\
+             # TYPE rockstudy_retention_deleted_total counter\n\
+             rockstudy_retention_deleted_total{{reason=\"age\"}} {}\n\
+             rockstudy_retention_deleted_total{{reason=\"bytes\"}} {}",
+            m.retained_by_age, m.retained_by_bytes
+        );
+        if let Some(b) = m.stored_bytes {
+            let _ = writeln!(
+                out,
+                "# HELP rockstudy_stored_bytes Bytes of specs, results and chunk tasks in the database (at the last retention pass).\n\
+                 # TYPE rockstudy_stored_bytes gauge\nrockstudy_stored_bytes {b}"
+            );
+        }
+        let _ = writeln!(
+            out,
             "# HELP rockstudy_study_duration_seconds Wall time of finished runs.\n\
              # TYPE rockstudy_study_duration_seconds histogram"
         );
@@ -212,6 +240,12 @@ mod tests {
         let m = Metrics::new();
         m.record_finished(Status::Succeeded, 0.02);
         m.record_finished(Status::Failed, 2.0);
+        m.record_retention(&Retained {
+            by_age: 2,
+            by_bytes: 1,
+            bytes_freed: 10,
+            stored_bytes: 99,
+        });
         let cluster = Cluster {
             nodes: vec![("alive", 3)],
             slots: 6,
@@ -227,5 +261,8 @@ mod tests {
         assert!(text.contains("rockstudy_study_duration_seconds_count 2"));
         assert!(text.contains("rockstudy_studies_failed_total 1"));
         assert!(text.contains("rockstudy_studies_cancelled_total 0"));
+        assert!(text.contains("rockstudy_retention_deleted_total{reason=\"age\"} 2"));
+        assert!(text.contains("rockstudy_retention_deleted_total{reason=\"bytes\"} 1"));
+        assert!(text.contains("rockstudy_stored_bytes 99"));
     }
 }

@@ -15,7 +15,10 @@ pub mod node;
 pub mod openapi;
 pub mod plots;
 pub mod problem;
+pub mod reads;
+pub mod retention;
 pub mod routes;
+pub mod server;
 pub mod startup;
 pub mod store;
 pub mod telemetry;
@@ -40,4 +43,8 @@ pub struct AppState {
     pub shutdown: watch::Receiver<bool>,
     /// This process in the node registry.
     pub node: Arc<store::NodeInfo>,
+    /// Heavy reads (results, CSV, plots): the gate and the cache.
+    pub reads: Arc<reads::Reads>,
+    /// Open event streams per client.
+    pub streams: Arc<routes::events::ClientStreams>,
 }

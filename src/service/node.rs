@@ -8,7 +8,7 @@ use tokio::sync::watch;
 use tokio::task::JoinSet;
 
 use crate::service::coordinator;
-use crate::service::store::{channel, Backend, NodeInfo, Status};
+use crate::service::store::{channel, Backend, Lane, NodeInfo, Status};
 use crate::service::telemetry::state_change;
 use crate::service::worker::{self, WorkerContext};
 
@@ -44,19 +44,25 @@ pub fn heartbeat_interval(lease: Duration) -> Duration {
     (lease / 3).clamp(Duration::from_millis(100), Duration::from_secs(5))
 }
 
-/// Spawn the node's work: `slots` compute slots, as many coordinators, and the heartbeat.
+/// Spawn the node's work: `slots` compute slots, as many coordinators, `quick` more of
+/// each for the quick lane, and the heartbeat.
 pub fn spawn(
     set: &mut JoinSet<()>,
     ctx: &WorkerContext,
     slots: usize,
+    quick: usize,
     shutdown: &watch::Receiver<bool>,
 ) {
-    for n in 0..slots {
-        set.spawn(worker::run_slot(n, ctx.clone(), shutdown.clone()));
+    let lanes = (0..slots)
+        .map(|n| (n, Lane::Normal))
+        .chain((slots..slots + quick).map(|n| (n, Lane::Quick)));
+    for (n, lane) in lanes {
+        set.spawn(worker::run_slot(n, ctx.clone(), shutdown.clone(), lane));
         set.spawn(coordinator::run_coordinator(
             n,
             ctx.clone(),
             shutdown.clone(),
+            lane,
         ));
     }
     set.spawn(heartbeat(ctx.clone(), slots > 0, shutdown.clone()));

@@ -7,7 +7,7 @@
 use std::error::Error;
 
 use axum::extract::{Path, State};
-use axum::http::{header, StatusCode};
+use axum::http::{header, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -16,6 +16,7 @@ use serde_json::Value;
 
 use crate::error::FieldError;
 use crate::service::problem::{ApiError, Problem, PROBLEM_JSON};
+use crate::service::reads::{decode_for_plot, pieces, Artifact};
 use crate::service::routes::results::succeeded_result;
 use crate::service::routes::studies::find;
 use crate::service::AppState;
@@ -169,23 +170,44 @@ pub async fn plot(
     if !names_for_spec(&spec).contains(&name) {
         return Ok(plot_not_found(&row.kind, &file, &spec));
     }
-    let body = succeeded_result(&state, &row).await?;
-    let name = name.to_string();
-    let svg = tokio::task::spawn_blocking(move || {
-        let value: Value = serde_json::from_str(&body)
-            .map_err(|e| ApiError::Internal(format!("stored result: {e}")))?;
-        render(&name, &value).map_err(|e| ApiError::Internal(e.to_string()))
-    })
-    .await
-    .map_err(|e| ApiError::Internal(format!("plot task: {e}")))??;
-    Ok((
-        [
-            (header::CONTENT_TYPE, "image/svg+xml"),
-            (header::CACHE_CONTROL, "private, max-age=3600"),
-        ],
-        svg,
-    )
-        .into_response())
+    let status = row.status()?;
+    if status != crate::service::store::Status::Succeeded {
+        return Err(ApiError::NoResult { status });
+    }
+    // Drawn once from the stored result (only the members the plot reads are decoded)
+    // and kept in the read cache: a result never changes.
+    let (svg, permit) = state
+        .reads
+        .get_or_make(&row.id, &format!("plot:{name}"), || async {
+            let body = succeeded_result(&state, &row).await?;
+            let name = name.to_string();
+            let svg = tokio::task::spawn_blocking(move || {
+                let value = decode_for_plot(&name, &body)
+                    .map_err(|e| ApiError::Internal(format!("stored result: {e}")))?;
+                drop(body);
+                render(&name, &value).map_err(|e| ApiError::Internal(e.to_string()))
+            })
+            .await
+            .map_err(|e| ApiError::Internal(format!("plot task: {e}")))??;
+            Ok(Artifact::Svg(svg.into()))
+        })
+        .await?;
+    let Artifact::Svg(svg) = svg else {
+        return Err(ApiError::Internal("plot cache holds a table".into()));
+    };
+    let len = svg.len();
+    let mut resp = pieces(svg, permit).into_response();
+    let h = resp.headers_mut();
+    h.insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static("image/svg+xml"),
+    );
+    h.insert(
+        header::CACHE_CONTROL,
+        HeaderValue::from_static("private, max-age=3600"),
+    );
+    h.insert(header::CONTENT_LENGTH, HeaderValue::from(len));
+    Ok(resp)
 }
 
 /// 404 problem+json naming the plots the study does have.

@@ -36,6 +36,8 @@ pub enum ApiError {
     Validation(Vec<FieldError>),
     #[error("query parameter `{field}`: {message}")]
     BadQuery { field: String, message: String },
+    #[error("header `{field}`: {message}")]
+    BadHeader { field: String, message: String },
     #[error("no study with id `{0}`")]
     StudyNotFound(String),
     #[error("no route {method} {path}")]
@@ -58,15 +60,33 @@ pub enum ApiError {
     Unauthorized,
     #[error("not acceptable: this resource is available as {0}")]
     NotAcceptable(&'static str),
+    #[error("the request body did not arrive within {seconds} s")]
+    RequestTimeout { seconds: f64 },
+    #[error("this client has {limit} event streams open already; close one or retry later")]
+    TooManyStreams { limit: usize },
     #[error("internal error")]
     Internal(String),
-    #[error("the database is not reachable")]
+    /// The store cannot serve the request now (disk full, read-only, I/O error, database
+    /// restarting or unreachable); nothing was changed. Retry after `Retry-After`.
+    #[error("the database cannot serve this request now ({0}); nothing was changed, retry later")]
     Unavailable(String),
+    /// `/readyz`: the node should get no traffic now.
+    #[error("not ready: {0}")]
+    NotReady(String),
 }
 
+/// Seconds a client is told to wait after a 503.
+pub const UNAVAILABLE_RETRY_AFTER_S: u64 = 2;
+
+/// A storage fault that may pass (see [`StoreError::is_transient`]) is a 503; anything
+/// else is a 500, logged with its cause.
 impl From<StoreError> for ApiError {
     fn from(e: StoreError) -> Self {
-        ApiError::Internal(e.to_string())
+        if e.is_transient() {
+            ApiError::Unavailable(e.to_string())
+        } else {
+            ApiError::Internal(e.to_string())
+        }
     }
 }
 
@@ -84,6 +104,17 @@ impl ApiError {
                 StatusCode::BAD_REQUEST,
                 "bad-query",
                 "Invalid query parameter",
+            ),
+            BadHeader { .. } => (StatusCode::BAD_REQUEST, "bad-header", "Invalid header"),
+            RequestTimeout { .. } => (
+                StatusCode::REQUEST_TIMEOUT,
+                "request-timeout",
+                "Request body too slow",
+            ),
+            TooManyStreams { .. } => (
+                StatusCode::TOO_MANY_REQUESTS,
+                "too-many-streams",
+                "Too many event streams",
             ),
             StudyNotFound(_) => (StatusCode::NOT_FOUND, "study-not-found", "Study not found"),
             RouteNotFound { .. } => (StatusCode::NOT_FOUND, "route-not-found", "No such route"),
@@ -126,6 +157,7 @@ impl ApiError {
                 "unavailable",
                 "Service unavailable",
             ),
+            NotReady(_) => (StatusCode::SERVICE_UNAVAILABLE, "not-ready", "Not ready"),
         }
     }
 
@@ -133,7 +165,7 @@ impl ApiError {
         match self {
             ApiError::Validation(errors) => errors.clone(),
             ApiError::BadJson(msg) => vec![FieldError::new("", msg.clone())],
-            ApiError::BadQuery { field, message } => {
+            ApiError::BadQuery { field, message } | ApiError::BadHeader { field, message } => {
                 vec![FieldError::new(field.clone(), message.clone())]
             }
             ApiError::PayloadTooLarge { limit } => vec![FieldError::new(
@@ -185,8 +217,9 @@ impl ApiError {
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         match &self {
-            ApiError::Internal(e) => tracing::error!(error = %e, "internal error"),
-            ApiError::Unavailable(e) => tracing::warn!(error = %e, "database unavailable"),
+            ApiError::Internal(e) => tracing::error!(cause = %e, "internal error"),
+            ApiError::Unavailable(e) => tracing::warn!(cause = %e, "database unavailable"),
+            ApiError::NotReady(e) => tracing::warn!(cause = %e, "not ready"),
             _ => {}
         }
         let problem = self.problem();
@@ -199,19 +232,22 @@ impl IntoResponse for ApiError {
             body,
         )
             .into_response();
-        match &self {
-            ApiError::QueueFull { retry_after_s, .. } => {
-                if let Ok(v) = HeaderValue::from_str(&retry_after_s.to_string()) {
-                    resp.headers_mut().insert(header::RETRY_AFTER, v);
-                }
+        let retry_after = match &self {
+            ApiError::QueueFull { retry_after_s, .. } => Some(*retry_after_s),
+            ApiError::Unavailable(_) | ApiError::NotReady(_) | ApiError::TooManyStreams { .. } => {
+                Some(UNAVAILABLE_RETRY_AFTER_S)
             }
-            ApiError::Unauthorized => {
-                resp.headers_mut().insert(
-                    header::WWW_AUTHENTICATE,
-                    HeaderValue::from_static("Bearer realm=\"rockstudy\""),
-                );
-            }
-            _ => {}
+            _ => None,
+        };
+        if let Some(s) = retry_after {
+            resp.headers_mut()
+                .insert(header::RETRY_AFTER, HeaderValue::from(s));
+        }
+        if let ApiError::Unauthorized = self {
+            resp.headers_mut().insert(
+                header::WWW_AUTHENTICATE,
+                HeaderValue::from_static("Bearer realm=\"rockstudy\""),
+            );
         }
         resp
     }
@@ -224,6 +260,15 @@ mod tests {
     #[test]
     fn a_validation_problem_lists_its_fields() {
         let p = ApiError::Validation(vec![FieldError::new("vehicle.m_c", "must be > 0")]).problem();
+        assert_eq!(
+            ApiError::BadHeader {
+                field: "Idempotency-Key".into(),
+                message: "must be 1 to 255 characters".into()
+            }
+            .problem()
+            .detail,
+            "header `Idempotency-Key`: must be 1 to 255 characters"
+        );
         assert_eq!(p.status, 422);
         assert_eq!(p.errors[0].field, "vehicle.m_c");
         assert!(p.detail.contains("vehicle.m_c"));

@@ -13,9 +13,10 @@ use tokio::task::JoinSet;
 use crate::service::bus::Bus;
 use crate::service::config::{ConfigError, NodeConfig, ServeArgs, Settings, WorkerArgs};
 use crate::service::metrics::Metrics;
+use crate::service::reads::Reads;
 use crate::service::store::{Backend, NodeInfo, Store, StoreError};
 use crate::service::worker::{NodeSettings, Running, WorkerContext};
-use crate::service::{node, routes, telemetry, AppState};
+use crate::service::{node, retention, routes, server, telemetry, AppState};
 
 /// Why the service could not start or stopped with an error.
 #[derive(Debug, thiserror::Error)]
@@ -42,7 +43,11 @@ pub struct Application {
 
 impl Application {
     pub async fn build(settings: Settings) -> Result<Self, StartupError> {
-        let store = Store::connect_sized(&settings.db, pool_size(settings.node.workers)).await?;
+        let store = Store::connect_sized(
+            &settings.db,
+            pool_size(settings.node.workers + settings.node.quick_slots),
+        )
+        .await?;
         tracing::info!(db = %settings.database_url, "database open and migrated");
         let metrics = Arc::new(Metrics::new());
         recover(&store, &settings.node, &metrics).await?;
@@ -71,6 +76,10 @@ impl Application {
             );
         }
         let (shutdown_tx, shutdown_rx) = watch::channel(false);
+        let reads = Arc::new(Reads::new(
+            settings.http.heavy_reads,
+            settings.http.read_cache_bytes,
+        ));
         let state = AppState {
             store,
             settings: Arc::new(settings),
@@ -80,6 +89,8 @@ impl Application {
             bus: Bus::new(),
             shutdown: shutdown_rx,
             node: Arc::new(info),
+            reads,
+            streams: Arc::default(),
         };
         Ok(Self {
             listener,
@@ -114,23 +125,36 @@ impl Application {
             state.bus.clone(),
         );
         let mut workers = JoinSet::new();
-        node::spawn(&mut workers, &ctx, settings.node.workers, &state.shutdown);
+        node::spawn(
+            &mut workers,
+            &ctx,
+            settings.node.workers,
+            settings.node.quick_slots,
+            &state.shutdown,
+        );
+        workers.spawn(retention::run(
+            state.store.clone(),
+            settings.retention.clone(),
+            state.metrics.clone(),
+            state.shutdown.clone(),
+        ));
         let store = state.store.clone();
         let app = routes::router(state);
         let addr = listener.local_addr()?;
-        tracing::info!(%addr, workers = settings.node.workers, auth = settings.token.is_some(), "rockstudy serve listening");
+        tracing::info!(%addr, workers = settings.node.workers,
+            quick_slots = settings.node.quick_slots, auth = settings.token.is_some(),
+            "rockstudy serve listening");
         // The line tests and scripts wait for (stdout, flushed).
         println!("rockstudy listening on http://{addr}");
         let _ = std::io::stdout().flush();
 
         let tx = shutdown_tx.clone();
-        let served = axum::serve(listener, app)
-            .with_graceful_shutdown(async move {
-                signal.await;
-                tracing::info!("shutting down");
-                let _ = tx.send(true);
-            })
-            .await;
+        let served = server::serve(listener, app, settings.http.clone(), async move {
+            signal.await;
+            tracing::info!("shutting down");
+            let _ = tx.send(true);
+        })
+        .await;
         let _ = shutdown_tx.send(true);
         // Workers stop their studies within a progress interval; give them a bound.
         let drain = async { while workers.join_next().await.is_some() {} };
@@ -171,6 +195,7 @@ fn worker_context(
         specs: Arc::default(),
         metrics,
         bus,
+        quick_pool: quick_pool(cfg.quick_slots),
         node: NodeSettings {
             id: info.id.as_str().into(),
             lease: cfg.lease,
@@ -179,6 +204,24 @@ fn worker_context(
             result_limit_bytes: cfg.result_limit_bytes,
             chunk_size: cfg.chunk_size,
         },
+    }
+}
+
+/// The quick lane's threads (one per quick slot), apart from the global rayon pool.
+fn quick_pool(slots: usize) -> Option<Arc<rayon::ThreadPool>> {
+    if slots == 0 {
+        return None;
+    }
+    match rayon::ThreadPoolBuilder::new()
+        .num_threads(slots)
+        .thread_name(|i| format!("rockstudy-quick-{i}"))
+        .build()
+    {
+        Ok(p) => Some(Arc::new(p)),
+        Err(e) => {
+            tracing::warn!(error = %e, "cannot start the quick lane's threads; it shares the global pool");
+            None
+        }
     }
 }
 
@@ -214,7 +257,7 @@ pub async fn run_worker_until(
     cfg: NodeConfig,
     signal: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> Result<(), StartupError> {
-    let store = Store::connect_sized(&cfg.db, pool_size(cfg.workers)).await?;
+    let store = Store::connect_sized(&cfg.db, pool_size(cfg.workers + cfg.quick_slots)).await?;
     let info = node::identity(cfg.node_name.as_deref(), "worker", cfg.workers);
     store.register_node(&info).await?;
     tracing::info!(node = %info.id, name = %info.name, slots = cfg.workers,
@@ -233,7 +276,7 @@ pub async fn run_worker_until(
     );
     let (tx, rx) = watch::channel(false);
     let mut workers = JoinSet::new();
-    node::spawn(&mut workers, &ctx, cfg.workers, &rx);
+    node::spawn(&mut workers, &ctx, cfg.workers, cfg.quick_slots, &rx);
     signal.await;
     tracing::info!("shutting down");
     let _ = tx.send(true);

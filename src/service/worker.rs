@@ -14,7 +14,7 @@ use crate::error::StudyError;
 use crate::service::bus::Bus;
 use crate::service::metrics::Metrics;
 use crate::service::store::{
-    now_ms, Backend, ChunkOutcome, ChunkRow, Claim, Liveness, Store, StoreError,
+    now_ms, Backend, ChunkOutcome, ChunkRow, Claim, Lane, Liveness, Store, StoreError,
 };
 use crate::spec::StudySpec;
 use crate::study::fanout::{self, Task, TaskOutput};
@@ -36,7 +36,18 @@ pub enum StopReason {
     Lost = 4,
     /// The database stayed unreachable for a whole lease: the work goes back.
     Unreachable = 5,
+    /// The quick lane gives up work that runs longer than it allows: the work goes back
+    /// to the normal lane, the attempt not counted.
+    Demoted = 6,
 }
+
+/// Longest a chunk runs on the quick lane before it is stopped and moved to the normal
+/// lane (the work done so far is lost: at most this long).
+pub const QUICK_CHUNK_BUDGET: Duration = Duration::from_secs(1);
+
+/// Longest a quick-lane coordinator keeps a study before moving it to the normal lane
+/// (its chunks are kept; whatever finished is reused).
+pub const QUICK_STUDY_BUDGET: Duration = Duration::from_secs(3);
 
 /// The cancel flag a running study or chunk polls, and why it was raised (first reason
 /// wins).
@@ -64,6 +75,7 @@ impl RunFlags {
             3 => StopReason::Shutdown,
             4 => StopReason::Lost,
             5 => StopReason::Unreachable,
+            6 => StopReason::Demoted,
             _ => StopReason::None,
         }
     }
@@ -173,6 +185,9 @@ pub struct WorkerContext {
     pub metrics: Arc<Metrics>,
     pub bus: Bus,
     pub node: NodeSettings,
+    /// The quick lane's own threads: its chunks never queue behind the long simulations
+    /// that occupy the global rayon pool.
+    pub quick_pool: Option<Arc<rayon::ThreadPool>>,
 }
 
 impl WorkerContext {
@@ -284,15 +299,23 @@ pub(crate) async fn claim_loop<T, C, CF, R, RF>(
     tracing::debug!(role, n, "stopped");
 }
 
-/// One compute slot: claim a chunk, run it, record it, repeat until shutdown.
-pub async fn run_slot(n: usize, ctx: WorkerContext, shutdown: watch::Receiver<bool>) {
+/// One compute slot: claim a chunk (of `lane`), run it, record it, repeat until
+/// shutdown.
+pub async fn run_slot(n: usize, ctx: WorkerContext, shutdown: watch::Receiver<bool>, lane: Lane) {
     let claim = || {
-        ctx.store
-            .claim_chunk(&ctx.node.id, ctx.node.lease_until(), ctx.node.max_attempts)
+        ctx.store.claim_chunk(
+            &ctx.node.id,
+            ctx.node.lease_until(),
+            ctx.node.max_attempts,
+            lane,
+        )
     };
-    let run = |chunk, shutdown| run_chunk(&ctx, chunk, shutdown);
+    let run = |chunk, shutdown| run_chunk(&ctx, chunk, shutdown, lane);
     claim_loop(
-        "compute slot",
+        match lane {
+            Lane::Normal => "compute slot",
+            Lane::Quick => "quick compute slot",
+        },
         n,
         &ctx,
         &ctx.chunks_planned,
@@ -409,7 +432,12 @@ pub fn run_tasks(
         .collect()
 }
 
-async fn run_chunk(ctx: &WorkerContext, chunk: ChunkRow, mut shutdown: watch::Receiver<bool>) {
+async fn run_chunk(
+    ctx: &WorkerContext,
+    chunk: ChunkRow,
+    mut shutdown: watch::Receiver<bool>,
+    lane: Lane,
+) {
     let claim = ctx.node.claim(chunk.attempts);
     let (spec, tasks) = match load(ctx, &chunk).await {
         Ok(x) => x,
@@ -419,7 +447,7 @@ async fn run_chunk(ctx: &WorkerContext, chunk: ChunkRow, mut shutdown: watch::Re
         }
         Err(LoadError::Transient(e)) => {
             tracing::warn!(study = %chunk.study_id, error = %e, "database unreachable; chunk given back");
-            let _ = ctx.store.requeue_chunk(chunk.seq, claim).await;
+            let _ = ctx.store.requeue_chunk(chunk.seq, claim, false).await;
             return;
         }
     };
@@ -427,6 +455,11 @@ async fn run_chunk(ctx: &WorkerContext, chunk: ChunkRow, mut shutdown: watch::Re
         tasks = tasks.len(), attempt = chunk.attempts, "chunk started");
     let flags = ctx.running.register(&chunk.study_id);
     let done = Arc::new(AtomicU64::new(0));
+    let pool = match lane {
+        Lane::Quick => ctx.quick_pool.clone(),
+        Lane::Normal => None,
+    };
+    let started = std::time::Instant::now();
     let job = {
         let flags = flags.clone();
         let done = done.clone();
@@ -434,7 +467,11 @@ async fn run_chunk(ctx: &WorkerContext, chunk: ChunkRow, mut shutdown: watch::Re
         // megabytes).
         tokio::task::spawn_blocking(move || {
             let t0 = std::time::Instant::now();
-            let r = run_tasks(&spec, &tasks, &flags.cancel, &done);
+            let work = || run_tasks(&spec, &tasks, &flags.cancel, &done);
+            let r = match &pool {
+                Some(p) => p.install(work),
+                None => work(),
+            };
             tracing::debug!(
                 tasks = tasks.len(),
                 compute_ms = t0.elapsed().as_secs_f64() * 1e3,
@@ -450,6 +487,9 @@ async fn run_chunk(ctx: &WorkerContext, chunk: ChunkRow, mut shutdown: watch::Re
         match run.next().await {
             Step::Done(r) => break r,
             Step::Tick => {
+                if lane == Lane::Quick && started.elapsed() > QUICK_CHUNK_BUDGET {
+                    flags.stop(StopReason::Demoted);
+                }
                 let d = done.load(Ordering::Relaxed);
                 match ctx
                     .store
@@ -471,8 +511,19 @@ async fn run_chunk(ctx: &WorkerContext, chunk: ChunkRow, mut shutdown: watch::Re
         Ok(Err(StudyError::Cancelled)) => {
             match flags.reason() {
                 StopReason::Shutdown => {
-                    if let Err(e) = ctx.store.requeue_chunk(chunk.seq, claim).await {
+                    if let Err(e) = ctx.store.requeue_chunk(chunk.seq, claim, false).await {
                         tracing::error!(study = %chunk.study_id, error = %e, "cannot requeue a chunk");
+                    }
+                }
+                StopReason::Demoted => {
+                    match ctx.store.requeue_chunk(chunk.seq, claim, true).await {
+                        Ok(_) => {
+                            tracing::info!(study = %chunk.study_id, batch = chunk.batch,
+                                chunk = chunk.idx, "chunk outlasted the quick lane; moved to the normal lane");
+                            ctx.chunks_planned.notify_waiters();
+                        }
+                        Err(e) => tracing::error!(study = %chunk.study_id, error = %e,
+                            "cannot move a chunk to the normal lane; its lease will expire"),
                     }
                 }
                 // Cancelled, deleted or taken over: the coordinator (or the new owner)

@@ -14,12 +14,31 @@ use crate::study::{Counter, RunContext};
 use crate::track::TrackSpec;
 
 /// An inclusive range of speeds [mph].
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct SpeedRange {
     pub from: f64,
     pub to: f64,
     pub step: f64,
+}
+
+/// Only the object form `{"from", "to", "step"}`: serde's derived form would also read
+/// an array such as `[10, 11, 12]` by position as from/to/step.
+impl<'de> Deserialize<'de> for SpeedRange {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Fields {
+            from: f64,
+            to: f64,
+            step: f64,
+        }
+        let f: Fields = crate::spec::object_only(d, "an object {from, to, step}")?;
+        Ok(SpeedRange {
+            from: f.from,
+            to: f.to,
+            step: f.step,
+        })
+    }
 }
 
 /// Most speeds one sweep may have.

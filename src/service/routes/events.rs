@@ -5,10 +5,14 @@
 //! `deleted` when the study is deleted). Changes come from the in-process bus, with a
 //! database re-read when the bus lags or is quiet for a while.
 
+use std::collections::HashMap;
 use std::convert::Infallible;
+use std::net::{IpAddr, SocketAddr};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use axum::extract::{Path, State};
+use axum::extract::{ConnectInfo, Path, State};
+use axum::http::Extensions;
 use axum::response::sse::{Event, KeepAlive, Sse};
 use futures::stream::{self, Stream};
 use serde_json::json;
@@ -23,7 +27,58 @@ use crate::service::AppState;
 /// Re-read the study when the bus has been quiet this long.
 const QUIET: Duration = Duration::from_secs(1);
 
+/// Event streams open per client address, capped (`--max-streams-per-client`): 3000
+/// idle streams from one client would otherwise cost ~130 MB and as many sockets.
+#[derive(Debug, Default)]
+pub struct ClientStreams {
+    open: Mutex<HashMap<IpAddr, usize>>,
+}
+
+/// One open stream of a client; closing the stream (dropping it) gives the slot back.
+pub struct StreamSlot {
+    streams: Arc<ClientStreams>,
+    ip: IpAddr,
+}
+
+impl ClientStreams {
+    /// A slot for a new stream of `ip`, or `None` when it holds `limit` already.
+    pub fn open(self: &Arc<Self>, ip: IpAddr, limit: usize) -> Option<StreamSlot> {
+        let mut m = self.open.lock().ok()?;
+        let n = m.entry(ip).or_default();
+        if *n >= limit {
+            return None;
+        }
+        *n += 1;
+        Some(StreamSlot {
+            streams: self.clone(),
+            ip,
+        })
+    }
+
+    pub fn count(&self, ip: IpAddr) -> usize {
+        self.open
+            .lock()
+            .ok()
+            .and_then(|m| m.get(&ip).copied())
+            .unwrap_or(0)
+    }
+}
+
+impl Drop for StreamSlot {
+    fn drop(&mut self) {
+        if let Ok(mut m) = self.streams.open.lock() {
+            if let Some(n) = m.get_mut(&self.ip) {
+                *n = n.saturating_sub(1);
+                if *n == 0 {
+                    m.remove(&self.ip);
+                }
+            }
+        }
+    }
+}
+
 struct Cursor {
+    _slot: Option<StreamSlot>,
     store: Store,
     id: String,
     rx: broadcast::Receiver<Change>,
@@ -122,12 +177,25 @@ async fn next_event(mut c: Cursor) -> Option<(Result<Event, Infallible>, Cursor)
 pub async fn events(
     State(state): State<AppState>,
     Path(id): Path<String>,
+    extensions: Extensions,
 ) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ApiError> {
+    let limit = state.settings.http.max_streams_per_client;
+    // The peer's address, set by the server on every request (`service::server`).
+    let slot = match extensions.get::<ConnectInfo<SocketAddr>>() {
+        Some(ConnectInfo(addr)) => Some(
+            state
+                .streams
+                .open(addr.ip(), limit)
+                .ok_or(ApiError::TooManyStreams { limit })?,
+        ),
+        None => None,
+    };
     // Subscribe before reading, so no change between the read and the stream is lost.
     let rx = state.bus.subscribe();
     let row = find(&state, &id).await?;
     let first = Snapshot::from_row(&row)?;
     let cursor = Cursor {
+        _slot: slot,
         store: state.store.clone(),
         id: row.id.clone(),
         rx,
@@ -138,4 +206,23 @@ pub async fn events(
     };
     let stream = stream::unfold(cursor, next_event);
     Ok(Sse::new(stream).keep_alive(KeepAlive::default()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_client_gets_its_limit_of_streams_and_a_closed_one_frees_a_slot() {
+        let s = Arc::new(ClientStreams::default());
+        let a: IpAddr = "10.0.0.1".parse().unwrap();
+        let b: IpAddr = "10.0.0.2".parse().unwrap();
+        let one = s.open(a, 2).unwrap();
+        let _two = s.open(a, 2).unwrap();
+        assert!(s.open(a, 2).is_none());
+        assert!(s.open(b, 2).is_some(), "other clients are not affected");
+        drop(one);
+        assert_eq!(s.count(a), 1);
+        assert!(s.open(a, 2).is_some());
+    }
 }

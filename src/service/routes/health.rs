@@ -18,14 +18,36 @@ pub async fn healthz() -> Json<Value> {
     Json(json!({ "status": "ok" }))
 }
 
-/// GET /readyz — the database answers.
+/// GET /readyz — the node can take work: the database answers, takes a write (this
+/// node's heartbeat), and the write is visible to readers, as it is to every other node.
+/// Not ready (503) while the disk is full or read-only, the database is unreachable, or
+/// writes are not committed (the node would show `lost`), and while shutting down.
 pub async fn readyz(State(state): State<AppState>) -> Result<Json<Value>, ApiError> {
+    if *state.shutdown.borrow() {
+        return Err(ApiError::NotReady("shutting down".into()));
+    }
     state
         .store
         .ping()
         .await
-        .map_err(|e| ApiError::Unavailable(e.to_string()))?;
-    Ok(Json(json!({ "status": "ready" })))
+        .map_err(|e| ApiError::NotReady(format!("the database does not answer: {e}")))?;
+    let written = state
+        .store
+        .node_heartbeat(&state.node.id)
+        .await
+        .map_err(|e| ApiError::NotReady(format!("the database takes no writes: {e}")))?;
+    match state.store.node_heartbeat_seen(&state.node.id).await {
+        Ok(Some((seen, false))) if seen >= written => Ok(Json(json!({ "status": "ready" }))),
+        Ok(Some((_, true))) => Err(ApiError::NotReady("this node has stopped".into())),
+        Ok(_) => Err(ApiError::NotReady(
+            "this node's heartbeat is not visible in the database (it shows as lost): \
+             writes are not being committed"
+                .into(),
+        )),
+        Err(e) => Err(ApiError::NotReady(format!(
+            "cannot read this node's heartbeat: {e}"
+        ))),
+    }
 }
 
 /// GET /metrics — Prometheus text format.

@@ -1,13 +1,16 @@
 //! GET /v1/studies/{id}/result — JSON, or the tabular part as CSV.
 
 use std::collections::HashMap;
+use std::sync::Arc;
 
+use axum::body::Bytes;
 use axum::extract::rejection::QueryRejection;
 use axum::extract::{Path, Query, State};
-use axum::http::{header, HeaderMap};
+use axum::http::{header, HeaderMap, HeaderValue};
 use axum::response::{IntoResponse, Response};
 
 use crate::service::problem::ApiError;
+use crate::service::reads::{pieces, Artifact, Table};
 use crate::service::routes::studies::find;
 use crate::service::store::{Status, StudyRow};
 use crate::service::AppState;
@@ -33,19 +36,57 @@ fn format(q: &HashMap<String, String>, headers: &HeaderMap) -> Result<Format, Ap
     let accept = headers
         .get(header::ACCEPT)
         .and_then(|v| v.to_str().ok())
-        .unwrap_or("")
-        .to_ascii_lowercase();
-    let wants_csv = accept.contains("text/csv");
-    let wants_json = accept.is_empty()
-        || accept.contains("application/json")
-        || accept.contains("*/*")
-        || accept.contains("application/*");
-    if wants_csv && !accept.contains("application/json") {
-        Ok(Format::Csv)
-    } else if wants_json {
-        Ok(Format::Json)
+        .unwrap_or("");
+    negotiate(accept).ok_or(ApiError::NotAcceptable("application/json or text/csv"))
+}
+
+/// Content negotiation (RFC 9110 §12.5.1) between JSON and CSV: each media range's
+/// quality, the most specific range deciding for each type (`text/csv` over `text/*`
+/// over `*/*`); the higher quality wins, JSON on a tie. No `Accept` means JSON.
+fn negotiate(accept: &str) -> Option<Format> {
+    if accept.trim().is_empty() {
+        return Some(Format::Json);
+    }
+    // (specificity, quality) of the most specific range matching each type.
+    let mut json: Option<(u8, f64)> = None;
+    let mut csv: Option<(u8, f64)> = None;
+    for range in accept.split(',') {
+        let mut parts = range.split(';');
+        let media = parts.next().unwrap_or("").trim().to_ascii_lowercase();
+        let q = parts
+            .filter_map(|p| p.trim().strip_prefix("q=").or(p.trim().strip_prefix("Q=")))
+            .find_map(|v| v.trim().parse::<f64>().ok())
+            .filter(|q| q.is_finite())
+            .unwrap_or(1.0)
+            .clamp(0.0, 1.0);
+        let (ty, sub) = media.split_once('/').unwrap_or((media.as_str(), ""));
+        let matches = |t: &str, s: &str| -> Option<u8> {
+            match (ty, sub) {
+                ("*", "*") => Some(0),
+                (a, "*") if a == t => Some(1),
+                (a, b) if a == t && (b == s || (s == "json" && b.ends_with("+json"))) => Some(2),
+                _ => None,
+            }
+        };
+        for (slot, t, s) in [
+            (&mut json, "application", "json"),
+            (&mut csv, "text", "csv"),
+        ] {
+            if let Some(spec) = matches(t, s) {
+                if slot.is_none_or(|(have, _)| spec > have) {
+                    *slot = Some((spec, q));
+                }
+            }
+        }
+    }
+    let qj = json.map_or(0.0, |(_, q)| q);
+    let qc = csv.map_or(0.0, |(_, q)| q);
+    if qj <= 0.0 && qc <= 0.0 {
+        None
+    } else if qc > qj {
+        Some(Format::Csv)
     } else {
-        Err(ApiError::NotAcceptable("application/json or text/csv"))
+        Some(Format::Json)
     }
 }
 
@@ -62,6 +103,9 @@ pub async fn succeeded_result(state: &AppState, row: &StudyRow) -> Result<String
         .ok_or_else(|| ApiError::Internal(format!("study {} has no stored result", row.id)))
 }
 
+/// GET /v1/studies/{id}/result — the stored JSON (sent in pieces under a heavy-read
+/// permit), or its table as CSV (decoded once, cached when it fits, streamed row by
+/// row). See `service::reads`.
 pub async fn result(
     State(state): State<AppState>,
     Path(id): Path<String>,
@@ -74,24 +118,82 @@ pub async fn result(
     })?;
     let fmt = format(&q, &headers)?;
     let row = find(&state, &id).await?;
-    let body = succeeded_result(&state, &row).await?;
+    let status = row.status()?;
+    if status != Status::Succeeded {
+        return Err(ApiError::NoResult { status });
+    }
     match fmt {
-        Format::Json => Ok(([(header::CONTENT_TYPE, "application/json")], body).into_response()),
+        Format::Json => {
+            let permit = state.reads.permit().await?;
+            let body = succeeded_result(&state, &row).await?;
+            let len = body.len();
+            let mut resp = pieces(Bytes::from(body), Some(permit)).into_response();
+            let h = resp.headers_mut();
+            h.insert(
+                header::CONTENT_TYPE,
+                HeaderValue::from_static("application/json"),
+            );
+            h.insert(header::CONTENT_LENGTH, HeaderValue::from(len));
+            Ok(resp)
+        }
         Format::Csv => {
-            let value: serde_json::Value = serde_json::from_str(&body)
-                .map_err(|e| ApiError::Internal(format!("stored result: {e}")))?;
-            let csv = crate::study::csv::to_csv(&value).ok_or(ApiError::NoTable)?;
-            Ok((
-                [
-                    (header::CONTENT_TYPE, "text/csv; charset=utf-8".to_string()),
-                    (
-                        header::CONTENT_DISPOSITION,
-                        format!("attachment; filename=\"{}.csv\"", row.id),
-                    ),
-                ],
-                csv,
-            )
-                .into_response())
+            let (table, permit) = state
+                .reads
+                .get_or_make(&row.id, "csv", || async {
+                    let body = succeeded_result(&state, &row).await?;
+                    let table = tokio::task::spawn_blocking(move || Table::decode(&body))
+                        .await
+                        .map_err(|e| ApiError::Internal(format!("csv task: {e}")))?
+                        .map_err(|e| ApiError::Internal(format!("stored result: {e}")))?
+                        .ok_or(ApiError::NoTable)?;
+                    Ok(Artifact::Table(Arc::new(table)))
+                })
+                .await?;
+            let Artifact::Table(table) = table else {
+                return Err(ApiError::Internal("csv cache holds a plot".into()));
+            };
+            let mut resp = table.body(permit).into_response();
+            let h = resp.headers_mut();
+            h.insert(
+                header::CONTENT_TYPE,
+                HeaderValue::from_static("text/csv; charset=utf-8"),
+            );
+            if let Ok(v) =
+                HeaderValue::from_str(&format!("attachment; filename=\"{}.csv\"", row.id))
+            {
+                h.insert(header::CONTENT_DISPOSITION, v);
+            }
+            Ok(resp)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn content_negotiation_weighs_ranges_and_prefers_json_on_ties() {
+        use Format::*;
+        for (accept, want) in [
+            ("", Some(Json)),
+            ("*/*", Some(Json)),
+            ("text/*", Some(Csv)),
+            ("text/csv", Some(Csv)),
+            ("TEXT/CSV; charset=utf-8", Some(Csv)),
+            ("application/json", Some(Json)),
+            ("application/problem+json", Some(Json)),
+            ("application/*", Some(Json)),
+            ("text/csv, application/json", Some(Json)),
+            ("text/csv, application/json;q=0.5", Some(Csv)),
+            ("text/*;q=0.9, */*;q=0.1", Some(Csv)),
+            ("*/*, text/csv;q=0", Some(Json)),
+            ("text/csv;q=0, application/json;q=0", None),
+            ("image/png", None),
+            ("text/html", None),
+            ("text/html, */*;q=0.8", Some(Json)),
+        ] {
+            assert_eq!(negotiate(accept), want, "Accept: {accept}");
         }
     }
 }

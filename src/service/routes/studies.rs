@@ -16,7 +16,9 @@ use uuid::Uuid;
 use crate::error::FieldError;
 use crate::service::bus::Change;
 use crate::service::problem::ApiError;
-use crate::service::store::{Inserted, ListFilter, NewStudy, Status, StudyRow};
+use crate::service::store::{
+    Inserted, ListFilter, NewStudy, Status, StoreError, StudyRow, QUICK_MAX_SIMULATIONS,
+};
 use crate::service::worker::StopReason;
 use crate::service::AppState;
 use crate::spec::StudySpec;
@@ -167,7 +169,7 @@ fn idempotency_key(headers: &HeaderMap) -> Result<Option<String>, ApiError> {
     let Some(v) = headers.get("idempotency-key") else {
         return Ok(None);
     };
-    let bad = |message: &str| ApiError::BadQuery {
+    let bad = |message: &str| ApiError::BadHeader {
         field: "Idempotency-Key".into(),
         message: message.into(),
     };
@@ -203,8 +205,21 @@ fn drain_cap(limit: usize) -> usize {
     limit.saturating_mul(8).max(8 << 20)
 }
 
-/// Read at most `limit` bytes of the body.
-async fn read_body(body: Body, limit: usize) -> Result<Vec<u8>, ApiError> {
+/// Read at most `limit` bytes of the body, all of it within `timeout` (a client that
+/// trickles its body holds a connection and a task: 408 past it).
+async fn read_body(
+    body: Body,
+    limit: usize,
+    timeout: std::time::Duration,
+) -> Result<Vec<u8>, ApiError> {
+    tokio::time::timeout(timeout, read_body_inner(body, limit))
+        .await
+        .map_err(|_| ApiError::RequestTimeout {
+            seconds: timeout.as_secs_f64(),
+        })?
+}
+
+async fn read_body_inner(body: Body, limit: usize) -> Result<Vec<u8>, ApiError> {
     let mut stream = body.into_data_stream();
     let mut buf = Vec::new();
     let mut seen = 0usize;
@@ -226,7 +241,17 @@ async fn read_body(body: Body, limit: usize) -> Result<Vec<u8>, ApiError> {
     Ok(buf)
 }
 
-/// POST /v1/studies
+/// A storage error while submitting: always a 503 (nothing was stored; the client may
+/// retry, best with its Idempotency-Key), never a 500 and never a 202. An error that is
+/// not a storage fault is logged with its cause.
+fn submit_failed(e: StoreError) -> ApiError {
+    if !e.is_transient() {
+        tracing::error!(cause = %e, "submission failed on a database error that is not a storage fault");
+    }
+    ApiError::Unavailable(e.to_string())
+}
+
+/// POST /v1/studies — 202 only once the study is committed.
 pub async fn create(
     State(state): State<AppState>,
     headers: HeaderMap,
@@ -242,7 +267,7 @@ pub async fn create(
     }
     is_json_content_type(&headers)?;
     let key = idempotency_key(&headers)?;
-    let bytes = read_body(body, limit).await?;
+    let bytes = read_body(body, limit, state.settings.http.body_timeout).await?;
     let value: Value =
         serde_json::from_slice(&bytes).map_err(|e| ApiError::BadJson(e.to_string()))?;
     let spec = StudySpec::from_value(value.clone())
@@ -258,14 +283,19 @@ pub async fn create(
         )]));
     }
     // The document as submitted (it passed validation, so the worker parses it again).
-    let canonical = value;
     let new = NewStudy {
         kind: spec.kind().to_string(),
-        spec: canonical.clone(),
+        spec: value,
         total,
         idempotency_key: key.clone(),
+        quick: total <= QUICK_MAX_SIMULATIONS,
     };
-    let (row, replayed) = match state.store.insert(new, state.settings.queue_limit).await? {
+    let inserted = state
+        .store
+        .insert(new, state.settings.queue_limit)
+        .await
+        .map_err(submit_failed)?;
+    let (row, replayed) = match inserted {
         Inserted::Created(row) => {
             state.wake.notify_one();
             state.bus.updated(&row);
@@ -273,7 +303,12 @@ pub async fn create(
             (row, false)
         }
         Inserted::Existing(row) => {
-            let same = serde_json::from_str::<Value>(&row.spec).is_ok_and(|v| v == canonical);
+            // The same study, however it was written (`15` or `15.0`, key order, defaults
+            // spelled out or not): compare the parsed specs, not the texts.
+            let same = serde_json::from_str::<Value>(&row.spec)
+                .ok()
+                .and_then(|v| StudySpec::from_value(v).ok())
+                .is_some_and(|stored| stored == spec);
             if !same {
                 return Err(ApiError::IdempotencyConflict(key.unwrap_or_default()));
             }
@@ -424,6 +459,7 @@ pub async fn delete(
     let id = parse_id(&id)?;
     state.running.stop(&id, StopReason::User);
     if state.store.delete(&id).await? {
+        state.reads.forget(&id);
         state.bus.publish(Change::Deleted(id.clone()));
         tracing::info!(study = %id, to = "deleted", "study state change");
         Ok(StatusCode::NO_CONTENT)

@@ -9,7 +9,10 @@
 use serde::Serialize;
 use sqlx::FromRow;
 
-use super::{channel, int, now, reader, writer, Claim, Liveness, Store, StoreError};
+use super::{
+    channel, int, now, reader, writer, Claim, Lane, Liveness, Store, StoreError,
+    QUICK_MAX_SIMULATIONS,
+};
 
 /// A chunk to be stored.
 #[derive(Debug, Clone)]
@@ -18,6 +21,13 @@ pub struct NewChunk {
     /// JSON array of the chunk's tasks.
     pub tasks: String,
     pub simulations: u64,
+}
+
+impl NewChunk {
+    /// Bytes of the task list kept in the database.
+    fn bytes(&self) -> i64 {
+        self.tasks.len() as i64
+    }
 }
 
 /// A claimed chunk: what a compute slot needs to run it.
@@ -30,6 +40,8 @@ pub struct ChunkRow {
     pub tasks: String,
     pub simulations: i64,
     pub attempts: i64,
+    /// Claimable by the quick lane.
+    pub quick: bool,
 }
 
 /// A chunk as the API shows it (no tasks, no output).
@@ -72,6 +84,8 @@ pub struct BatchState {
     pub done: i64,
     /// The first failed or cancelled chunk: (index, error).
     pub failed: Option<(i64, String)>,
+    /// Chunks that are not (or no longer) quick.
+    pub slow: i64,
 }
 
 impl BatchState {
@@ -80,7 +94,7 @@ impl BatchState {
     }
 }
 
-const CLAIMED: &str = "seq, study_id, batch, idx, tasks, simulations, attempts";
+const CLAIMED: &str = "seq, study_id, batch, idx, tasks, simulations, attempts, quick";
 
 impl Store {
     /// Store batch `batch` of `study` as `chunks` unless it was planned before; a batch
@@ -94,6 +108,9 @@ impl Store {
     /// study planned now shares the slots evenly, simulation for simulation, with the
     /// studies already waiting — a quick study is not starved behind a 10⁵-simulation
     /// grid, nor the grid by a stream of quick ones.
+    ///
+    /// `quick`: the study is quick; its chunks of at most [`QUICK_MAX_SIMULATIONS`]
+    /// simulations may then run on the quick lane too.
     pub async fn ensure_batch(
         &self,
         study: &str,
@@ -101,9 +118,10 @@ impl Store {
         batch: i64,
         digest: &str,
         chunks: &[NewChunk],
+        quick: bool,
     ) -> Result<bool, StoreError> {
         let created = self
-            .insert_batch(study, claim, batch, digest, chunks)
+            .insert_batch(study, claim, batch, digest, chunks, quick)
             .await?;
         if created {
             self.notify(channel::CHUNKS).await;
@@ -118,6 +136,7 @@ impl Store {
         batch: i64,
         digest: &str,
         chunks: &[NewChunk],
+        quick: bool,
     ) -> Result<bool, StoreError> {
         let owner = format!(
             "SELECT id FROM studies \
@@ -181,7 +200,8 @@ impl Store {
             // engines' limits).
             for part in chunks.chunks(500) {
                 let mut q = sqlx::QueryBuilder::new(
-                    "INSERT INTO chunks (study_id, batch, idx, status, tasks, simulations, vt, created_at) ",
+                    "INSERT INTO chunks (study_id, batch, idx, status, tasks, simulations, vt, \
+                         created_at, quick) ",
                 );
                 q.push_values(part, |mut row, c| {
                     vt += int(c.simulations);
@@ -192,25 +212,32 @@ impl Store {
                         .push_bind(c.tasks.as_str())
                         .push_bind(int(c.simulations))
                         .push_bind(vt)
-                        .push_bind(created_at.as_str());
+                        .push_bind(created_at.as_str())
+                        .push_bind(quick && c.simulations <= QUICK_MAX_SIMULATIONS);
                 });
                 q.build().execute(&mut *tx).await?;
             }
+            sqlx::query("UPDATE studies SET stored_bytes = stored_bytes + $1 WHERE id = $2")
+                .bind(chunks.iter().map(NewChunk::bytes).sum::<i64>())
+                .bind(study)
+                .execute(&mut *tx)
+                .await?;
             tx.commit().await?;
             Ok(true)
         })
     }
 
-    /// Atomically take the chunk with the smallest virtual time (see `ensure_batch`) that
-    /// is queued, or running under an expired lease and not out of attempts, for `node`
-    /// until `lease_until_ms`.
+    /// Atomically take the chunk of `lane` with the smallest virtual time (see
+    /// `ensure_batch`) that is queued, or running under an expired lease and not out of
+    /// attempts, for `node` until `lease_until_ms`.
     pub async fn claim_chunk(
         &self,
         node: &str,
         lease_until_ms: i64,
         max_attempts: u32,
+        lane: Lane,
     ) -> Result<Option<ChunkRow>, StoreError> {
-        let q = self.claim_sql("chunks", "", "vt, seq", CLAIMED);
+        let q = self.claim_sql("chunks", lane, "", "vt, seq", CLAIMED);
         self.claim_row(&q, node, lease_until_ms, max_attempts).await
     }
 
@@ -280,18 +307,26 @@ impl Store {
         Ok(r > 0)
     }
 
-    /// Graceful stop interrupted `node`'s run of a chunk: back to the queue, the attempt
-    /// not counted.
-    pub async fn requeue_chunk(&self, seq: i64, claim: Claim<'_>) -> Result<bool, StoreError> {
+    /// `node`'s run of a chunk was interrupted (graceful stop, or the quick lane giving
+    /// up a chunk that runs longer than it allows: `demote`): back to the queue, the
+    /// attempt not counted. A demoted chunk is no longer quick.
+    pub async fn requeue_chunk(
+        &self,
+        seq: i64,
+        claim: Claim<'_>,
+        demote: bool,
+    ) -> Result<bool, StoreError> {
         let r = writer!(self, |db| {
             sqlx::query(
                 "UPDATE chunks SET status = 'queued', progress_done = 0, lease_expires_ms = NULL, \
-                     attempts = CASE WHEN attempts > 0 THEN attempts - 1 ELSE 0 END \
+                     attempts = CASE WHEN attempts > 0 THEN attempts - 1 ELSE 0 END, \
+                     quick = CASE WHEN $4 THEN FALSE ELSE quick END \
                  WHERE seq = $1 AND status = 'running' AND node_id = $2 AND attempts = $3",
             )
             .bind(seq)
             .bind(claim.node)
             .bind(claim.attempt)
+            .bind(demote)
             .execute(db)
             .await?
             .rows_affected()
@@ -304,20 +339,24 @@ impl Store {
 
     /// Where batch `batch` of `study` stands.
     pub async fn batch_state(&self, study: &str, batch: i64) -> Result<BatchState, StoreError> {
-        let rows: Vec<(String, i64)> = reader!(self, |db| {
+        let rows: Vec<(String, bool, i64)> = reader!(self, |db| {
             sqlx::query_as(
-            "SELECT status, COUNT(*) FROM chunks WHERE study_id = $1 AND batch = $2 GROUP BY status",
-        )
-        .bind(study)
-        .bind(batch)
-        .fetch_all(db)
-        .await?
+                "SELECT status, quick, COUNT(*) FROM chunks WHERE study_id = $1 AND batch = $2 \
+                 GROUP BY status, quick",
+            )
+            .bind(study)
+            .bind(batch)
+            .fetch_all(db)
+            .await?
         });
         let mut state = BatchState::default();
         // (A batch always has at least one chunk: the planner never stores empty ones.)
         let mut bad = false;
-        for (status, n) in rows {
+        for (status, quick, n) in rows {
             state.total += n;
+            if !quick {
+                state.slow += n;
+            }
             match status.as_str() {
                 "done" => state.done += n,
                 "failed" | "cancelled" => bad = true,

@@ -9,14 +9,21 @@
 //! SQLite: WAL journal, `synchronous = NORMAL`, a busy timeout, and every write through a
 //! pool of exactly one connection, so writes are serialized in-process and "database is
 //! locked" cannot reach a client; reads go through a separate pool and never block the
-//! writer. PostgreSQL: one pool; concurrent claims by many nodes skip each other's locked
-//! rows.
+//! writer. A writer connection whose transaction state is in doubt after a failed write
+//! (disk full, I/O error) is closed and replaced, never reused. PostgreSQL: one pool;
+//! concurrent claims by many nodes skip each other's locked rows.
+//!
+//! Errors are classified ([`StoreError::is_transient`]): a fault of the storage or the
+//! connection (I/O, disk full, read-only, locked, connection lost) is worth retrying and
+//! is answered 503; anything else is a defect or corruption (500, logged with its cause).
 
 mod chunks;
 mod nodes;
+mod retention;
 
 pub use chunks::{BatchState, ChunkInfo, ChunkOutcome, ChunkRow, NewChunk};
 pub use nodes::{NodeInfo, NodeRow};
+pub use retention::Retained;
 
 use std::collections::HashMap;
 use std::str::FromStr;
@@ -25,7 +32,10 @@ use std::time::Duration;
 use chrono::{SecondsFormat, Utc};
 use serde::{Deserialize, Serialize};
 use sqlx::postgres::{PgConnectOptions, PgPoolOptions};
-use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::sqlite::{
+    SqliteAutoVacuum, SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous,
+};
+use sqlx::Connection as _;
 use sqlx::{FromRow, PgPool, SqlitePool};
 use uuid::Uuid;
 
@@ -102,25 +112,62 @@ pub enum StoreError {
 }
 
 impl StoreError {
-    /// A failure of the connection rather than of the data: worth retrying later.
+    /// A fault of the storage or of the connection to it rather than of the data: the
+    /// same call may succeed later (the disk has room again, the server is back). Disk
+    /// full, I/O errors, a read-only file system, a locked or busy database, a lost or
+    /// refused connection, a pool with no connection to give; PostgreSQL's connection
+    /// exceptions, operator intervention (shutdown, restart), insufficient resources,
+    /// serialization failures and deadlocks.
     pub fn is_transient(&self) -> bool {
         match self {
-            StoreError::Db(
-                sqlx::Error::Io(_)
-                | sqlx::Error::PoolTimedOut
-                | sqlx::Error::PoolClosed
-                | sqlx::Error::WorkerCrashed
-                | sqlx::Error::Tls(_)
-                | sqlx::Error::Protocol(_),
-            ) => true,
-            // PostgreSQL: connection exceptions, operator intervention (shutdown),
-            // serialization failure and deadlock (retry the transaction).
-            StoreError::Db(sqlx::Error::Database(e)) => e.code().is_some_and(|c| {
-                c.starts_with("08") || c.starts_with("57P") || c == "40001" || c == "40P01"
-            }),
+            StoreError::Db(e) => db_error_is_transient(e),
+            StoreError::Migrate(sqlx::migrate::MigrateError::Execute(e)) => {
+                db_error_is_transient(e)
+            }
             _ => false,
         }
     }
+}
+
+/// See [`StoreError::is_transient`].
+fn db_error_is_transient(e: &sqlx::Error) -> bool {
+    match e {
+        sqlx::Error::Io(_)
+        | sqlx::Error::PoolTimedOut
+        | sqlx::Error::PoolClosed
+        | sqlx::Error::WorkerCrashed
+        | sqlx::Error::Tls(_)
+        | sqlx::Error::Protocol(_) => true,
+        sqlx::Error::Database(d) => {
+            if let Some(s) = d.try_downcast_ref::<sqlx::sqlite::SqliteError>() {
+                let code = sqlx::error::DatabaseError::code(s)
+                    .and_then(|c| c.parse::<i32>().ok())
+                    .unwrap_or_default();
+                sqlite_code_is_transient(code)
+            } else {
+                d.code().is_some_and(|c| pg_code_is_transient(&c))
+            }
+        }
+        _ => false,
+    }
+}
+
+/// SQLite result codes (primary code = the low byte of the extended one): BUSY 5,
+/// LOCKED 6, NOMEM 7, READONLY 8, IOERR 10, FULL 13, CANTOPEN 14, PROTOCOL 15.
+fn sqlite_code_is_transient(extended: i32) -> bool {
+    matches!(extended & 0xff, 5 | 6 | 7 | 8 | 10 | 13 | 14 | 15)
+}
+
+/// PostgreSQL SQLSTATEs: class 08 (connection exception), 53 (insufficient resources:
+/// disk full, out of memory, too many connections), 57P (operator intervention:
+/// shutdown, crash, cannot connect now), 58 (system error: I/O), serialization failure,
+/// deadlock, lock not available, read-only transaction (a standby).
+fn pg_code_is_transient(code: &str) -> bool {
+    code.starts_with("08")
+        || code.starts_with("53")
+        || code.starts_with("57P")
+        || code.starts_with("58")
+        || matches!(code, "40001" | "40P01" | "55P03" | "25006")
 }
 
 /// The fencing token of claimed work: the claiming node and the attempt number its
@@ -153,6 +200,10 @@ pub struct StudyRow {
     /// The node coordinating the study while it runs (kept afterwards: the last one).
     pub node_id: Option<String>,
     pub lease_expires_ms: Option<i64>,
+    /// The quick lane may coordinate the study and run its chunks.
+    pub quick: bool,
+    /// Bytes the study keeps in the database (spec, result, chunk tasks).
+    pub stored_bytes: i64,
 }
 
 impl StudyRow {
@@ -168,6 +219,30 @@ pub struct NewStudy {
     pub spec: serde_json::Value,
     pub total: u64,
     pub idempotency_key: Option<String>,
+    /// Small enough for the quick lane (see [`QUICK_MAX_SIMULATIONS`]).
+    pub quick: bool,
+}
+
+/// Studies of at most this many simulations (and their chunks) may run on a node's quick
+/// lane; one whose run there outlasts the lane's budget is moved to the normal lane.
+pub const QUICK_MAX_SIMULATIONS: u64 = 64;
+
+/// Which claims a coordinator or compute slot makes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Lane {
+    /// Any work, oldest (studies) or smallest virtual time (chunks) first.
+    Normal,
+    /// Only work marked quick.
+    Quick,
+}
+
+impl Lane {
+    fn filter(self) -> &'static str {
+        match self {
+            Lane::Normal => "TRUE",
+            Lane::Quick => "quick = TRUE",
+        }
+    }
 }
 
 /// What `insert` did.
@@ -222,7 +297,12 @@ pub(crate) fn int(n: u64) -> i64 {
 
 const COLUMNS: &str = "seq, id, kind, status, spec, idempotency_key, progress_done, \
      progress_total, attempts, error, cancel_requested, created_at, started_at, finished_at, \
-     node_id, lease_expires_ms";
+     node_id, lease_expires_ms, quick, stored_bytes";
+
+/// [`COLUMNS`] without the spec body (the list endpoint never reads it).
+const LIST_COLUMNS: &str = "seq, id, kind, status, '' AS spec, idempotency_key, progress_done, \
+     progress_total, attempts, error, cancel_requested, created_at, started_at, finished_at, \
+     node_id, lease_expires_ms, quick, stored_bytes";
 
 /// The database engine behind a [`Store`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -363,6 +443,10 @@ impl Store {
         };
         let options = options
             .create_if_missing(true)
+            // New files free pages as retention deletes (`incremental_vacuum`); on older
+            // files the setting only takes effect after a manual VACUUM, and freed pages
+            // are reused instead.
+            .auto_vacuum(SqliteAutoVacuum::Incremental)
             .journal_mode(SqliteJournalMode::Wal)
             .synchronous(SqliteSynchronous::Normal)
             .busy_timeout(Duration::from_secs(10))
@@ -370,13 +454,32 @@ impl Store {
         let writer = SqlitePoolOptions::new()
             .max_connections(1)
             .min_connections(1)
-            .acquire_timeout(Duration::from_secs(30))
+            .acquire_timeout(Duration::from_secs(10))
+            // A failed COMMIT or ROLLBACK (disk full, I/O error, read-only file system)
+            // can leave sqlx's count of open transactions out of step with SQLite's: the
+            // next BEGIN would then open a SAVEPOINT inside a transaction nobody commits,
+            // and every later write would be acknowledged and silently lost. A connection
+            // still in a transaction when it comes back to the pool is closed (the pool
+            // opens a fresh one). The ping orders this check after the rollback a dropped
+            // transaction queued.
+            .after_release(|conn, _meta| {
+                Box::pin(async move {
+                    conn.ping().await?;
+                    let clean = !sqlx::Connection::is_in_transaction(conn);
+                    if !clean {
+                        tracing::warn!(
+                            "closing a database connection left inside a failed transaction"
+                        );
+                    }
+                    Ok(clean)
+                })
+            })
             .connect_with(options.clone())
             .await?;
         sqlx::migrate!("./migrations/sqlite").run(&writer).await?;
         let reader = SqlitePoolOptions::new()
             .max_connections(4)
-            .acquire_timeout(Duration::from_secs(30))
+            .acquire_timeout(Duration::from_secs(10))
             .connect_with(options)
             .await?;
         Ok(Self {
@@ -387,9 +490,11 @@ impl Store {
 
     async fn connect_postgres(db: &str, connections: u32) -> Result<Self, StoreError> {
         let options = PgConnectOptions::from_str(db)?;
+        // A short acquire timeout: while the server is away, a request fails (503) in
+        // seconds rather than hanging; background work retries with back-off.
         let pool = PgPoolOptions::new()
             .max_connections(connections)
-            .acquire_timeout(Duration::from_secs(30))
+            .acquire_timeout(Duration::from_secs(5))
             .connect_with(options)
             .await?;
         // Migrations take an advisory lock: nodes starting together migrate once.
@@ -469,10 +574,12 @@ impl Store {
     async fn insert_row(&self, new: NewStudy, queue_limit: u64) -> Result<Inserted, StoreError> {
         let select_key = format!("SELECT {COLUMNS} FROM studies WHERE idempotency_key = $1");
         let insert = format!(
-            "INSERT INTO studies (id, kind, status, spec, idempotency_key, progress_total, created_at) \
-             VALUES ($1, $2, 'queued', $3, $4, $5, $6) \
+            "INSERT INTO studies (id, kind, status, spec, idempotency_key, progress_total, created_at, \
+                 quick, stored_bytes) \
+             VALUES ($1, $2, 'queued', $3, $4, $5, $6, $7, $8) \
              ON CONFLICT (idempotency_key) DO NOTHING RETURNING {COLUMNS}"
         );
+        let spec = new.spec.to_string();
         writer!(self, |db| {
             let mut tx = db.begin().await?;
             if let Some(key) = &new.idempotency_key {
@@ -494,10 +601,12 @@ impl Store {
             let row: Option<StudyRow> = sqlx::query_as(&insert)
                 .bind(Uuid::new_v4().to_string())
                 .bind(&new.kind)
-                .bind(new.spec.to_string())
+                .bind(&spec)
                 .bind(&new.idempotency_key)
                 .bind(int(new.total))
                 .bind(now())
+                .bind(new.quick)
+                .bind(spec.len() as i64)
                 .fetch_optional(&mut *tx)
                 .await?;
             tx.commit().await?;
@@ -523,10 +632,10 @@ impl Store {
             .await?))
     }
 
-    /// Newest first.
+    /// Newest first; the rows' `spec` is empty (never read: specs may be megabytes).
     pub async fn list(&self, f: &ListFilter) -> Result<Vec<StudyRow>, StoreError> {
         let q = format!(
-            "SELECT {COLUMNS} FROM studies \
+            "SELECT {LIST_COLUMNS} FROM studies \
              WHERE ($1 IS NULL OR status = $1) AND ($2 IS NULL OR kind = $2) \
                  AND ($3 IS NULL OR seq < $3) \
              ORDER BY seq DESC LIMIT $4"
@@ -558,19 +667,27 @@ impl Store {
         node: &str,
         lease_until_ms: i64,
         max_attempts: u32,
+        lane: Lane,
     ) -> Result<Option<StudyRow>, StoreError> {
         // A study asked to cancel is not run again: the reaper ends it.
-        let q = self.claim_sql("studies", "AND cancel_requested = FALSE", "seq", COLUMNS);
+        let q = self.claim_sql(
+            "studies",
+            lane,
+            "AND cancel_requested = FALSE",
+            "seq",
+            COLUMNS,
+        );
         self.claim_row(&q, node, lease_until_ms, max_attempts).await
     }
 
-    /// The claim of leased work in `table`: the first row by `order` that is queued, or
-    /// running under an expired lease with attempts left (and `extra`), becomes
-    /// `running` under the claimer's lease, counting the attempt. Binds, in
+    /// The claim of leased work in `table`: the first row of `lane` by `order` that is
+    /// queued, or running under an expired lease with attempts left (and `extra`),
+    /// becomes `running` under the claimer's lease, counting the attempt. Binds, in
     /// [`Store::claim_row`]: now, node, lease deadline, now [ms], attempt cap.
     pub(crate) fn claim_sql(
         &self,
         table: &str,
+        lane: Lane,
         extra: &str,
         order: &str,
         returning: &str,
@@ -579,10 +696,11 @@ impl Store {
             "UPDATE {table} SET status = 'running', attempts = attempts + 1, started_at = $1, \
                  progress_done = 0, node_id = $2, lease_expires_ms = $3 \
              WHERE seq = (SELECT seq FROM {table} \
-                 WHERE status = 'queued' \
-                    OR (status = 'running' AND lease_expires_ms < $4 AND attempts < $5 {extra}) \
+                 WHERE {} AND (status = 'queued' \
+                    OR (status = 'running' AND lease_expires_ms < $4 AND attempts < $5 {extra})) \
                  ORDER BY {order} LIMIT 1{}) \
              RETURNING {returning}",
+            lane.filter(),
             self.backend().claim_lock()
         )
     }
@@ -679,6 +797,7 @@ impl Store {
                 tx.rollback().await?;
                 return Ok(None);
             }
+            let mut row = row;
             if let Outcome::Succeeded { result } = outcome {
                 sqlx::query(
                     "INSERT INTO results (study_id, body) VALUES ($1, $2) \
@@ -688,6 +807,15 @@ impl Store {
                 .bind(result)
                 .execute(&mut *tx)
                 .await?;
+                let added = result.len() as i64;
+                sqlx::query("UPDATE studies SET stored_bytes = stored_bytes + $1 WHERE id = $2")
+                    .bind(added)
+                    .bind(id)
+                    .execute(&mut *tx)
+                    .await?;
+                if let Some(r) = row.as_mut() {
+                    r.stored_bytes += added;
+                }
             }
             sqlx::query(END_CHUNKS)
                 .bind(now())
@@ -855,25 +983,29 @@ impl Store {
         })
     }
 
-    /// A run was interrupted (graceful stop, or the database was unreachable for too
-    /// long): put the study back without counting the attempt (its chunks stay: finished
-    /// ones are reused by the next run).
+    /// A run was interrupted (graceful stop, the database unreachable for too long, or
+    /// the quick lane giving up a study that runs longer than it allows: `demote`): put
+    /// the study back without counting the attempt (its chunks stay: finished ones are
+    /// reused by the next run). A demoted study is no longer quick.
     pub async fn requeue_interrupted(
         &self,
         id: &str,
         claim: Claim<'_>,
+        demote: bool,
     ) -> Result<bool, StoreError> {
         let r = writer!(self, |db| {
             sqlx::query(
                 "UPDATE studies SET status = 'queued', \
                      attempts = CASE WHEN attempts > 0 THEN attempts - 1 ELSE 0 END, \
-                     started_at = NULL, progress_done = 0, lease_expires_ms = NULL \
+                     started_at = NULL, progress_done = 0, lease_expires_ms = NULL, \
+                     quick = CASE WHEN $4 THEN FALSE ELSE quick END \
                  WHERE id = $1 AND status = 'running' AND node_id = $2 AND attempts = $3 \
                      AND cancel_requested = FALSE",
             )
             .bind(id)
             .bind(claim.node)
             .bind(claim.attempt)
+            .bind(demote)
             .execute(db)
             .await?
             .rows_affected()
@@ -981,6 +1113,7 @@ mod tests {
             spec: serde_json::json!({"kind":"simulate","speed_mph":15}),
             total: 1,
             idempotency_key: key.map(str::to_string),
+            quick: false,
         }
     }
 
@@ -1003,7 +1136,11 @@ mod tests {
                 let s = s.clone();
                 tasks.push(tokio::spawn(async move {
                     let mut got = Vec::new();
-                    while let Some(r) = s.claim_study(&format!("n{n}"), lease(), 3).await.unwrap() {
+                    while let Some(r) = s
+                        .claim_study(&format!("n{n}"), lease(), 3, Lane::Normal)
+                        .await
+                        .unwrap()
+                    {
                         got.push(r.id);
                     }
                     got
@@ -1027,9 +1164,17 @@ mod tests {
         for (s, ..) in &all {
             s.insert(new(None), 10).await.unwrap();
             s.insert(new(None), 10).await.unwrap();
-            let a = s.claim_study("n", lease(), 3).await.unwrap().unwrap();
+            let a = s
+                .claim_study("n", lease(), 3, Lane::Normal)
+                .await
+                .unwrap()
+                .unwrap();
             assert_eq!(s.recover(3).await.unwrap(), (1, 0));
-            let a2 = s.claim_study("n", lease(), 3).await.unwrap().unwrap();
+            let a2 = s
+                .claim_study("n", lease(), 3, Lane::Normal)
+                .await
+                .unwrap()
+                .unwrap();
             assert_eq!((a2.id.as_str(), a2.attempts), (a.id.as_str(), 2));
             assert_eq!(s.recover(2).await.unwrap(), (0, 1));
             let row = s.get(&a.id).await.unwrap().unwrap();
@@ -1049,11 +1194,15 @@ mod tests {
         for (s, ..) in &all {
             s.insert(new(None), 10).await.unwrap();
             let a = s
-                .claim_study("old", now_ms() - 1, 3)
+                .claim_study("old", now_ms() - 1, 3, Lane::Normal)
                 .await
                 .unwrap()
                 .unwrap();
-            let b = s.claim_study("new", lease(), 3).await.unwrap().unwrap();
+            let b = s
+                .claim_study("new", lease(), 3, Lane::Normal)
+                .await
+                .unwrap()
+                .unwrap();
             assert_eq!((a.id.as_str(), b.attempts), (b.id.as_str(), 2));
             assert_eq!(b.node_id.as_deref(), Some("new"));
             let old = c("old", a.attempts);
@@ -1072,7 +1221,7 @@ mod tests {
                 simulations: 1,
             }];
             assert!(matches!(
-                s.ensure_batch(&a.id, old, 0, "d", &plan).await,
+                s.ensure_batch(&a.id, old, 0, "d", &plan, false).await,
                 Err(StoreError::Fenced(_))
             ));
             let new_claim = c("new", b.attempts);
@@ -1087,8 +1236,16 @@ mod tests {
             // The same node claiming again after its own lease lapsed: the older claim
             // of that node is fenced off too.
             s.insert(new(None), 10).await.unwrap();
-            let first = s.claim_study("n", now_ms() - 1, 3).await.unwrap().unwrap();
-            let second = s.claim_study("n", lease(), 3).await.unwrap().unwrap();
+            let first = s
+                .claim_study("n", now_ms() - 1, 3, Lane::Normal)
+                .await
+                .unwrap()
+                .unwrap();
+            let second = s
+                .claim_study("n", lease(), 3, Lane::Normal)
+                .await
+                .unwrap()
+                .unwrap();
             assert_eq!(first.id, second.id);
             assert_eq!(
                 s.renew_study(&first.id, c("n", first.attempts), lease(), 0, 1)
@@ -1097,24 +1254,31 @@ mod tests {
                 Liveness::Stop
             );
             assert!(!s
-                .requeue_interrupted(&first.id, c("n", first.attempts))
+                .requeue_interrupted(&first.id, c("n", first.attempts), false)
                 .await
                 .unwrap());
             assert!(s
-                .requeue_interrupted(&first.id, c("n", second.attempts))
+                .requeue_interrupted(&first.id, c("n", second.attempts), false)
                 .await
                 .unwrap());
 
             // Out of attempts: an expired lease is not taken over but failed.
             s.insert(new(None), 10).await.unwrap();
-            let x = s.claim_study("x", now_ms() - 1, 1).await.unwrap();
+            let x = s
+                .claim_study("x", now_ms() - 1, 1, Lane::Normal)
+                .await
+                .unwrap();
             let x = match x {
                 Some(r) if r.attempts == 1 => r,
                 // The requeued study above came first; take the next one.
-                _ => s.claim_study("x", now_ms() - 1, 1).await.unwrap().unwrap(),
+                _ => s
+                    .claim_study("x", now_ms() - 1, 1, Lane::Normal)
+                    .await
+                    .unwrap()
+                    .unwrap(),
             };
             assert!(s
-                .claim_study("y", lease(), 1)
+                .claim_study("y", lease(), 1, Lane::Normal)
                 .await
                 .unwrap()
                 .is_none_or(|r| r.id != x.id));
@@ -1132,7 +1296,7 @@ mod tests {
         for (s, ..) in &all {
             s.insert(new(None), 10).await.unwrap();
             let a = s
-                .claim_study("dead", now_ms() - 1, 3)
+                .claim_study("dead", now_ms() - 1, 3, Lane::Normal)
                 .await
                 .unwrap()
                 .unwrap();
@@ -1141,18 +1305,26 @@ mod tests {
                 tasks: "[1]".into(),
                 simulations: 1,
             }];
-            s.ensure_batch(&a.id, c("dead", a.attempts), 0, "d", &plan)
+            s.ensure_batch(&a.id, c("dead", a.attempts), 0, "d", &plan, false)
                 .await
                 .unwrap();
             s.request_cancel(&a.id).await.unwrap();
             // Not taken over (it is to be cancelled), but ended by the reaper.
-            assert!(s.claim_study("other", lease(), 3).await.unwrap().is_none());
+            assert!(s
+                .claim_study("other", lease(), 3, Lane::Normal)
+                .await
+                .unwrap()
+                .is_none());
             let ended = s.reap_expired(3).await.unwrap();
             assert_eq!(ended.len(), 1);
             assert_eq!(ended[0].status().unwrap(), Status::Cancelled);
             let chunks = s.chunks_of(&a.id).await.unwrap();
             assert_eq!(chunks[0].status, "cancelled");
-            assert!(s.claim_chunk("w", lease(), 3).await.unwrap().is_none());
+            assert!(s
+                .claim_chunk("w", lease(), 3, Lane::Normal)
+                .await
+                .unwrap()
+                .is_none());
         }
         done(all).await;
     }
@@ -1164,7 +1336,12 @@ mod tests {
             let mut studies = Vec::new();
             for _ in 0..2 {
                 s.insert(new(None), 10).await.unwrap();
-                studies.push(s.claim_study("c", lease(), 3).await.unwrap().unwrap());
+                studies.push(
+                    s.claim_study("c", lease(), 3, Lane::Normal)
+                        .await
+                        .unwrap()
+                        .unwrap(),
+                );
             }
             let plan = |n: i64, sims: u64| -> Vec<NewChunk> {
                 (0..n)
@@ -1177,17 +1354,28 @@ mod tests {
             };
             // A big study of 6 chunks of 10, then a small one of 2 chunks of 10.
             let (big, small) = (&studies[0], &studies[1]);
-            s.ensure_batch(&big.id, c("c", big.attempts), 0, "b", &plan(6, 10))
+            s.ensure_batch(&big.id, c("c", big.attempts), 0, "b", &plan(6, 10), false)
                 .await
                 .unwrap();
-            let first = s.claim_chunk("w", lease(), 3).await.unwrap().unwrap();
+            let first = s
+                .claim_chunk("w", lease(), 3, Lane::Normal)
+                .await
+                .unwrap()
+                .unwrap();
             assert_eq!((first.study_id.as_str(), first.idx), (big.id.as_str(), 0));
-            s.ensure_batch(&small.id, c("c", small.attempts), 0, "s", &plan(2, 10))
-                .await
-                .unwrap();
+            s.ensure_batch(
+                &small.id,
+                c("c", small.attempts),
+                0,
+                "s",
+                &plan(2, 10),
+                false,
+            )
+            .await
+            .unwrap();
             let order: Vec<(bool, i64)> = {
                 let mut v = Vec::new();
-                while let Some(ch) = s.claim_chunk("w", lease(), 3).await.unwrap() {
+                while let Some(ch) = s.claim_chunk("w", lease(), 3, Lane::Normal).await.unwrap() {
                     v.push((ch.study_id == small.id, ch.idx));
                 }
                 v
@@ -1215,7 +1403,11 @@ mod tests {
         let all = stores().await;
         for (s, ..) in &all {
             s.insert(new(None), 10).await.unwrap();
-            let st = s.claim_study("c", lease(), 3).await.unwrap().unwrap();
+            let st = s
+                .claim_study("c", lease(), 3, Lane::Normal)
+                .await
+                .unwrap()
+                .unwrap();
             let coord = c("c", st.attempts);
             let plan: Vec<NewChunk> = (0..3)
                 .map(|i| NewChunk {
@@ -1224,21 +1416,32 @@ mod tests {
                     simulations: 2,
                 })
                 .collect();
-            assert!(s.ensure_batch(&st.id, coord, 0, "d", &plan).await.unwrap());
+            assert!(s
+                .ensure_batch(&st.id, coord, 0, "d", &plan, false)
+                .await
+                .unwrap());
             // A rerun finds the batch planned (even when it would split it otherwise);
             // other tasks under the same batch number are refused.
             assert!(!s
-                .ensure_batch(&st.id, coord, 0, "d", &plan[..1])
+                .ensure_batch(&st.id, coord, 0, "d", &plan[..1], false)
                 .await
                 .unwrap());
             assert!(s
-                .ensure_batch(&st.id, coord, 0, "other", &plan)
+                .ensure_batch(&st.id, coord, 0, "other", &plan, false)
                 .await
                 .is_err());
             assert_eq!(s.chunks_of(&st.id).await.unwrap().len(), 3);
 
-            let c0 = s.claim_chunk("w1", lease(), 3).await.unwrap().unwrap();
-            let c1 = s.claim_chunk("w2", now_ms() - 1, 3).await.unwrap().unwrap();
+            let c0 = s
+                .claim_chunk("w1", lease(), 3, Lane::Normal)
+                .await
+                .unwrap()
+                .unwrap();
+            let c1 = s
+                .claim_chunk("w2", now_ms() - 1, 3, Lane::Normal)
+                .await
+                .unwrap()
+                .unwrap();
             assert_eq!((c0.idx, c1.idx), (0, 1));
             let w1 = c("w1", c0.attempts);
             assert_eq!(
@@ -1246,7 +1449,11 @@ mod tests {
                 Liveness::Continue
             );
             // c1's lease expired: w3 takes it over, w2 can no longer finish it.
-            let c1b = s.claim_chunk("w3", lease(), 3).await.unwrap().unwrap();
+            let c1b = s
+                .claim_chunk("w3", lease(), 3, Lane::Normal)
+                .await
+                .unwrap()
+                .unwrap();
             assert_eq!((c1b.seq, c1b.attempts), (c1.seq, 2));
             let out = |o: &str| ChunkOutcome::Done { output: o.into() };
             assert!(!s
@@ -1262,8 +1469,16 @@ mod tests {
             assert_eq!((state.total, state.done, state.complete()), (3, 2, false));
             assert_eq!(s.chunk_progress(&st.id).await.unwrap(), 4);
             // Out of attempts (cap 1 here): an expired chunk fails instead of being retried.
-            let c2 = s.claim_chunk("w9", now_ms() - 1, 3).await.unwrap().unwrap();
-            assert!(s.claim_chunk("w1", lease(), 1).await.unwrap().is_none());
+            let c2 = s
+                .claim_chunk("w9", now_ms() - 1, 3, Lane::Normal)
+                .await
+                .unwrap()
+                .unwrap();
+            assert!(s
+                .claim_chunk("w1", lease(), 1, Lane::Normal)
+                .await
+                .unwrap()
+                .is_none());
             s.reap_expired(1).await.unwrap();
             let st2 = s.batch_state(&st.id, 0).await.unwrap();
             let (i, e) = st2.failed.clone().unwrap();
@@ -1277,9 +1492,20 @@ mod tests {
             .await
             .unwrap()
             .rows_affected());
-            let c2 = s.claim_chunk("w1", lease(), 3).await.unwrap().unwrap();
-            assert!(s.requeue_chunk(c2.seq, c("w1", c2.attempts)).await.unwrap());
-            let c2 = s.claim_chunk("w1", lease(), 3).await.unwrap().unwrap();
+            let c2 = s
+                .claim_chunk("w1", lease(), 3, Lane::Normal)
+                .await
+                .unwrap()
+                .unwrap();
+            assert!(s
+                .requeue_chunk(c2.seq, c("w1", c2.attempts), false)
+                .await
+                .unwrap());
+            let c2 = s
+                .claim_chunk("w1", lease(), 3, Lane::Normal)
+                .await
+                .unwrap()
+                .unwrap();
             assert_eq!(c2.attempts, 1);
             assert!(s
                 .finish_chunk(c2.seq, c("w1", c2.attempts), &out("[\"c\"]"))
@@ -1298,10 +1524,14 @@ mod tests {
             let info = s.chunks_of(&st.id).await.unwrap();
             assert_eq!(info[1].node_id.as_deref(), Some("w3"));
             // Cancel reaches a running chunk through its heartbeat.
-            s.ensure_batch(&st.id, coord, 1, "d1", &plan[..1])
+            s.ensure_batch(&st.id, coord, 1, "d1", &plan[..1], false)
                 .await
                 .unwrap();
-            let ch = s.claim_chunk("w1", lease(), 3).await.unwrap().unwrap();
+            let ch = s
+                .claim_chunk("w1", lease(), 3, Lane::Normal)
+                .await
+                .unwrap()
+                .unwrap();
             s.request_cancel(&st.id).await.unwrap();
             assert_eq!(
                 s.renew_chunk(ch.seq, c("w1", ch.attempts), lease(), 0)
@@ -1341,7 +1571,11 @@ mod tests {
             s.register_node(&info).await.unwrap();
             s.node_heartbeat("node-1").await.unwrap();
             s.insert(new(None), 10).await.unwrap();
-            let st = s.claim_study("node-1", lease(), 3).await.unwrap().unwrap();
+            let st = s
+                .claim_study("node-1", lease(), 3, Lane::Normal)
+                .await
+                .unwrap()
+                .unwrap();
             let nodes = s.nodes(now_ms() - 60_000).await.unwrap();
             assert_eq!(nodes.len(), 1);
             assert_eq!(nodes[0].studies, vec![st.id.clone()]);
@@ -1378,7 +1612,11 @@ mod tests {
         let all = stores().await;
         for (s, ..) in &all {
             s.insert(new(None), 10).await.unwrap();
-            let r = s.claim_study("n", lease(), 3).await.unwrap().unwrap();
+            let r = s
+                .claim_study("n", lease(), 3, Lane::Normal)
+                .await
+                .unwrap()
+                .unwrap();
             let done = s
                 .finish(
                     &r.id,

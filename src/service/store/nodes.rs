@@ -65,16 +65,30 @@ impl Store {
         Ok(())
     }
 
-    pub async fn node_heartbeat(&self, id: &str) -> Result<(), StoreError> {
+    /// Record that node `id` is alive now; returns the time written [Unix ms].
+    pub async fn node_heartbeat(&self, id: &str) -> Result<i64, StoreError> {
+        let t = now_ms();
         writer!(self, |db| sqlx::query(
             "UPDATE nodes SET heartbeat_ms = $1 WHERE id = $2"
         )
-        .bind(now_ms())
+        .bind(t)
         .bind(id)
         .execute(db)
         .await?
         .rows_affected());
-        Ok(())
+        Ok(t)
+    }
+
+    /// The last heartbeat of node `id` as a reader sees it (what every other node sees),
+    /// and whether it stopped; `None` for an unknown node.
+    pub async fn node_heartbeat_seen(&self, id: &str) -> Result<Option<(i64, bool)>, StoreError> {
+        let row: Option<(i64, Option<String>)> = reader!(self, |db| sqlx::query_as(
+            "SELECT heartbeat_ms, stopped_at FROM nodes WHERE id = $1"
+        )
+        .bind(id)
+        .fetch_optional(db)
+        .await?);
+        Ok(row.map(|(ms, stopped)| (ms, stopped.is_some())))
     }
 
     pub async fn node_stopped(&self, id: &str) -> Result<(), StoreError> {
