@@ -1649,4 +1649,232 @@ mod tests {
         }
         done(all).await;
     }
+
+    /// A real SQLite fault, not a mock: the writer connection limited to a few more pages
+    /// (`max_page_count`, per connection) runs out of room like a full disk.
+    #[tokio::test]
+    async fn a_full_database_is_a_transient_error_and_never_an_acknowledged_loss() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = Store::connect(&dir.path().join("f.db").display().to_string())
+            .await
+            .unwrap();
+        let Pools::Sqlite { writer, .. } = &s.pools else {
+            panic!()
+        };
+        let (pages,): (i64,) = sqlx::query_as("PRAGMA page_count")
+            .fetch_one(writer)
+            .await
+            .unwrap();
+        sqlx::query(&format!("PRAGMA max_page_count = {}", pages + 8))
+            .execute(writer)
+            .await
+            .unwrap();
+        let big = |n: usize| NewStudy {
+            spec: serde_json::json!({"kind":"simulate","pad":"x".repeat(n)}),
+            ..new(None)
+        };
+        let mut full = None;
+        for _ in 0..20 {
+            match s.insert(big(20_000), 1000).await {
+                Ok(_) => {}
+                Err(e) => {
+                    full = Some(e);
+                    break;
+                }
+            }
+        }
+        let e = full.expect("the limited database filled up");
+        assert!(e.is_transient(), "{e}");
+        assert!(e.to_string().contains("full"), "{e}");
+        // Whatever comes next is either committed (and readable by everyone) or an
+        // error: never acknowledged and lost.
+        for _ in 0..5 {
+            if let Ok(Inserted::Created(row)) = s.insert(new(None), 1000).await {
+                assert!(
+                    s.get(&row.id).await.unwrap().is_some(),
+                    "acknowledged, not stored"
+                );
+            }
+        }
+        // A read-only database is transient too (it may be remounted), a constraint
+        // violation is not.
+        sqlx::query("PRAGMA query_only = ON")
+            .execute(writer)
+            .await
+            .unwrap();
+        let ro = s.insert(new(None), 1000).await.unwrap_err();
+        assert!(ro.is_transient(), "{ro}");
+        sqlx::query("PRAGMA query_only = OFF")
+            .execute(writer)
+            .await
+            .unwrap();
+        let Inserted::Created(row) = s.insert(new(None), 1000).await.unwrap() else {
+            panic!()
+        };
+        let dup = writer!(s, |db| sqlx::query(
+            "INSERT INTO studies (id, kind, status, spec, progress_total, created_at) \
+             VALUES ($1, 'simulate', 'queued', '{}', 1, 'now')"
+        )
+        .bind(&row.id)
+        .execute(db)
+        .await
+        .map(|_| ()));
+        let dup = StoreError::Db(dup.unwrap_err());
+        assert!(!dup.is_transient(), "{dup}");
+        assert!(!StoreError::Corrupt("x".into()).is_transient());
+        s.close().await;
+    }
+
+    #[test]
+    fn postgres_connection_and_resource_errors_are_transient() {
+        for c in [
+            "08006", "08001", "57P01", "57P03", "53100", "53300", "40001", "58030",
+        ] {
+            assert!(pg_code_is_transient(c), "{c}");
+        }
+        for c in ["23505", "42P01", "22P02", "XX001"] {
+            assert!(!pg_code_is_transient(c), "{c}");
+        }
+        // SQLITE_IOERR_WRITE (778) and SQLITE_BUSY_SNAPSHOT (517) by their primary code.
+        assert!(sqlite_code_is_transient(778) && sqlite_code_is_transient(517));
+        assert!(!sqlite_code_is_transient(19) && !sqlite_code_is_transient(11));
+    }
+
+    #[tokio::test]
+    async fn the_quick_lane_claims_only_quick_work_and_a_demoted_one_leaves_it() {
+        let all = stores().await;
+        for (s, ..) in &all {
+            let quick = |q: bool| NewStudy {
+                quick: q,
+                ..new(None)
+            };
+            s.insert(quick(false), 10).await.unwrap();
+            s.insert(quick(true), 10).await.unwrap();
+            let q = s
+                .claim_study("n", lease(), 3, Lane::Quick)
+                .await
+                .unwrap()
+                .unwrap();
+            assert!(q.quick);
+            assert!(s
+                .claim_study("n", lease(), 3, Lane::Quick)
+                .await
+                .unwrap()
+                .is_none());
+            // Chunks of a quick study are quick when small enough.
+            let plan: Vec<NewChunk> = [1, QUICK_MAX_SIMULATIONS + 1]
+                .iter()
+                .enumerate()
+                .map(|(i, &n)| NewChunk {
+                    idx: i as i64,
+                    tasks: format!("[{i}]"),
+                    simulations: n,
+                })
+                .collect();
+            let claim = c("n", q.attempts);
+            s.ensure_batch(&q.id, claim, 0, "d", &plan, true)
+                .await
+                .unwrap();
+            assert_eq!(s.batch_state(&q.id, 0).await.unwrap().slow, 1);
+            let ch = s
+                .claim_chunk("w", lease(), 3, Lane::Quick)
+                .await
+                .unwrap()
+                .unwrap();
+            assert_eq!(ch.idx, 0);
+            assert!(s
+                .claim_chunk("w", lease(), 3, Lane::Quick)
+                .await
+                .unwrap()
+                .is_none());
+            // Demoted: back to the queue, attempt not counted, for the normal lane only.
+            assert!(s
+                .requeue_chunk(ch.seq, c("w", ch.attempts), true)
+                .await
+                .unwrap());
+            assert!(s
+                .claim_chunk("w", lease(), 3, Lane::Quick)
+                .await
+                .unwrap()
+                .is_none());
+            assert_eq!(s.batch_state(&q.id, 0).await.unwrap().slow, 2);
+            let again = s
+                .claim_chunk("w", lease(), 3, Lane::Normal)
+                .await
+                .unwrap()
+                .unwrap();
+            assert_eq!((again.seq, again.attempts), (ch.seq, 1));
+            assert!(s.requeue_interrupted(&q.id, claim, true).await.unwrap());
+            assert!(s
+                .claim_study("n", lease(), 3, Lane::Quick)
+                .await
+                .unwrap()
+                .is_none());
+            let row = s.get(&q.id).await.unwrap().unwrap();
+            assert!(!row.quick && row.attempts == 0);
+            assert!(row.stored_bytes > 0);
+        }
+        done(all).await;
+    }
+
+    #[tokio::test]
+    async fn retention_deletes_ended_studies_by_age_then_by_bytes_oldest_first() {
+        let all = stores().await;
+        for (s, ..) in &all {
+            let mut ended = Vec::new();
+            for _ in 0..4 {
+                let Inserted::Created(_) = s.insert(new(None), 100).await.unwrap() else {
+                    panic!()
+                };
+                let r = s
+                    .claim_study("n", lease(), 3, Lane::Normal)
+                    .await
+                    .unwrap()
+                    .unwrap();
+                let result = Outcome::Succeeded {
+                    result: format!("{{\"pad\":\"{}\"}}", "y".repeat(1000)),
+                };
+                let done = s.finish(&r.id, c("n", r.attempts), &result).await.unwrap();
+                assert!(done.unwrap().stored_bytes > 1000);
+                ended.push(r.id);
+            }
+            let Inserted::Created(waiting) = s.insert(new(None), 100).await.unwrap() else {
+                panic!()
+            };
+            // The first two ended long ago.
+            for id in &ended[..2] {
+                writer!(s, |db| sqlx::query(
+                    "UPDATE studies SET finished_at = '2020-01-01T00:00:00.000Z' WHERE id = $1"
+                )
+                .bind(id)
+                .execute(db)
+                .await
+                .unwrap()
+                .rows_affected());
+            }
+            let before = s.stored_bytes().await.unwrap();
+            let r = s
+                .apply_retention(Some("2021-01-01T00:00:00.000Z"), None, None)
+                .await
+                .unwrap();
+            assert_eq!((r.by_age, r.by_bytes), (2, 0));
+            assert_eq!(r.stored_bytes, before - r.bytes_freed);
+            assert!(s.get(&ended[0]).await.unwrap().is_none());
+            assert!(s.result(&ended[1]).await.unwrap().is_none());
+            // Over the byte limit: the oldest ended study goes; the queued one stays
+            // even when the limit cannot be met.
+            let r = s
+                .apply_retention(None, Some(r.stored_bytes - 1), None)
+                .await
+                .unwrap();
+            assert_eq!(r.by_bytes, 1);
+            assert!(s.get(&ended[2]).await.unwrap().is_none());
+            assert!(s.get(&ended[3]).await.unwrap().is_some());
+            let r = s.apply_retention(None, Some(1), None).await.unwrap();
+            assert_eq!(r.by_bytes, 1);
+            assert!(s.get(&waiting.id).await.unwrap().is_some());
+            assert_eq!(s.stored_bytes().await.unwrap(), r.stored_bytes);
+        }
+        done(all).await;
+    }
 }
