@@ -229,8 +229,8 @@ impl AsyncWrite for TrackedIo {
 struct Registry {
     conns: Mutex<HashMap<u64, Arc<Conn>>>,
     next: AtomicU64,
-    /// Signalled when the last connection closes.
-    empty: Notify,
+    /// Signalled when a connection closes.
+    removed: Notify,
 }
 
 impl Registry {
@@ -245,14 +245,30 @@ impl Registry {
     fn remove(&self, id: u64) {
         if let Ok(mut m) = self.conns.lock() {
             m.remove(&id);
-            if m.is_empty() {
-                self.empty.notify_waiters();
-            }
         }
+        self.removed.notify_waiters();
     }
 
     fn len(&self) -> usize {
         self.conns.lock().map_or(0, |m| m.len())
+    }
+
+    /// Wait (at most `timeout`) until fewer than `n` connections are open.
+    async fn below(&self, n: usize, timeout: Duration) -> bool {
+        let deadline = tokio::time::sleep(timeout);
+        tokio::pin!(deadline);
+        loop {
+            let removed = self.removed.notified();
+            tokio::pin!(removed);
+            removed.as_mut().enable();
+            if self.len() < n {
+                return true;
+            }
+            tokio::select! {
+                _ = removed => {}
+                _ = &mut deadline => return false,
+            }
+        }
     }
 
     /// Make room for one more: close the oldest connection with no request in progress.
@@ -347,9 +363,13 @@ pub async fn serve(
                 continue;
             }
         };
-        if registry.len() >= cap && !registry.evict_one() {
-            tokio::spawn(reject_busy(tcp));
-            continue;
+        if registry.len() >= cap {
+            // Close the oldest idle or slow connection and wait for its descriptor to
+            // be free, so a burst of connections never runs the process out of them.
+            if !registry.evict_one() || !registry.below(cap, Duration::from_millis(200)).await {
+                tokio::spawn(reject_busy(tcp));
+                continue;
+            }
         }
         let _ = tcp.set_nodelay(true);
         let conn = Arc::new(Conn::new(clock));
@@ -370,16 +390,7 @@ pub async fn serve(
     }
     drop(listener);
     let _ = stop_tx.send(true);
-    let drained = async {
-        loop {
-            let empty = registry.empty.notified();
-            if registry.len() == 0 {
-                break;
-            }
-            empty.await;
-        }
-    };
-    if tokio::time::timeout(DRAIN, drained).await.is_err() {
+    if !registry.below(1, DRAIN).await {
         tracing::warn!(
             open = registry.len(),
             "connections still open after the drain period; closing them"

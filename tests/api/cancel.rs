@@ -44,6 +44,8 @@ async fn cancelling_a_running_sweep_stops_it_within_two_seconds() {
 async fn a_queued_study_is_cancelled_at_once_and_never_runs() {
     let s = TestServer::spawn_with(Options {
         workers: Some(1),
+        // No quick lane: the quick study has to wait behind the long one.
+        extra: vec!["--quick-slots".into(), "0".into()],
         ..Default::default()
     })
     .await;

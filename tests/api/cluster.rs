@@ -5,36 +5,9 @@
 use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
-use rockstudy::service::store::testing;
 use serde_json::{json, Value};
 
-use crate::helpers::{Options, TestServer, WorkerProc};
-
-/// A scratch database, dropped at the end of the test (also when it fails).
-struct Scratch {
-    url: String,
-}
-
-impl Scratch {
-    async fn new() -> Option<Self> {
-        testing::scratch_database().await.map(|url| Self { url })
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let url = self.url.clone();
-        let _ = std::thread::spawn(move || {
-            if let Ok(rt) = tokio::runtime::Builder::new_current_thread()
-                .enable_all()
-                .build()
-            {
-                rt.block_on(testing::cleanup(&url));
-            }
-        })
-        .join();
-    }
-}
+use crate::helpers::{Options, Scratch, TestServer, WorkerProc};
 
 /// An API node on `db` with `workers` compute slots of its own.
 async fn api_node(db: &Scratch, workers: usize, extra: &[&str]) -> TestServer {

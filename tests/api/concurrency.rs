@@ -63,7 +63,14 @@ async fn two_hundred_concurrent_submissions_all_succeed() {
 async fn a_full_queue_answers_429_with_retry_after() {
     let s = TestServer::spawn_with(Options {
         workers: Some(1),
-        extra: vec!["--queue-limit".into(), "2".into()],
+        // The queue limit counts queued studies; without a quick lane the quick ones
+        // below wait behind the running sweep.
+        extra: vec![
+            "--queue-limit".into(),
+            "2".into(),
+            "--quick-slots".into(),
+            "0".into(),
+        ],
         ..Default::default()
     })
     .await;

@@ -27,8 +27,13 @@ pub struct Options {
     pub extra: Vec<String>,
     /// Reuse this data directory (restart tests).
     pub dir: Option<Arc<TempDir>>,
-    /// A database URL (PostgreSQL) instead of the SQLite file in `dir`.
+    /// A database URL (PostgreSQL), or a SQLite path elsewhere (a tmpfs), instead of the
+    /// SQLite file in `dir`.
     pub db: Option<String>,
+    /// `--addr` (default `127.0.0.1:0`).
+    pub addr: Option<String>,
+    /// A command the server runs under, e.g. `prlimit --nofile=256:256 --`.
+    pub wrapper: Vec<String>,
 }
 
 pub struct TestServer {
@@ -56,10 +61,17 @@ impl TestServer {
             .append(true)
             .open(dir.path().join("server.log"))
             .expect("log file");
-        let mut cmd = Command::new(env!("CARGO_BIN_EXE_rockstudy"));
+        let mut cmd = match opts.wrapper.split_first() {
+            Some((prog, args)) => {
+                let mut c = Command::new(prog);
+                c.args(args).arg(env!("CARGO_BIN_EXE_rockstudy"));
+                c
+            }
+            None => Command::new(env!("CARGO_BIN_EXE_rockstudy")),
+        };
         cmd.arg("serve")
             .arg("--addr")
-            .arg("127.0.0.1:0")
+            .arg(opts.addr.as_deref().unwrap_or("127.0.0.1:0"))
             .arg("--db")
             .arg(&db_arg)
             .arg("--workers")
@@ -135,6 +147,16 @@ impl TestServer {
         let r = self.get(path).await;
         assert_eq!(r.status(), 200, "GET {path}");
         r.json().await.expect("json")
+    }
+
+    /// POST a spec with an Idempotency-Key.
+    pub async fn submit_keyed(&self, spec: &Value, key: &str) -> reqwest::Response {
+        self.req(reqwest::Method::POST, "/v1/studies")
+            .header("idempotency-key", key)
+            .json(spec)
+            .send()
+            .await
+            .expect("POST")
     }
 
     pub async fn submit(&self, spec: &Value) -> reqwest::Response {
@@ -214,6 +236,14 @@ impl Drop for TestServer {
     fn drop(&mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
+        if std::thread::panicking() {
+            let log = self.log();
+            let tail: Vec<&str> = log.lines().rev().take(60).collect();
+            eprintln!(
+                "--- last lines of the server log ---\n{}",
+                tail.into_iter().rev().collect::<Vec<_>>().join("\n")
+            );
+        }
     }
 }
 
@@ -324,4 +354,194 @@ fn dir_path_log(db: &Path) -> PathBuf {
 
 fn read_log(p: &Path) -> String {
     std::fs::read_to_string(p).unwrap_or_default()
+}
+
+/// Serializes tests that restart the machine's PostgreSQL server against every other
+/// test of this binary that uses it (they take it shared, the restart exclusively).
+pub static PG_SERVER: tokio::sync::RwLock<()> = tokio::sync::RwLock::const_new(());
+
+/// A scratch PostgreSQL database (see `store::testing`), dropped at the end of the test
+/// (also when it fails). While it lives, its test holds [`PG_SERVER`] shared, unless
+/// the test holds it exclusively already.
+pub struct Scratch {
+    pub url: String,
+    _shared: Option<tokio::sync::RwLockReadGuard<'static, ()>>,
+}
+
+impl Scratch {
+    /// `None` (skip) when no server answers, except in CI.
+    pub async fn new() -> Option<Self> {
+        let shared = PG_SERVER.read().await;
+        let mut s = Self::while_exclusive().await?;
+        s._shared = Some(shared);
+        Some(s)
+    }
+
+    /// For a test holding [`PG_SERVER`] exclusively.
+    pub async fn while_exclusive() -> Option<Self> {
+        rockstudy::service::store::testing::scratch_database()
+            .await
+            .map(|url| Self { url, _shared: None })
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let url = self.url.clone();
+        let _ = std::thread::spawn(move || {
+            if let Ok(rt) = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+            {
+                rt.block_on(rockstudy::service::store::testing::cleanup(&url));
+            }
+        })
+        .join();
+    }
+}
+
+/// A small tmpfs mounted for one test (this needs root, as CI runs here; a test skips
+/// with a note otherwise, or fails when `CI` is set). Unmounted on drop, even when the
+/// test fails: declare it before the server that uses it, so the server is stopped
+/// first.
+pub struct Tmpfs {
+    dir: TempDir,
+}
+
+impl Tmpfs {
+    pub fn mount(size: &str) -> Option<Self> {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let ok = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(dir.path())
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success());
+        if !ok {
+            assert!(
+                std::env::var_os("CI").is_none(),
+                "the storage fault tests need to mount a tmpfs (run as root)"
+            );
+            eprintln!("skipping: cannot mount a tmpfs (not root?)");
+            return None;
+        }
+        Some(Self { dir })
+    }
+
+    pub fn path(&self) -> &Path {
+        self.dir.path()
+    }
+
+    /// Fill the file system to the last byte with a filler file.
+    pub fn fill(&self) {
+        use std::io::Write;
+        let mut f = std::fs::File::create(self.path().join("filler")).expect("filler");
+        let block = vec![0x5au8; 64 * 1024];
+        while f.write_all(&block).is_ok() {}
+        let one = [0u8; 1];
+        while f.write_all(&one).is_ok() {}
+        let _ = f.sync_all();
+    }
+
+    /// Give the filler's room back.
+    pub fn free(&self) {
+        std::fs::remove_file(self.path().join("filler")).expect("remove filler");
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let unmounted = Command::new("umount")
+            .arg(self.dir.path())
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success());
+        if !unmounted {
+            // Something still holds a file open: detach it now, it goes when released.
+            let _ = Command::new("umount")
+                .arg("-l")
+                .arg(self.dir.path())
+                .status();
+        }
+    }
+}
+
+/// What a fault test asked for and was told: every study answered 202 must later be
+/// readable and reach a terminal state; every submission answered 503 must not be
+/// half-stored (its Idempotency-Key finds either nothing, or a complete study).
+#[derive(Debug, Default)]
+pub struct Ledger {
+    pub accepted: Vec<String>,
+    /// (Idempotency-Key, spec) of submissions answered 503.
+    pub refused: Vec<(String, Value)>,
+}
+
+static LEDGER_KEYS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+impl Ledger {
+    /// Submit `spec` under a fresh key; record the answer. Anything but 202 or a 503
+    /// problem with Retry-After fails the test.
+    pub async fn submit(&mut self, s: &TestServer, spec: &Value) -> u16 {
+        let n = LEDGER_KEYS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let key = format!("ledger-{}-{n}", std::process::id());
+        let r = s.submit_keyed(spec, &key).await;
+        let status = r.status().as_u16();
+        let retry_after = r.headers().get("retry-after").cloned();
+        let ct = r
+            .headers()
+            .get("content-type")
+            .and_then(|v| v.to_str().ok())
+            .unwrap_or("")
+            .to_string();
+        let body: Value = r.json().await.unwrap_or(Value::Null);
+        match status {
+            202 => self
+                .accepted
+                .push(body["id"].as_str().expect("id").to_string()),
+            503 => {
+                assert_eq!(ct, "application/problem+json", "{body}");
+                assert!(retry_after.is_some(), "503 without Retry-After: {body}");
+                self.refused.push((key, spec.clone()));
+            }
+            other => panic!("a submission got {other}, not 202 or 503: {body}"),
+        }
+        status
+    }
+
+    /// Check the invariant once the fault is gone. `ambiguous_commits`: the store may
+    /// have committed a submission whose answer was lost with the connection
+    /// (PostgreSQL); such a study must then be complete. Returns every stored id.
+    pub async fn check(&self, s: &TestServer, timeout: Duration, ambiguous_commits: bool) {
+        for id in &self.accepted {
+            let st = s.wait_terminal(id, timeout).await;
+            assert_eq!(st["status"], "succeeded", "{st}");
+            let r = s.get(&format!("/v1/studies/{id}/result")).await;
+            assert_eq!(r.status(), 200, "accepted study {id} has no result");
+        }
+        for (key, spec) in &self.refused {
+            let r = s.submit_keyed(spec, key).await;
+            assert_eq!(r.status(), 202, "resubmitting a refused study");
+            let replayed = r.headers().contains_key("idempotent-replayed");
+            let id = r.json::<Value>().await.expect("json")["id"]
+                .as_str()
+                .expect("id")
+                .to_string();
+            assert!(
+                ambiguous_commits || !replayed,
+                "a study answered 503 was stored ({id})"
+            );
+            let st = s.wait_terminal(&id, timeout).await;
+            assert_eq!(st["status"], "succeeded", "{st}");
+        }
+    }
+}
+
+/// A spec of about `bytes` bytes (a measured rail profile) that runs in milliseconds.
+pub fn padded_spec(bytes: usize) -> Value {
+    let n = (bytes / 26).max(4);
+    let z: Vec<f64> = (0..n)
+        .map(|i| ((i * 7919) % 1000) as f64 / 2000.0 - 0.25 + 1e-9)
+        .collect();
+    serde_json::json!({"kind":"simulate","speed_mph":15,"duration_s":1,
+        "track":{"shape":"profile","profile":{"z_r_in":z,"z_l_in":z}}})
 }

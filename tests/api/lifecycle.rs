@@ -128,6 +128,8 @@ async fn a_monte_carlo_study_runs_to_completion() {
 async fn a_result_is_409_until_the_study_succeeds_and_404_for_unknown_ids() {
     let s = TestServer::spawn_with(crate::helpers::Options {
         workers: Some(1),
+        // No quick lane: the quick study has to wait behind the long one.
+        extra: vec!["--quick-slots".into(), "0".into()],
         ..Default::default()
     })
     .await;

@@ -243,6 +243,8 @@ async fn every_plot_of_every_kind_is_a_valid_svg_with_its_series() {
 async fn an_unknown_plot_is_404_and_an_unfinished_study_409() {
     let s = TestServer::spawn_with(crate::helpers::Options {
         workers: Some(1),
+        // No quick lane: the quick study has to wait behind the long one.
+        extra: vec!["--quick-slots".into(), "0".into()],
         ..Default::default()
     })
     .await;

@@ -27,6 +27,9 @@ use crate::service::AppState;
 /// Re-read the study when the bus has been quiet this long.
 const QUIET: Duration = Duration::from_secs(1);
 
+/// Interval of the keep-alive comments of an event stream.
+const SSE_KEEP_ALIVE: Duration = Duration::from_secs(5);
+
 /// Event streams open per client address, capped (`--max-streams-per-client`): 3000
 /// idle streams from one client would otherwise cost ~130 MB and as many sockets.
 #[derive(Debug, Default)]
@@ -205,7 +208,9 @@ pub async fn events(
         shutdown: state.shutdown.clone(),
     };
     let stream = stream::unfold(cursor, next_event);
-    Ok(Sse::new(stream).keep_alive(KeepAlive::default()))
+    // A comment every 5 s keeps proxies from closing the stream and finds clients that
+    // went away (the write fails), which gives their stream slot back.
+    Ok(Sse::new(stream).keep_alive(KeepAlive::new().interval(SSE_KEEP_ALIVE)))
 }
 
 #[cfg(test)]

@@ -443,10 +443,6 @@ impl Store {
         };
         let options = options
             .create_if_missing(true)
-            // New files free pages as retention deletes (`incremental_vacuum`); on older
-            // files the setting only takes effect after a manual VACUUM, and freed pages
-            // are reused instead.
-            .auto_vacuum(SqliteAutoVacuum::Incremental)
             .journal_mode(SqliteJournalMode::Wal)
             .synchronous(SqliteSynchronous::Normal)
             .busy_timeout(Duration::from_secs(10))
@@ -474,7 +470,11 @@ impl Store {
                     Ok(clean)
                 })
             })
-            .connect_with(options.clone())
+            // New files free pages as retention deletes (`incremental_vacuum`); on older
+            // files the setting only takes effect after a manual VACUUM, and freed pages
+            // are reused instead. Set by the writer only: on a reader connection the
+            // pragma would contend for the write lock.
+            .connect_with(options.clone().auto_vacuum(SqliteAutoVacuum::Incremental))
             .await?;
         sqlx::migrate!("./migrations/sqlite").run(&writer).await?;
         let reader = SqlitePoolOptions::new()
