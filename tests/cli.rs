@@ -121,3 +121,36 @@ fn node_roles_that_cannot_work_on_sqlite_exit_2_saying_why() {
         "{err}"
     );
 }
+
+#[test]
+fn addr_takes_host_names_and_a_bad_one_exits_2_saying_host_port() {
+    let (code, out, _) = rockstudy(&["serve", "--help"], "");
+    assert_eq!(code, 0);
+    assert!(out.contains("--addr <HOST:PORT>"), "{out}");
+    for flag in [
+        "--header-timeout-s",
+        "--keep-alive-s",
+        "--body-timeout-s",
+        "--max-connections",
+        "--max-streams-per-client",
+        "--heavy-reads",
+        "--retain-days",
+        "--retain-bytes",
+        "--quick-slots",
+    ] {
+        assert!(out.contains(flag), "{flag} missing from the help");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("r.db").display().to_string();
+    for bad in ["localhost", "no-such-host.invalid:80", "1.2.3.4"] {
+        let (code, _, err) = rockstudy(&["serve", "--db", &db, "--addr", bad], "");
+        assert_eq!(code, 2, "{bad}: {err}");
+        assert!(err.contains("--addr") && err.contains("HOST:PORT"), "{err}");
+    }
+    let (code, _, err) = rockstudy(&["serve", "--db", &db, "--retain-days=-1"], "");
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--retain-days"), "{err}");
+    let (code, _, err) = rockstudy(&["healthcheck", "--addr", "localhost"], "");
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("HOST:PORT"), "{err}");
+}

@@ -11,6 +11,8 @@
 //!   an idle keep-alive one) is closed after `--keep-alive-s` without traffic;
 //! - **body timeout**: `POST /v1/studies` reads its body within `--body-timeout-s`
 //!   (408 otherwise; see `routes::studies`);
+//! - **send timeout**: a client that stops reading its response (the socket accepts
+//!   nothing for `--keep-alive-s`) is cut off, so it cannot hold a heavy-read permit;
 //! - **connection cap**: at most `--max-connections` (lowered to fit the process's
 //!   open-file limit) are open; at the cap, a new connection closes the oldest one that
 //!   has no request in progress (an idle or slow one), and when every connection is busy
@@ -72,6 +74,9 @@ struct Conn {
     since: AtomicU64,
     /// Requests whose response has not been sent completely.
     in_flight: AtomicUsize,
+    /// Since when the socket has refused the bytes there are to send [clock ms + 1;
+    /// 0 = not blocked].
+    write_blocked: AtomicU64,
     /// Raised to close the connection at once (evicted).
     close: Notify,
     clock: Clock,
@@ -83,8 +88,23 @@ impl Conn {
             phase: AtomicU8::new(IDLE),
             since: AtomicU64::new(clock.now()),
             in_flight: AtomicUsize::new(0),
+            write_blocked: AtomicU64::new(0),
             close: Notify::new(),
             clock,
+        }
+    }
+
+    /// A write to the socket returned: `progress` when it took bytes, else it is full.
+    fn on_write(&self, progress: bool) {
+        if progress {
+            self.write_blocked.store(0, Ordering::SeqCst);
+        } else {
+            let _ = self.write_blocked.compare_exchange(
+                0,
+                self.clock.now() + 1,
+                Ordering::SeqCst,
+                Ordering::SeqCst,
+            );
         }
     }
 
@@ -113,11 +133,13 @@ impl Conn {
 
     /// Why the connection must close now, if it must.
     fn expired(&self, limits: &HttpLimits) -> Option<&'static str> {
-        let age = Duration::from_millis(
-            self.clock
-                .now()
-                .saturating_sub(self.since.load(Ordering::SeqCst)),
-        );
+        let now = self.clock.now();
+        let blocked = self.write_blocked.load(Ordering::SeqCst);
+        if blocked > 0 && Duration::from_millis(now.saturating_sub(blocked - 1)) > limits.keep_alive
+        {
+            return Some("the client stopped reading its response");
+        }
+        let age = Duration::from_millis(now.saturating_sub(self.since.load(Ordering::SeqCst)));
         match self.phase.load(Ordering::SeqCst) {
             IDLE if age > limits.keep_alive => Some("idle past the keep-alive timeout"),
             HEAD if age > limits.header_timeout => Some("request head not complete in time"),
@@ -179,6 +201,16 @@ struct TrackedIo {
     conn: Arc<Conn>,
 }
 
+impl TrackedIo {
+    fn note_write(&self, r: &Poll<io::Result<usize>>) {
+        match r {
+            Poll::Pending => self.conn.on_write(false),
+            Poll::Ready(Ok(n)) if *n > 0 => self.conn.on_write(true),
+            _ => {}
+        }
+    }
+}
+
 impl AsyncRead for TrackedIo {
     fn poll_read(
         mut self: Pin<&mut Self>,
@@ -200,7 +232,9 @@ impl AsyncWrite for TrackedIo {
         cx: &mut Context<'_>,
         buf: &[u8],
     ) -> Poll<io::Result<usize>> {
-        Pin::new(&mut self.inner).poll_write(cx, buf)
+        let r = Pin::new(&mut self.inner).poll_write(cx, buf);
+        self.note_write(&r);
+        r
     }
 
     fn poll_flush(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
@@ -216,7 +250,9 @@ impl AsyncWrite for TrackedIo {
         cx: &mut Context<'_>,
         bufs: &[io::IoSlice<'_>],
     ) -> Poll<io::Result<usize>> {
-        Pin::new(&mut self.inner).poll_write_vectored(cx, bufs)
+        let r = Pin::new(&mut self.inner).poll_write_vectored(cx, bufs);
+        self.note_write(&r);
+        r
     }
 
     fn is_write_vectored(&self) -> bool {
@@ -485,7 +521,7 @@ mod tests {
     }
 
     #[test]
-    fn phases_expire_on_their_own_timeouts_and_busy_never_does() {
+    fn phases_expire_on_their_own_timeouts_and_a_busy_one_when_its_client_stops_reading() {
         let c = Conn::new(Clock(Instant::now()));
         assert_eq!(c.expired(&limits()), None);
         c.on_read();
@@ -499,6 +535,16 @@ mod tests {
         // Bytes of a body while busy do not start a head.
         c.on_read();
         assert_eq!(c.phase.load(Ordering::SeqCst), BUSY);
+        // A client that stops reading is cut off even while busy.
+        c.on_write(false);
+        std::thread::sleep(Duration::from_millis(100));
+        assert_eq!(c.expired(&limits()), None);
+        std::thread::sleep(Duration::from_millis(150));
+        assert!(c
+            .expired(&limits())
+            .is_some_and(|w| w.contains("stopped reading")));
+        c.on_write(true);
+        assert_eq!(c.expired(&limits()), None);
         c.end();
         assert_eq!(c.phase.load(Ordering::SeqCst), IDLE);
         assert!(c.evictable_since().is_some());

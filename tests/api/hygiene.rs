@@ -212,3 +212,41 @@ async fn one_client_holds_at_most_its_share_of_event_streams() {
         .await
         .unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_that_stops_reading_a_large_result_is_cut_off_and_frees_its_read_slot() {
+    let s = TestServer::spawn_with(Options {
+        extra: ["--keep-alive-s", "1", "--heavy-reads", "1"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
+        ..Default::default()
+    })
+    .await;
+    // About 26 MB of JSON: far more than the socket buffers hold.
+    let id = s
+        .submit_ok(&json!({"kind":"simulate","speed_mph":15,"duration_s":600,"solver":{"output_step_s":0.005}}))
+        .await;
+    s.wait_terminal(&id, Duration::from_secs(60)).await;
+    let mut stalled = connect(&s, Duration::from_millis(10));
+    stalled
+        .write_all(format!("GET /v1/studies/{id}/result HTTP/1.1\r\nHost: x\r\n\r\n").as_bytes())
+        .unwrap();
+    // It holds the only heavy-read slot until the server gives up on it.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let t0 = Instant::now();
+    let r = s.get(&format!("/v1/studies/{id}/result")).await;
+    assert_eq!(r.status(), 200);
+    assert!(r.bytes().await.unwrap().len() > 10_000_000);
+    // It waited for the slot (the stalled client had it) and got it once the server
+    // cut that client off, a keep-alive timeout after its socket filled up.
+    let waited = t0.elapsed();
+    assert!(
+        waited > Duration::from_millis(500) && waited < Duration::from_secs(10),
+        "waited {waited:?} for the read slot"
+    );
+    assert!(
+        closed(&mut stalled).0,
+        "the stalled client is still connected"
+    );
+}
