@@ -17,6 +17,18 @@ info:
 
     Browser clients (a dashboard) need their origin allowed with `--cors-origin`.
 
+    Durability: a 202 from `POST /v1/studies` means the study is committed; from then on it
+    is readable and reaches a terminal state. A storage fault (disk full, database
+    read-only, locked, unreachable or restarting) is a 503 problem with `Retry-After` on
+    any route, never a 202 and never a 500; nothing was changed, and the server recovers
+    by itself once the fault is gone. 500 is left for defects and corrupt data. A method
+    the route does not have is 405.
+
+    Limits: a request head must arrive within `--header-timeout-s` of its first byte, a
+    body within `--body-timeout-s` (408); idle connections close after `--keep-alive-s`;
+    at most `--max-connections` are open (a busy server answers a new one 503) and
+    `--max-streams-per-client` event streams per client address (429).
+
     When the server has a token, every `/v1` route except `GET /v1/vehicles/default` and
     `GET /v1/examples` needs `Authorization: Bearer <token>`.
   license:
@@ -39,9 +51,13 @@ paths:
       operationId: createStudy
       summary: Submit a study
       description: |
-        Validates the spec fully, commits it to the queue, then answers 202. With an
-        `Idempotency-Key`, a retried POST with the same spec returns the same study
-        (header `Idempotent-Replayed: true`); the same key with a different spec is 422.
+        Validates the spec fully, commits it to the queue, then answers 202: a 202 means the
+        study is committed. A storage fault is 503 with `Retry-After` (nothing stored). With
+        an `Idempotency-Key`, a retried POST with the same spec (compared by meaning: `15`
+        and `15.0`, key order and spelled-out defaults do not matter) returns the same study
+        (header `Idempotent-Replayed: true`); the same key with a spec of another meaning is
+        422. Retry a 503 with the same key: on PostgreSQL a connection lost during the commit
+        may have stored the study, and the key then finds it.
       security: [{ bearer: [] }, {}]
       parameters:
         - name: Idempotency-Key
@@ -73,11 +89,13 @@ paths:
               schema: { $ref: "#/components/schemas/Accepted" }
         "400": { $ref: "#/components/responses/BadRequest" }
         "401": { $ref: "#/components/responses/Unauthorized" }
+        "408": { $ref: "#/components/responses/RequestTimeout" }
         "413": { $ref: "#/components/responses/PayloadTooLarge" }
         "415": { $ref: "#/components/responses/UnsupportedMediaType" }
         "422": { $ref: "#/components/responses/InvalidSpec" }
         "429": { $ref: "#/components/responses/QueueFull" }
         "500": { $ref: "#/components/responses/Internal" }
+        "503": { $ref: "#/components/responses/Unavailable" }
     get:
       tags: [studies]
       operationId: listStudies
@@ -100,6 +118,7 @@ paths:
               schema: { $ref: "#/components/schemas/StudyPage" }
         "400": { $ref: "#/components/responses/BadRequest" }
         "401": { $ref: "#/components/responses/Unauthorized" }
+        "503": { $ref: "#/components/responses/Unavailable" }
   /v1/studies/{id}:
     parameters:
       - $ref: "#/components/parameters/Id"
@@ -116,6 +135,7 @@ paths:
               schema: { $ref: "#/components/schemas/Study" }
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
+        "503": { $ref: "#/components/responses/Unavailable" }
     delete:
       tags: [studies]
       operationId: deleteStudy
@@ -125,6 +145,7 @@ paths:
         "204": { description: Deleted. }
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
+        "503": { $ref: "#/components/responses/Unavailable" }
   /v1/studies/{id}/result:
     parameters:
       - $ref: "#/components/parameters/Id"
@@ -132,7 +153,10 @@ paths:
       tags: [studies]
       operationId: getStudyResult
       summary: The result document (JSON), or its table as CSV
-      description: "CSV with `Accept: text/csv` or `?format=csv`."
+      description: |
+        CSV with `?format=csv` or an `Accept` that prefers it (`text/csv`, `text/*`; q-values
+        are weighed, JSON wins a tie, no `Accept` is JSON). Large results are sent in
+        pieces and decoded at most `--heavy-reads` at a time (further reads wait their turn).
       security: [{ bearer: [] }, {}]
       parameters:
         - { name: format, in: query, required: false, schema: { type: string, enum: [json, csv] } }
@@ -157,6 +181,7 @@ paths:
           content:
             application/problem+json:
               schema: { $ref: "#/components/schemas/Problem" }
+        "503": { $ref: "#/components/responses/Unavailable" }
   /v1/studies/{id}/events:
     parameters:
       - $ref: "#/components/parameters/Id"
@@ -168,6 +193,8 @@ paths:
         `event: state` on every status change (the first event is the current state; data is
         a `StateEvent`), `event: progress` when progress moves (data is a `Progress`). The
         stream ends after a terminal state, or with `event: deleted` if the study is deleted.
+        A keep-alive comment comes every 5 s. One client address may hold at most
+        `--max-streams-per-client` streams (429 past it).
       security: [{ bearer: [] }, {}]
       responses:
         "200":
@@ -177,6 +204,8 @@ paths:
               schema: { type: string }
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
+        "429": { $ref: "#/components/responses/TooManyStreams" }
+        "503": { $ref: "#/components/responses/Unavailable" }
   /v1/studies/{id}/cancel:
     parameters:
       - $ref: "#/components/parameters/Id"
@@ -196,6 +225,7 @@ paths:
               schema: { $ref: "#/components/schemas/Study" }
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
+        "503": { $ref: "#/components/responses/Unavailable" }
   /v1/studies/{id}/chunks:
     parameters:
       - $ref: "#/components/parameters/Id"
@@ -218,6 +248,7 @@ paths:
               schema: { $ref: "#/components/schemas/ChunkList" }
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
+        "503": { $ref: "#/components/responses/Unavailable" }
   /v1/nodes:
     get:
       tags: [cluster]
@@ -235,6 +266,7 @@ paths:
             application/json:
               schema: { $ref: "#/components/schemas/NodeList" }
         "401": { $ref: "#/components/responses/Unauthorized" }
+        "503": { $ref: "#/components/responses/Unavailable" }
   /v1/studies/{id}/plots/{name}.svg:
     parameters:
       - $ref: "#/components/parameters/Id"
@@ -252,6 +284,9 @@ paths:
       tags: [studies]
       operationId: getStudyPlot
       summary: A plot of the study's result as SVG, drawn server-side
+      description: |
+        Drawn once from the stored result (at most `--heavy-reads` results decoded at a
+        time) and kept in the read cache: a result never changes.
       security: [{ bearer: [] }, {}]
       responses:
         "200":
@@ -270,6 +305,7 @@ paths:
           content:
             application/problem+json:
               schema: { $ref: "#/components/schemas/Problem" }
+        "503": { $ref: "#/components/responses/Unavailable" }
   /v1/vehicles/default:
     get:
       tags: [reference]
@@ -311,6 +347,13 @@ paths:
       responses:
         "200":
           description: The page.
+          headers:
+            Content-Security-Policy:
+              description: Only the page's own script, style sheet, API calls and plot images; no inline code; `frame-ancestors 'none'`.
+              schema: { type: string }
+            X-Frame-Options:
+              description: "`DENY`: the page is never framed."
+              schema: { type: string }
           content:
             text/html:
               schema: { type: string }
@@ -351,7 +394,10 @@ paths:
     get:
       tags: [operations]
       operationId: readyz
-      summary: Readiness (the database answers)
+      summary: Readiness (the database answers and takes this node's writes)
+      description: |
+        Writes this node's heartbeat and reads it back through another connection, as
+        every other node sees it.
       responses:
         "200":
           description: Ready.
@@ -359,7 +405,13 @@ paths:
             application/json:
               schema: { type: object, properties: { status: { type: string, const: ready } } }
         "503":
-          description: The database is not reachable.
+          description: |
+            Not ready (`not-ready`): the database does not answer, takes no writes (disk
+            full, read-only, restarting), does not show this node's heartbeat (writes not
+            committed: the node would show `lost`), or the node is shutting down.
+          headers:
+            Retry-After:
+              schema: { type: integer }
           content:
             application/problem+json:
               schema: { $ref: "#/components/schemas/Problem" }
@@ -375,13 +427,15 @@ paths:
         `rockstudy_study_duration_seconds` (histogram); the cluster: `rockstudy_nodes{state}`
         (alive, lost, stopped), `rockstudy_cluster_slots` (compute slots of the alive nodes),
         `rockstudy_chunks{status}` (in the database), `rockstudy_chunk_runs_total{outcome}`
-        (in this process).
+        (in this process); retention: `rockstudy_retention_deleted_total{reason}` (age,
+        bytes; in this process), `rockstudy_stored_bytes` (at the last retention pass).
       responses:
         "200":
           description: Text exposition format 0.0.4.
           content:
             text/plain:
               schema: { type: string }
+        "503": { $ref: "#/components/responses/Unavailable" }
   /openapi.json:
     get:
       tags: [operations]
@@ -407,7 +461,7 @@ components:
       schema: { type: string }
   responses:
     BadRequest:
-      description: Malformed JSON syntax, or an invalid query parameter or header.
+      description: Malformed JSON syntax, or an invalid query parameter (`bad-query`) or header (`bad-header`, e.g. `Idempotency-Key`); `errors` names it.
       content:
         application/problem+json:
           schema: { $ref: "#/components/schemas/Problem" }
@@ -451,7 +505,31 @@ components:
         application/problem+json:
           schema: { $ref: "#/components/schemas/Problem" }
     Internal:
-      description: Unexpected server error.
+      description: A defect or corrupt data (never a storage fault); the server log names the cause.
+      content:
+        application/problem+json:
+          schema: { $ref: "#/components/schemas/Problem" }
+    RequestTimeout:
+      description: The request body did not arrive within `--body-timeout-s`.
+      content:
+        application/problem+json:
+          schema: { $ref: "#/components/schemas/Problem" }
+    Unavailable:
+      description: |
+        The database cannot serve the request now (`unavailable`: disk full, read-only,
+        I/O error, locked, unreachable or restarting), or every connection of the server
+        is busy; nothing was changed. Retry after `Retry-After` seconds.
+      headers:
+        Retry-After:
+          schema: { type: integer }
+      content:
+        application/problem+json:
+          schema: { $ref: "#/components/schemas/Problem" }
+    TooManyStreams:
+      description: This client address holds `--max-streams-per-client` event streams (`too-many-streams`); retry after `Retry-After` seconds.
+      headers:
+        Retry-After:
+          schema: { type: integer }
       content:
         application/problem+json:
           schema: { $ref: "#/components/schemas/Problem" }

@@ -176,6 +176,7 @@ fn the_schema_checker_rejects_what_the_library_rejects_structurally() {
         json!({"kind":"simulate","speed_mph":"fast"}),
         json!({"kind":"simulate","speed_mph":15,"vehicle":{"mass":1}}),
         json!({"kind":"sweep","speeds_mph":{"from":1,"to":2}}),
+        json!({"kind":"sweep","speeds_mph":[10, 11, 12]}),
         json!({"kind":"simulate","speed_mph":15,"model":"xyz"}),
     ] {
         assert!(!validate_spec(&doc, &bad).is_empty(), "{bad} passed");

@@ -508,9 +508,11 @@ impl Ledger {
         status
     }
 
-    /// Check the invariant once the fault is gone. `ambiguous_commits`: the store may
-    /// have committed a submission whose answer was lost with the connection
-    /// (PostgreSQL); such a study must then be complete. Returns every stored id.
+    /// Check the invariant once the fault is gone: every accepted study succeeds and
+    /// has its result; every refused one, submitted again with its key, was not stored
+    /// before (not replayed) and now runs. `ambiguous_commits`: the store may have
+    /// committed a submission whose answer was lost with the connection (PostgreSQL);
+    /// such a study must then be complete.
     pub async fn check(&self, s: &TestServer, timeout: Duration, ambiguous_commits: bool) {
         for id in &self.accepted {
             let st = s.wait_terminal(id, timeout).await;
@@ -538,7 +540,8 @@ impl Ledger {
 
 /// A spec of about `bytes` bytes (a measured rail profile) that runs in milliseconds.
 pub fn padded_spec(bytes: usize) -> Value {
-    let n = (bytes / 26).max(4);
+    // Two rails of ~17 characters per sample.
+    let n = (bytes / 34).max(4);
     let z: Vec<f64> = (0..n)
         .map(|i| ((i * 7919) % 1000) as f64 / 2000.0 - 0.25 + 1e-9)
         .collect();

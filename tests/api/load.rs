@@ -174,15 +174,13 @@ async fn memory_under_heavy_reads() {
     for _ in 0..200 {
         s.submit_ok(&spec).await;
     }
-    let list = s.get_json("/v1/studies?status=queued&limit=1").await;
-    let mut waited = 0;
-    while !list["items"].as_array().unwrap().is_empty() && waited < 600 {
+    // Let them all run (milliseconds each) before the restart.
+    for _ in 0..600 {
         let l = s.get_json("/v1/studies?status=queued&limit=1").await;
         if l["items"].as_array().unwrap().is_empty() {
             break;
         }
         tokio::time::sleep(Duration::from_millis(100)).await;
-        waited += 1;
     }
     let dir = s.dir.clone();
     s.terminate();
