@@ -46,8 +46,9 @@ pub enum StopReason {
 pub const QUICK_CHUNK_BUDGET: Duration = Duration::from_secs(1);
 
 /// Longest a quick-lane coordinator keeps a study before moving it to the normal lane
-/// (its chunks are kept; whatever finished is reused).
-pub const QUICK_STUDY_BUDGET: Duration = Duration::from_secs(3);
+/// (its chunks are kept; whatever finished is reused). A backstop: a study leaves the
+/// lane as soon as one of its chunks does.
+pub const QUICK_STUDY_BUDGET: Duration = Duration::from_secs(10);
 
 /// The cancel flag a running study or chunk polls, and why it was raised (first reason
 /// wins).
