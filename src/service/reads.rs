@@ -174,7 +174,14 @@ impl Reads {
                 .map_err(|_| ApiError::Internal("read gate poisoned".into()))?;
             m.entry(key.clone()).or_default().clone()
         };
-        let made = async {
+        // Forgets the artifact's lock when the last waiter is done, also when this
+        // request is dropped half-way (its client went away).
+        let _forget = Inflight {
+            reads: self,
+            key: &key,
+            lock: &lock,
+        };
+        async {
             let _one_at_a_time = lock.lock().await;
             if let Some(a) = self.cached(&key) {
                 return Ok((a, None));
@@ -188,20 +195,31 @@ impl Reads {
                 .unwrap_or(false);
             Ok((a, (!kept).then_some(permit)))
         }
-        .await;
-        if let Ok(mut m) = self.inflight.lock() {
-            // Ours and the map's: nobody else waits for this artifact.
-            if m.get(&key).is_some_and(|l| Arc::strong_count(l) <= 2) {
-                m.remove(&key);
-            }
-        }
-        made
+        .await
     }
 
     /// Drop what is cached of `study` (deleted).
     pub fn forget(&self, study: &str) {
         if let Ok(mut c) = self.cache.lock() {
             c.forget(study);
+        }
+    }
+}
+
+/// See [`Reads::get_or_make`].
+struct Inflight<'a> {
+    reads: &'a Reads,
+    key: &'a Key,
+    lock: &'a Arc<tokio::sync::Mutex<()>>,
+}
+
+impl Drop for Inflight<'_> {
+    fn drop(&mut self) {
+        if let Ok(mut m) = self.reads.inflight.lock() {
+            // Ours and the map's: nobody else waits for this artifact.
+            if Arc::strong_count(self.lock) <= 2 {
+                m.remove(self.key);
+            }
         }
     }
 }
