@@ -736,9 +736,18 @@ components:
       default: mcm
       description: mcm = multiconfiguration model (ch. 4); scm = single configuration model (ch. 5).
     InitialCondition:
-      type: [string, "null"]
-      enum: [static_equilibrium, unloaded, null]
-      description: Start state; default per model (MCM unloaded, SCM static equilibrium).
+      description: "Start state (default static_equilibrium for both models, docs/MODEL.md §6): static_equilibrium = equilibrium on the rails as they are at t = 0, moving with them; level_equilibrium = equilibrium on level track at rest (the run begins with the rail step at t = 0); unloaded = every spring unstrained, released under gravity (the seed's App. II start); or an explicit state."
+      oneOf:
+        - type: "null"
+        - type: string
+          enum: [static_equilibrium, level_equilibrium, unloaded]
+        - type: object
+          additionalProperties: false
+          required: [x]
+          properties:
+            x: { type: array, items: { type: number }, description: "Coordinates: MCM [Z_c, Y_c, θ_c, Z_t, Y_t, θ_t] (6), SCM [Z_c, Y_c, θ_c, Z_t, Y_t, θ_t, Z_w, Y_w, θ_w] (9) [in, rad]." }
+            v: { type: array, items: { type: number }, description: "Velocities, same order; zero if absent." }
+            configuration: { type: [string, "null"], enum: ["1", "2a", "2b", "3a", "3b", "4a", "4b", null], description: "MCM only; default 1." }
     SimulateSpec:
       type: object
       additionalProperties: false
@@ -979,18 +988,22 @@ components:
       type: object
       additionalProperties: false
       properties:
-        method: { type: string, enum: [rk4, dopri5], default: rk4 }
-        step_s: { type: [number, "null"], minimum: 0.000001, maximum: 0.01 }
+        method: { type: string, enum: [rk4, dopri5], default: rk4, description: "RK4 (fixed step, switching events located inside the step) or Dormand–Prince 5(4) with error control." }
+        friction: { type: string, enum: [coulomb, regularized], default: coulomb, description: "Exact Coulomb friction (event-driven stick and slip) or the regularized reference law F₀ sat(v / friction_width_in_s)." }
+        step_s: { type: [number, "null"], minimum: 0.000001, maximum: 0.01, description: "RK4 step; default MCM 0.0025 s, SCM 0.001 s." }
         rtol: { type: number, minimum: 1.0e-12, maximum: 0.01, default: 1.0e-6 }
         atol: { type: number, minimum: 1.0e-14, maximum: 0.01, default: 1.0e-8 }
-        friction_width_in_s: { type: number, minimum: 0.000001, maximum: 10, default: 0.05 }
+        friction_width_in_s: { type: number, minimum: 0.000001, maximum: 10, default: 0.05, description: "Width of the regularized law (friction: regularized only)." }
         output_step_s: { type: number, minimum: 0.0001, maximum: 10, default: 0.02 }
+        verify: { type: boolean, default: true, description: "Check convergence with a second run (RK4 at twice the step, Dopri5 at ten times the tolerances) and report it in `numerics`." }
+        convergence_tol: { type: number, minimum: 0.000001, maximum: 1, default: 0.01, description: "Largest relative difference of the roll measures for numerics.converged." }
     CriteriaSpec:
       type: object
       additionalProperties: false
       properties:
         max_roll_peak_to_peak_deg: { type: number, minimum: 0, maximum: 90, default: 6 }
         min_wheel_load_fraction: { type: number, minimum: 0, maximum: 1, default: 0.1 }
+        settle_s: { type: number, minimum: 0, maximum: 600, default: 5, description: "Settling time: criteria and the headline measures are taken over t ≥ settle_s (at most half the run); the whole run's are under whole_run." }
     TrackSpec:
       type: object
       additionalProperties: false
@@ -1001,6 +1014,7 @@ components:
         left_rail_in: { type: [number, "null"] }
         alignment_in: { type: number, default: 0 }
         shape: { type: string, enum: [rectified_sine, fourier, profile], default: rectified_sine }
+        alignment: { type: string, enum: [none, listing_app2], default: none, description: "listing_app2 adds the App. II listing's fundamental alignment Y = 0.1·(Z0/0.75)·cos ωt to both rails." }
         harmonics: { type: integer, minimum: 0, default: 3 }
         profile:
           type: [object, "null"]
@@ -1053,3 +1067,4 @@ components:
         gib_clearance: { type: number, description: "Gib clearance [in] (App. II: 0.375)." }
         flangeway_clearance: { type: number, description: "Lateral flangeway clearance of the wheelset between the rails (SCM) [in]; 0 = none." }
         g: { type: number, description: "Gravitational acceleration g [in/s²]." }
+        scm_gib: { type: string, enum: [car_bolster, suspension], default: car_bolster, description: "Where the SCM's gib stop acts: car_bolster = between car body and bolster at the b2/C2 level (the seed's SCM, Table 5.1), suspension = on the bolster–side frame lateral suspension (where App. II puts the MCM's)." }

@@ -630,10 +630,45 @@ impl Scm {
     }
 
     /// The state consistent with the track at `t`: static equilibrium on the rails as they
-    /// are at `t`, moving with them (every element at its static deflection and at rest
-    /// relative to its ends; velocities from the equilibrium's sensitivity to the rails).
+    /// are at `t`, moving with them — every element at its static deflection and at rest
+    /// relative to its ends. For a rail state that moves the track rigidly (vertical,
+    /// roll, lateral) that is the level equilibrium moved rigidly with it: the least-squares
+    /// solution of a·Δx = s·Δu over every element's row is exact, and so is the one for
+    /// the velocities. Newton polishes the positions (for a rail state that is not rigid,
+    /// e.g. a gauge change, it finds the nearby equilibrium).
     pub fn track_equilibrium(&self, t: f64) -> Vec<f64> {
         let rail = self.input.at(t);
+        let rows: Vec<([f64; 9], Channel, f64)> = self
+            .elements
+            .iter()
+            .map(|e| (e.row.dense(), e.input, e.input_sign))
+            .chain(
+                self.friction
+                    .iter()
+                    .map(|f| (f.row.dense(), Channel::None, 0.0)),
+            )
+            .collect();
+        let a = nalgebra::DMatrix::from_fn(rows.len(), 9, |i, j| rows[i].0[j]);
+        let svd = a.svd(true, true);
+        let follow = |pos: bool| -> [f64; 9] {
+            let b = nalgebra::DVector::from_iterator(
+                rows.len(),
+                rows.iter().map(|(_, ch, sign)| {
+                    let (u, du) = ch.of(&rail);
+                    sign * if pos { u } else { du }
+                }),
+            );
+            let mut out = [0.0; 9];
+            if let Ok(x) = svd.solve(&b, 1e-12) {
+                out.copy_from_slice(x.as_slice());
+            }
+            out
+        };
+        let shift = follow(true);
+        let mut guess = self.x_static;
+        for i in 0..9 {
+            guess[i] += shift[i];
+        }
         let at_rest = RailState {
             dz_r: 0.0,
             dz_l: 0.0,
@@ -641,25 +676,10 @@ impl Scm {
             dy_l: 0.0,
             ..rail
         };
-        let x = self.equilibrium_from(&self.x_static, &at_rest);
+        let x = self.equilibrium_from(&guess, &at_rest);
         let mut y = vec![0.0; 18];
         y[..9].copy_from_slice(&x);
-        // K ẋ = ∂f/∂u · u̇: the quasi-static rate of the equilibrium as the rails move.
-        let eps = 1e-6;
-        let mut moved = at_rest;
-        moved.z_r += eps * rail.dz_r;
-        moved.z_l += eps * rail.dz_l;
-        moved.y_r += eps * rail.dy_r;
-        moved.y_l += eps * rail.dy_l;
-        let (f0, _) = self.static_forces(&y, &at_rest);
-        let (f1, _) = self.static_forces(&y, &moved);
-        let (_, k) = self.stiffness_at(&x, &at_rest);
-        let rhs = nalgebra::DVector::from_iterator(9, (0..9).map(|i| (f1[i] - f0[i]) / eps));
-        if let Some(v) = k.lu().solve(&rhs) {
-            for i in 0..9 {
-                y[9 + i] = v[i];
-            }
-        }
+        y[9..].copy_from_slice(&follow(false));
         y
     }
 

@@ -506,14 +506,15 @@ impl RailInput {
     }
 
     /// The first kink of the rail velocities after `t` (a joint of the rectified sine, a
-    /// sample of a profile or of a time series); None for the smooth Fourier form.
+    /// sample of a profile); None for the smooth Fourier form and for time series.
     pub fn next_kink(&self, t: f64) -> Option<f64> {
         let spacing = match &self.kind {
             InputKind::RectifiedSine if self.z_r0 != 0.0 || self.z_l0 != 0.0 || self.y0 != 0.0 => {
                 std::f64::consts::PI / self.omega
             }
             InputKind::Profile(p) => self.period() / p.z_r_in.len().max(1) as f64,
-            InputKind::Time(ts) => ts.dt,
+            // A sampled realization kinks at every sample, as densely as the dynamics are
+            // stepped: steps straddle them (its slope changes are small by construction).
             _ => return None,
         };
         let k = (t / spacing + KINK_SNAP).floor() + 1.0;

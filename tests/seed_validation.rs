@@ -77,11 +77,34 @@ fn mcm_transient_sweep_peaks_between_12_and_20_mph() {
     assert!(r.peak.max_abs_rock_angle_deg >= 1.5 * at(25.0));
 }
 
+/// The App. II "at resonance" case (OS = 3.9 rad/s, t_f = 13.1 s, the listing's 3-harmonic
+/// Fourier rails), whole run (no settling time), with start `initial` and alignment.
+fn appendix_ii_case(initial: &str, alignment: &str) -> f64 {
+    let track = rockstudy::track::TrackSpec::default();
+    let spec = rockstudy::StudySpec::from_value(serde_json::json!({
+        "kind": "simulate", "model": "mcm", "speed_mph": track.speed_mph(3.9),
+        "duration_s": 13.1, "initial": initial, "time_series": false,
+        "criteria": {"settle_s": 0},
+        "track": {"shape": "fourier", "harmonics": 3, "alignment": alignment}}))
+    .unwrap();
+    let rockstudy::StudySpec::Simulate(s) = spec else {
+        unreachable!()
+    };
+    let r = simulate::run(&s, &AtomicBool::new(false)).unwrap();
+    assert!(r.numerics.converged, "{:?}", r.numerics);
+    r.measures.max_abs_rock_angle_rad
+}
+
 #[test]
-fn mcm_run_at_the_listing_frequency_is_of_the_order_of_appendix_ii() {
-    // App. II "at resonance": OS = 3.9 rad/s, t_f = 13.1 s, peak |θ_c| 0.0734 rad
-    // (../shared/reference/mcm-rock-angle-appendix-ii.csv). Tolerance: same order of
-    // magnitude, within a factor of 5 (we get ~0.016 rad; docs/MODEL.md § Validation).
+fn mcm_at_the_listing_frequency_compared_with_appendix_ii() {
+    // App. II "at resonance": peak |θ_c| 0.0734 rad in the listing's output
+    // (../shared/reference/mcm-rock-angle-appendix-ii.csv). What we get (docs/MODEL.md §8):
+    //   free-fall start, the listing's alignment input: 0.033 rad (tolerance ±10 %);
+    //   free-fall start without it: 0.017 rad (±25 %), so the alignment doubles it;
+    //   start consistent with the track: 0.009–0.011 rad, friction-locked: the seed's
+    //   transient maximum is a property of its start.
+    // The rest of the gap to 0.073 is the listing's departures we do not copy (35 000-lbf
+    // centre-plate threshold, previous-step friction, a force-only configuration search).
     let reference: f64 = std::fs::read_to_string(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/tests/data/mcm-rock-angle-appendix-ii.csv"
@@ -92,14 +115,51 @@ fn mcm_run_at_the_listing_frequency_is_of_the_order_of_appendix_ii() {
     .filter_map(|l| l.split(',').nth(2)?.parse::<f64>().ok())
     .fold(0.0, |a, b| a.max(b.abs()));
     assert!((reference - 0.0734).abs() < 1e-3);
-    let track = rockstudy::track::TrackSpec::default();
-    let speed = track.speed_mph(3.9);
-    let r = run(ModelKind::Mcm, speed, 13.1);
-    let ours = r.measures.max_abs_rock_angle_rad;
+    let listing = appendix_ii_case("unloaded", "listing_app2");
     assert!(
-        ours > reference / 5.0 && ours < reference * 5.0,
-        "ours {ours}, seed {reference}"
+        (listing - 0.033).abs() < 0.1 * 0.033,
+        "with alignment {listing}"
     );
+    let plain = appendix_ii_case("unloaded", "none");
+    assert!(
+        (plain - 0.017).abs() < 0.25 * 0.017,
+        "without alignment {plain}"
+    );
+    assert!(listing > 1.6 * plain);
+    let locked = appendix_ii_case("static_equilibrium", "listing_app2");
+    assert!(locked < 0.6 * listing, "consistent start {locked}");
+    assert!(listing < reference, "ours {listing}, seed {reference}");
+}
+
+#[test]
+fn the_mcm_steady_state_sweep_shows_both_branches() {
+    // From static equilibrium the MCM stays nearly friction-locked on the rails below
+    // ~19 mph; coming down from the rocking branch it keeps rocking to ~15.5 mph. Tolerance:
+    // hysteresis reported, and on 16–18 mph the down branch at least twice the up branch.
+    let speeds = SpeedRange {
+        from: 8.0,
+        to: 25.0,
+        step: 1.0,
+    };
+    let spec = baseline_sweep(ModelKind::Mcm, SweepMode::SteadyState, speeds);
+    let r = ctx_run(|c| sweep::run(&spec, c)).unwrap();
+    let b = r.branches.as_ref().unwrap();
+    assert!(r.hysteresis_mph.is_some(), "{:?}", r.jumps);
+    for v in [16.0, 17.0, 18.0] {
+        let at = |pts: &[sweep::SweepPoint]| {
+            pts.iter()
+                .find(|p| (p.speed_mph - v).abs() < 1e-9)
+                .unwrap()
+                .max_abs_rock_angle_deg
+        };
+        assert!(
+            at(&b.down) >= 2.0 * at(&b.up),
+            "{v} mph: up {}, down {}",
+            at(&b.up),
+            at(&b.down)
+        );
+    }
+    assert!(r.numerics.converged, "{:?}", r.numerics);
 }
 
 #[test]

@@ -17,7 +17,8 @@ use crate::params::VehicleParams;
 use crate::rng::Rng;
 use crate::scm::{Law, Scm};
 use crate::simulate::scheme_for;
-use crate::spec::{Method, ModelKind, SolverSpec, StudySpec};
+use crate::spec::{FrictionModel, Method, ModelKind, SolverSpec, StudySpec};
+use crate::stick_slip::FrictionLaw;
 use crate::study::fanout::{self, Batches, Task, TaskOutput};
 use crate::study::stochastic::{default_speed, scm, TrackPsdSpec};
 use crate::study::RunContext;
@@ -143,42 +144,62 @@ pub fn default_step(rate: f64) -> f64 {
     DT_OUT / n
 }
 
-/// The integration scheme of `spec` for a model whose friction band has rate `rate`, and
-/// the RK4 step (`None` for the adaptive method).
-fn scheme(spec: &MonteCarloSpec, rate: f64) -> (Scheme, Option<f64>) {
-    match spec.solver.method {
-        Method::Rk4 => {
-            let h = spec.solver.step_s.unwrap_or_else(|| default_step(rate));
-            (Scheme::Rk4 { h }, Some(h))
-        }
-        Method::Dopri5 => (scheme_for(&spec.solver, ModelKind::Scm), None),
+/// The friction law of `solver` (the exact stick–slip law by default).
+fn friction_law(solver: &SolverSpec) -> FrictionLaw {
+    match solver.friction {
+        FrictionModel::Coulomb => FrictionLaw::Coulomb,
+        FrictionModel::Regularized => FrictionLaw::Regularized {
+            width: solver.friction_width_in_s,
+        },
     }
 }
 
-/// The one place a Monte Carlo realization integrates the nonlinear SCM: `spec.solver`'s
-/// scheme from `y0` over `duration_s`, `observe` after every step. Issue 12's exact
-/// stick–slip integration (once on main) replaces this body and [`scheme`]; the
-/// realizations, their statistics and the numerics verdict are built around it.
+/// The integration scheme of `solver` for a model whose friction band has rate `rate`, and
+/// the RK4 step (`None` for the adaptive method). Without `step_s` RK4 takes the SCM's
+/// 1-ms step with the exact law (it has no band), and the step that resolves the band with
+/// the regularized law ([`default_step`]).
+fn scheme(solver: &SolverSpec, rate: f64) -> (Scheme, Option<f64>) {
+    match solver.method {
+        Method::Rk4 => {
+            let h = solver.step_s.unwrap_or_else(|| match solver.friction {
+                FrictionModel::Coulomb => solver.step_for(ModelKind::Scm),
+                FrictionModel::Regularized => default_step(rate),
+            });
+            (Scheme::Rk4 { h }, Some(h))
+        }
+        Method::Dopri5 => (scheme_for(solver, ModelKind::Scm), None),
+    }
+}
+
+/// The one place a Monte Carlo realization integrates the nonlinear SCM: `solver`'s scheme
+/// from `y0` over `duration_s`, `observe` after every step.
 fn integrate_scm(
     spec: &MonteCarloSpec,
+    solver: &SolverSpec,
     model: &mut Scm,
     y0: Vec<f64>,
     cancel: &AtomicBool,
     observe: impl FnMut(f64, &[f64], &Scm),
 ) -> Result<RealizationNumerics, StudyError> {
-    let rate = friction_band_rate(model, spec.solver.friction_width_in_s);
-    let (scheme, step) = scheme(spec, rate);
+    // The exact law has no band; the regularized law's is resolved when h·ρ is inside
+    // RK4's stability region (Dopri5's error control keeps its steps inside its own).
+    let rate = match solver.friction {
+        FrictionModel::Coulomb => 0.0,
+        FrictionModel::Regularized => friction_band_rate(model, solver.friction_width_in_s),
+    };
+    let (scheme, step) = scheme(solver, rate);
     let (_, stats) = integrate(model, y0, 0.0, spec.duration_s, scheme, cancel, observe)?;
-    // Dopri5's error control keeps its steps inside its stability region; RK4 resolves the
-    // band when h·ρ is inside RK4's.
     let band_resolved = step.is_none_or(|h| h * rate <= RK4_STABLE_RADIUS);
     Ok(RealizationNumerics {
         steps: stats.steps,
         rejected: stats.rejected,
         rhs_evaluations: stats.rhs_evaluations,
         events_located: stats.events_located,
+        friction_switches: model.friction_switches,
         friction_band_rate_1_s: rate,
         band_resolved,
+        error_estimate: None,
+        converged: false,
     })
 }
 
@@ -224,8 +245,9 @@ impl MonteCarloSpec {
         if !v.is_empty_so_far() {
             return;
         }
-        let step = match (self.solver.method, self.solver.step_s) {
-            (Method::Rk4, Some(h)) => h,
+        let step = match (self.solver.method, self.solver.step_s, self.solver.friction) {
+            (Method::Rk4, Some(h), _) => h,
+            (_, _, FrictionModel::Coulomb) => self.solver.step_for(ModelKind::Scm),
             _ => {
                 let model = Scm::new(
                     self.vehicle.clone(),
@@ -285,9 +307,17 @@ pub struct PsdComparison {
 #[derive(Debug, Clone, Serialize)]
 pub struct MonteCarloNumerics {
     pub method: Method,
+    /// Friction law of the realizations (the exact stick–slip law by default).
+    pub friction: FrictionModel,
+    /// Every realization was checked (`solver.verify`) and converged.
+    pub converged: bool,
+    pub realizations_converged: usize,
+    /// Largest error estimate of a realization (null: none checked).
+    pub max_error_estimate: Option<f64>,
     /// RK4 step [s] (`null` for the adaptive method).
     pub step_s: Option<f64>,
-    /// Whether the step is the default one (the largest that resolves the friction band).
+    /// Whether the step is the default one (exact law: the SCM's 1 ms; regularized: the
+    /// largest that resolves the friction band).
     pub default_step: bool,
     /// Friction regularization width [in/s] (shared with the linearization).
     pub friction_width_in_s: f64,
@@ -410,9 +440,16 @@ pub struct RealizationNumerics {
     pub events_located: u64,
     /// Spectral radius of the stuck-friction linearization [1/s] ([`friction_band_rate`]).
     pub friction_band_rate_1_s: f64,
-    /// Whether the step resolves the friction band (RK4: h·ρ ≤ 2.6; Dopri5: always, its
-    /// error control keeps the step stable).
+    /// Whether the step resolves the friction band (exact law: there is none; RK4 with the
+    /// regularized law: h·ρ ≤ 2.6; Dopri5: always, its error control keeps the step stable).
     pub band_resolved: bool,
+    /// Stick–slip transitions of the exact law.
+    pub friction_switches: u32,
+    /// Relative difference of the RMS and max |θ_c| to the check run (`solver.verify`:
+    /// RK4 at twice the step, Dopri5 at ten times the tolerances); null if not checked.
+    pub error_estimate: Option<f64>,
+    /// Checked and within `solver.convergence_tol`.
+    pub converged: bool,
 }
 
 /// One realization's response: what the statistics of the study are assembled from.
@@ -435,6 +472,49 @@ pub(crate) fn realization(
     index: usize,
     cancel: &AtomicBool,
 ) -> Result<Realization, StudyError> {
+    let mut r = realization_with(spec, &spec.solver, index, cancel)?;
+    if spec.solver.verify {
+        let mut coarse = spec.solver.clone();
+        match coarse.method {
+            Method::Rk4 => {
+                let (_, h) = scheme(&spec.solver, r.numerics.friction_band_rate_1_s);
+                coarse.step_s = h.map(|h| 2.0 * h);
+            }
+            Method::Dopri5 => {
+                coarse.rtol = (coarse.rtol * 10.0).min(1e-2);
+                coarse.atol = (coarse.atol * 10.0).min(1e-2);
+            }
+        }
+        // A check run that fails numerically is a verdict on this realization.
+        let est = match realization_with(spec, &coarse, index, cancel) {
+            Ok(c) => {
+                let rel = |a: f64, b: f64| (a - b).abs() / a.abs().max(b.abs()).max(1e-9);
+                rel(rms_of(&r.theta_c_rad), rms_of(&c.theta_c_rad))
+                    .max(rel(r.max_abs_rock_angle_rad, c.max_abs_rock_angle_rad))
+            }
+            Err(StudyError::Numerical(_)) => f64::INFINITY,
+            Err(e) => return Err(e),
+        };
+        r.numerics.error_estimate = est.is_finite().then_some(est);
+        r.numerics.converged = est <= spec.solver.convergence_tol;
+    }
+    Ok(r)
+}
+
+/// RMS of a sample about its mean.
+fn rms_of(x: &[f64]) -> f64 {
+    let n = x.len().max(1) as f64;
+    let m = x.iter().sum::<f64>() / n;
+    (x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n).sqrt()
+}
+
+/// One realization integrated with `solver`.
+fn realization_with(
+    spec: &MonteCarloSpec,
+    solver: &SolverSpec,
+    index: usize,
+    cancel: &AtomicBool,
+) -> Result<Realization, StudyError> {
     let track = spec.track_psd.at_speed(spec.speed_mph);
     let mut seeder = Rng::new(spec.seed);
     for _ in 0..=index {
@@ -443,7 +523,7 @@ pub(crate) fn realization(
     let mut rng = Rng::new(seeder.next_u64());
     let samples = rail_realization(&track, DT_INPUT, spec.duration_s, &mut rng)?;
     let input = RailInput::from_time_samples(samples, track.cross_level.omega_c);
-    let mut model = Scm::new(spec.vehicle.clone(), input, spec.solver.friction_width_in_s);
+    let mut model = Scm::with_law(spec.vehicle.clone(), input, friction_law(solver));
     let y0 = model.initial_state();
     let mut theta = Vec::new();
     // θ_c at the output instants discard_s + k·0.02 s, interpolated linearly between the
@@ -451,7 +531,7 @@ pub(crate) fn realization(
     let mut next_out = spec.discard_s;
     let mut prev = (0.0f64, y0.get(2).copied().unwrap_or(0.0));
     let (mut max_abs, mut lifted) = (0.0f64, false);
-    let numerics = integrate_scm(spec, &mut model, y0, cancel, |t, y, m: &Scm| {
+    let numerics = integrate_scm(spec, solver, &mut model, y0, cancel, |t, y, m: &Scm| {
         let eps = 1e-9 * DT_OUT;
         while t >= next_out - eps {
             let (t0, th0) = prev;
@@ -574,8 +654,15 @@ pub(crate) fn drive(spec: &MonteCarloSpec, b: &Batches) -> Result<MonteCarloResu
         .iter()
         .map(|x| x.friction_band_rate_1_s)
         .fold(0.0f64, f64::max);
-    let (_, step) = scheme(spec, rate);
+    let (_, step) = scheme(&spec.solver, rate);
     let numerics = MonteCarloNumerics {
+        friction: spec.solver.friction,
+        converged: nums.iter().all(|x| x.converged),
+        realizations_converged: nums.iter().filter(|x| x.converged).count(),
+        max_error_estimate: nums
+            .iter()
+            .filter_map(|x| x.error_estimate)
+            .fold(None, |m: Option<f64>, e| Some(m.map_or(e, |m| m.max(e)))),
         method: spec.solver.method,
         step_s: step,
         default_step: spec.solver.method == Method::Rk4 && spec.solver.step_s.is_none(),

@@ -82,7 +82,7 @@ fn cases() -> Vec<Case> {
     vec![
         Case {
             name: "simulate",
-            spec: json!({"kind":"simulate","model":"mcm","speed_mph":15,"duration_s":2,"track":{"cross_level_in":0.75}}),
+            spec: json!({"kind":"simulate","model":"mcm","speed_mph":15,"duration_s":2,"initial":"unloaded","track":{"cross_level_in":0.75}}),
             plots: vec![(
                 "rock_angle",
                 2,
