@@ -138,7 +138,9 @@ pub struct Measures {
 /// The convergence check: a second run with a coarser solver, and how far apart they are.
 #[derive(Debug, Clone, Serialize)]
 pub struct ConvergenceCheck {
-    /// The check run: "rk4 at twice the step" or "dopri5 at ten times the tolerances".
+    /// The check run: "rk4 at twice the step" or "dopri5 at ten times the tolerances"; when
+    /// that disagrees, "rk4 at half the step" or "dopri5 at a tenth of the tolerances"
+    /// decides.
     pub reference: &'static str,
     /// Relative differences of the roll measures between the two runs (floors: 0.05° for
     /// angles, 0.1° for the peak to peak).
@@ -473,42 +475,81 @@ pub fn verify(
     result: &mut SimulateResult,
     cancel: &AtomicBool,
 ) -> Result<(), StudyError> {
-    let coarse = coarse_solver(&spec.solver, spec.model);
     let mut quiet = spec.clone();
     quiet.time_series = false;
-    match run_once(&quiet, &coarse, start, cancel) {
-        Ok(check) => {
-            let mut numerics = result.numerics.clone();
-            numerics.attach_check(result, &check, &spec.solver);
-            result.numerics = numerics;
+    // First the cheap check against a coarser run; if it disagrees, a finer run decides:
+    // the coarse run can miss what this one resolves (a brief contact opening), and a
+    // finer one that agrees shows this run converged (its difference is then an estimate
+    // of this run's own error, not of the coarse one's).
+    for check in [Check::Coarse, Check::Fine] {
+        let solver = check.solver(&spec.solver, spec.model);
+        match run_once(&quiet, &solver, start, cancel) {
+            Ok(other) => {
+                let mut numerics = result.numerics.clone();
+                numerics.attach_check(result, &other, &spec.solver, check);
+                result.numerics = numerics;
+            }
+            // A check run that fails numerically is a verdict on this run, not its failure.
+            Err(StudyError::Numerical(msg)) => {
+                result.numerics.converged = false;
+                result.numerics.check_error = Some(msg);
+            }
+            Err(e) => return Err(e),
         }
-        // A check run that fails numerically is a verdict on this run, not its failure.
-        Err(StudyError::Numerical(msg)) => {
-            result.numerics.converged = false;
-            result.numerics.check_error = Some(msg);
+        if result.numerics.converged {
+            break;
         }
-        Err(e) => return Err(e),
     }
     Ok(())
 }
 
-/// The solver of the convergence check: RK4 at twice the step, Dopri5 at ten times the
-/// tolerances (each costs about half the run it checks, docs/MODEL.md §6).
-fn coarse_solver(s: &SolverSpec, model: ModelKind) -> SolverSpec {
-    let mut c = s.clone();
-    match s.method {
-        Method::Rk4 => c.step_s = Some(2.0 * s.step_for(model)),
-        Method::Dopri5 => {
-            c.rtol = (s.rtol * 10.0).min(1e-2);
-            c.atol = (s.atol * 10.0).min(1e-2);
+/// The run a result is checked against.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Check {
+    /// RK4 at twice the step, Dopri5 at ten times the tolerances (about half the cost of
+    /// the run it checks, docs/MODEL.md §6).
+    Coarse,
+    /// RK4 at half the step, Dopri5 at a tenth of the tolerances (only when the coarse
+    /// check disagrees).
+    Fine,
+}
+
+impl Check {
+    fn solver(self, s: &SolverSpec, model: ModelKind) -> SolverSpec {
+        let mut c = s.clone();
+        let (step, tol) = match self {
+            Check::Coarse => (2.0, 10.0),
+            Check::Fine => (0.5, 0.1),
+        };
+        match s.method {
+            Method::Rk4 => c.step_s = Some(step * s.step_for(model)),
+            Method::Dopri5 => {
+                c.rtol = (s.rtol * tol).clamp(1e-12, 1e-2);
+                c.atol = (s.atol * tol).clamp(1e-14, 1e-2);
+            }
+        }
+        c
+    }
+
+    fn describe(self, method: Method) -> &'static str {
+        match (self, method) {
+            (Check::Coarse, Method::Rk4) => "rk4 at twice the step",
+            (Check::Coarse, Method::Dopri5) => "dopri5 at ten times the tolerances",
+            (Check::Fine, Method::Rk4) => "rk4 at half the step",
+            (Check::Fine, Method::Dopri5) => "dopri5 at a tenth of the tolerances",
         }
     }
-    c
 }
 
 impl Numerics {
     /// Compare with the check run and set the verdict.
-    fn attach_check(&mut self, fine: &SimulateResult, coarse: &SimulateResult, s: &SolverSpec) {
+    fn attach_check(
+        &mut self,
+        fine: &SimulateResult,
+        coarse: &SimulateResult,
+        s: &SolverSpec,
+        check: Check,
+    ) {
         let rel = |a: f64, b: f64, floor: f64| (a - b).abs() / a.abs().max(b.abs()).max(floor);
         let (m, c) = (&fine.measures, &coarse.measures);
         let max_abs = rel(m.max_abs_rock_angle_deg, c.max_abs_rock_angle_deg, 0.05);
@@ -532,10 +573,7 @@ impl Numerics {
         self.error_estimate = Some(est);
         self.converged = est <= s.convergence_tol && same_verdict;
         self.check = Some(ConvergenceCheck {
-            reference: match s.method {
-                Method::Rk4 => "rk4 at twice the step",
-                Method::Dopri5 => "dopri5 at ten times the tolerances",
-            },
+            reference: check.describe(s.method),
             max_abs_rock_angle: max_abs,
             peak_to_peak_rock_angle: p2p,
             steady_amplitude: amp,

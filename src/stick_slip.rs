@@ -277,7 +277,7 @@ pub fn resolve(
                     let mut trial = *phases;
                     trial.phase[k] = Phase::Stuck;
                     let lam = lambda(&trial);
-                    if lam[k].abs() <= f0[k] {
+                    if f0[k] - lam[k].abs() >= 0.0 {
                         *phases = trial;
                         any = true;
                     } else {
@@ -290,14 +290,16 @@ pub fn resolve(
                 }
             }
         }
-        // Stuck elements asked for more than F₀: release the most overloaded one.
+        // Stuck elements asked for more than F₀ (by any amount: the same test as their event
+        // function F₀ − |λ| < 0, whose located crossing lands just past the root): release
+        // the most overloaded one.
         let lam = lambda(phases);
         let mut worst = None;
-        let mut worst_ratio = 1.0 + 1e-12;
+        let mut worst_ratio = 1.0;
         for k in 0..n {
-            if phases.phase[k] == Phase::Stuck && f0[k] >= 0.0 {
+            if phases.phase[k] == Phase::Stuck && f0[k] - lam[k].abs() < 0.0 {
                 let ratio = lam[k].abs() / f0[k].max(f64::MIN_POSITIVE);
-                if ratio > worst_ratio {
+                if worst.is_none() || ratio > worst_ratio {
                     worst_ratio = ratio;
                     worst = Some(k);
                 }

@@ -184,12 +184,17 @@ fn default_transient_sweeps_converge_at_every_point() {
 
 #[test]
 fn the_convergence_check_flags_a_run_that_is_not_converged() {
-    // RK4 at 2 ms on the SCM (twice the default): the check at 4 ms, near RK4's stability
-    // limit for the centre-plate mode, disagrees by 5 %.
-    let r = simulate(json!({"kind": "simulate", "model": "scm", "speed_mph": 15,
-        "time_series": false, "solver": {"step_s": 0.002}}));
+    // The old default — regularized friction, RK4 at 1 ms, whose band RK4 cannot resolve
+    // (10 mph: 1.58° against the converged 0.93°) — is flagged: neither 2 ms nor 0.5 ms
+    // agrees with it.
+    let r = simulate(json!({"kind": "simulate", "model": "scm", "speed_mph": 10,
+        "time_series": false, "solver": {"friction": "regularized"}}));
     assert!(!r.numerics.converged, "{:?}", r.numerics);
-    assert!(r.numerics.error_estimate.unwrap() > 0.01);
+    assert!(r.numerics.error_estimate.unwrap() > 0.05);
+    assert_eq!(
+        r.numerics.check.as_ref().unwrap().reference,
+        "rk4 at half the step"
+    );
     // Without the check nothing is claimed.
     let r = simulate(json!({"kind": "simulate", "model": "mcm", "speed_mph": 18,
         "time_series": false, "solver": {"verify": false}}));
