@@ -139,6 +139,9 @@ fn run(path: &str, csv: bool) -> ExitCode {
     };
     match rockstudy::study::run(&spec, &ctx) {
         Ok(result) => {
+            if let Some(w) = rockstudy::study::convergence_warning(&result) {
+                eprintln!("warning: {w}");
+            }
             if csv {
                 match rockstudy::study::csv::to_csv(&result) {
                     Some(t) => out(&t),

@@ -320,3 +320,54 @@ async fn the_list_follows_a_running_study_over_its_event_stream() {
         .unwrap();
     assert_eq!(r.status(), 202);
 }
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_study_not_shown_to_be_converged_shows_a_warning() {
+    let Some(bin) = require_chromium() else {
+        return;
+    };
+    let s = TestServer::spawn().await;
+    let profile = tempfile::tempdir().expect("profile dir");
+    // The old default (regularized friction, RK4 at 1 ms) is not converged; the new one is.
+    let bad = s
+        .submit_ok(
+            &serde_json::json!({"kind": "simulate", "model": "scm", "speed_mph": 10,
+            "duration_s": 6, "solver": {"friction": "regularized"}}),
+        )
+        .await;
+    let good = s
+        .submit_ok(
+            &serde_json::json!({"kind": "simulate", "model": "scm", "speed_mph": 10,
+            "duration_s": 6}),
+        )
+        .await;
+    for id in [&bad, &good] {
+        s.wait_terminal(id, Duration::from_secs(30)).await;
+    }
+    for (id, warned) in [(&bad, true), (&good, false)] {
+        let (b, p, u) = (
+            bin.clone(),
+            profile.path().to_path_buf(),
+            format!("{}/?study={id}", s.base),
+        );
+        let (dom, err) = tokio::task::spawn_blocking(move || {
+            run_chromium(&b, &p, &["--virtual-time-budget=10000", "--dump-dom"], &u)
+        })
+        .await
+        .unwrap();
+        assert_no_js_errors(&dom, &err, "numerics warning");
+        assert_eq!(body_state(&dom).as_deref(), Some("succeeded"));
+        let i = dom
+            .find("id=\"numerics-warning\"")
+            .expect("warning element");
+        let tag = &dom[dom[..i].rfind('<').unwrap()..i + dom[i..].find('>').unwrap()];
+        assert_eq!(!tag.contains("hidden"), warned, "{tag}");
+        assert_eq!(dom.contains("Not shown to be converged"), warned);
+        if !warned {
+            assert!(
+                dom.contains("converged, error estimate"),
+                "numerics key number missing"
+            );
+        }
+    }
+}

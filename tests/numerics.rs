@@ -441,3 +441,47 @@ fn the_regularized_reference_still_runs_with_dopri5() {
     let r = simulate::run(&s, &never()).unwrap();
     assert!(r.numerics.converged, "{:?}", r.numerics);
 }
+
+#[test]
+fn the_cli_warns_on_stderr_when_a_result_is_not_shown_to_be_converged() {
+    let run = |spec: Value| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_rockstudy"))
+            .args(["run", "-"])
+            .stdin(std::process::Stdio::piped())
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .and_then(|mut c| {
+                use std::io::Write;
+                c.stdin
+                    .take()
+                    .unwrap()
+                    .write_all(spec.to_string().as_bytes())?;
+                c.wait_with_output()
+            })
+            .unwrap();
+        assert_eq!(out.status.code(), Some(0));
+        String::from_utf8_lossy(&out.stderr).to_string()
+    };
+    let bad = run(
+        json!({"kind": "simulate", "model": "scm", "speed_mph": 10, "duration_s": 6,
+        "time_series": false, "solver": {"friction": "regularized"}}),
+    );
+    assert!(
+        bad.contains("warning: not shown to be converged: error estimate"),
+        "{bad}"
+    );
+    let off = run(
+        json!({"kind": "simulate", "model": "scm", "speed_mph": 10, "duration_s": 6,
+        "time_series": false, "solver": {"verify": false}}),
+    );
+    assert!(
+        off.contains("warning: not checked for convergence"),
+        "{off}"
+    );
+    let good = run(
+        json!({"kind": "simulate", "model": "scm", "speed_mph": 10, "duration_s": 6,
+        "time_series": false}),
+    );
+    assert!(good.is_empty(), "{good}");
+}

@@ -95,6 +95,55 @@ pub fn run_with(
     Ok(value)
 }
 
+/// A warning for a result whose numbers are not shown to be converged (the `numerics`
+/// verdict of a run, or of a study's points or realizations), or `None`. The CLI prints it
+/// on stderr; the dashboard shows the same verdict.
+pub fn convergence_warning(result: &serde_json::Value) -> Option<String> {
+    let n = result.get("numerics")?;
+    if n.get("converged")?.as_bool()? {
+        return None;
+    }
+    let pct = |v: &serde_json::Value| v.as_f64().map(|x| format!("{:.2} %", 100.0 * x));
+    // A run: its own estimate, or why there is none.
+    if let Some(est) = n.get("error_estimate") {
+        return Some(match pct(est) {
+            Some(e) => format!(
+                "not shown to be converged: error estimate {e} against {} (tolerance {})",
+                n.pointer("/check/reference")
+                    .and_then(|v| v.as_str())
+                    .unwrap_or("the check run"),
+                pct(&n["convergence_tol"]).unwrap_or_default()
+            ),
+            None => match n.get("check_error").and_then(|v| v.as_str()) {
+                Some(msg) => format!("not shown to be converged: the check run failed ({msg})"),
+                None => "not checked for convergence (solver.verify is false)".to_string(),
+            },
+        });
+    }
+    // A study: how many points (or realizations) and where.
+    if let (Some(bad), Some(all)) = (n.get("not_converged"), n.get("points")) {
+        let speeds: Vec<String> = n["not_converged_speeds_mph"]
+            .as_array()
+            .map(|a| a.iter().map(|v| v.to_string()).collect())
+            .unwrap_or_default();
+        return Some(format!(
+            "not shown to be converged: {bad} of {all} points (at {} mph); largest error \
+             estimate {}",
+            speeds.join(", "),
+            pct(&n["max_error_estimate"]).unwrap_or_else(|| "not checked".into())
+        ));
+    }
+    if let Some(ok) = n.get("realizations_converged") {
+        return Some(format!(
+            "not shown to be converged: {ok} of {} realizations checked and converged; \
+             largest error estimate {}",
+            result["realizations"],
+            pct(&n["max_error_estimate"]).unwrap_or_else(|| "not checked".into())
+        ));
+    }
+    Some("not shown to be converged".to_string())
+}
+
 /// The example specs shipped under `examples/`, by name (file stem).
 pub fn examples() -> Vec<(&'static str, serde_json::Value)> {
     EXAMPLES

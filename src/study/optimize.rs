@@ -366,8 +366,11 @@ pub struct OptimizeResult {
     pub history: Vec<HistoryRow>,
     pub before: Vec<SweepPoint>,
     pub after: Vec<SweepPoint>,
-    /// Convergence verdicts of every point of every sweep the optimization ran.
+    /// Convergence verdicts of the reported sweeps (`before`, `after`).
     pub numerics: NumericsSummary,
+    /// Convergence verdicts of every sweep the search evaluated (designs it passed through
+    /// included).
+    pub search_numerics: NumericsSummary,
 }
 
 /// Run an optimization in process.
@@ -463,6 +466,8 @@ pub(crate) fn drive(spec: &OptimizeSpec, b: &Batches) -> Result<OptimizeResult, 
     let after_tasks = fanout::sweep_tasks(&Variant::Design { x: best_x.clone() }, n).collect();
     let after = fanout::one_sweep(b.run(after_tasks)?, n)?;
     numerics.add(&after);
+    let mut reported = NumericsSummary::of(&before);
+    reported.add(&after);
     let names: Vec<&String> = vars.iter().map(|(n, _)| n).collect();
     let to_map = |x: &[f64]| -> BTreeMap<String, f64> {
         names
@@ -510,6 +515,7 @@ pub(crate) fn drive(spec: &OptimizeSpec, b: &Batches) -> Result<OptimizeResult, 
         history,
         before,
         after,
-        numerics,
+        numerics: reported,
+        search_numerics: numerics,
     })
 }

@@ -242,6 +242,31 @@ fn corpus() -> Vec<Case> {
             "initial",
         ),
         spec(
+            "explicit start state of the wrong length",
+            sim(json!({"initial":{"x":[0.0, 1.0]}})),
+            "initial.x",
+        ),
+        spec(
+            "unknown MCM configuration in a start state",
+            sim(json!({"initial":{"x":[0.0, 0.0, 0.0, 0.0, 0.0, 0.0], "configuration":"5c"}})),
+            "initial.configuration",
+        ),
+        spec(
+            "unknown SCM gib placement",
+            sim(json!({"vehicle":{"scm_gib":"roof"}})),
+            "vehicle.scm_gib",
+        ),
+        spec(
+            "unknown friction law",
+            sim(json!({"solver":{"friction":"sticky"}})),
+            "solver.friction",
+        ),
+        spec(
+            "negative settling time",
+            sim(json!({"criteria":{"settle_s":-1}})),
+            "criteria.settle_s",
+        ),
+        spec(
             "time_series not a bool",
             sim(json!({"time_series":"yes"})),
             "time_series",

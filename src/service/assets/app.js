@@ -213,7 +213,9 @@
       add("speed [mph]", fmt(r.speed_mph, 1));
       add("min wheel-load fraction", fmt(r.min_wheel_load_fraction));
       add("wheel lift", r.wheel_lift ? "yes (" + r.wheel_lift_count + "×)" : "no");
-      if (r.criteria) add("criteria", r.criteria.pass ? "pass" : "fail");
+      if (r.criteria) add("criteria (after " + fmt(r.criteria.settle_s, 1) + " s)", r.criteria.pass ? "pass" : "fail");
+      if (r.numerics && typeof r.numerics.error_estimate === "number")
+        add("numerics", (r.numerics.converged ? "converged" : "NOT converged") + ", error estimate " + fmt(100 * r.numerics.error_estimate, 3) + " %");
     } else if (kind === "sweep") {
       if (r.peak) {
         add("peak max |θc| [deg]", fmt(r.peak.max_abs_rock_angle_deg));
@@ -223,6 +225,7 @@
       add("mode", r.mode);
       if (r.hysteresis_mph) add("hysteresis [mph]", r.hysteresis_mph.map((v) => fmt(v, 1)).join(" – "));
       if (r.jumps) add("jumps", String(r.jumps.length));
+      if (r.numerics) add("numerics", (r.numerics.converged ? "all " + r.numerics.points + " points converged" : r.numerics.not_converged + " of " + r.numerics.points + " points NOT converged"));
     } else if (kind === "sensitivity") {
       if (r.baseline && r.baseline.peak) {
         add("baseline peak [deg]", fmt(r.baseline.peak.max_abs_rock_angle_deg));
@@ -258,6 +261,28 @@
       add("realizations", String(r.realizations));
     }
     return rows;
+  }
+
+  // The result's convergence verdict as a warning (the CLI prints the same on stderr):
+  // null when every number is shown to be converged, or when the kind has no numerics.
+  function numericsWarning(r) {
+    const n = r && r.numerics;
+    if (!n || n.converged !== false) return null;
+    const pct = (x) => (typeof x === "number" ? (100 * x).toFixed(2) + " %" : "not checked");
+    if ("error_estimate" in n) {
+      if (typeof n.error_estimate === "number")
+        return "Not shown to be converged: error estimate " + pct(n.error_estimate) + " against " +
+          ((n.check && n.check.reference) || "the check run") + " (tolerance " + pct(n.convergence_tol) + ").";
+      if (n.check_error) return "Not shown to be converged: the check run failed (" + n.check_error + ").";
+      return "Not checked for convergence (solver.verify is false).";
+    }
+    if ("not_converged" in n)
+      return "Not shown to be converged: " + n.not_converged + " of " + n.points + " points (at " +
+        (n.not_converged_speeds_mph || []).join(", ") + " mph); largest error estimate " + pct(n.max_error_estimate) + ".";
+    if ("realizations_converged" in n)
+      return "Not shown to be converged: " + n.realizations_converged + " of " + r.realizations +
+        " realizations checked and converged; largest error estimate " + pct(n.max_error_estimate) + ".";
+    return "Not shown to be converged.";
   }
 
   function paramsTable(kind, r) {
@@ -336,6 +361,7 @@
     err.textContent = s.error || "";
     const dl = $("downloads"), kn = $("key-numbers"), pa = $("params"), plots = $("plots");
     dl.textContent = ""; kn.textContent = ""; pa.textContent = ""; plots.textContent = "";
+    $("numerics-warning").hidden = true;
     if (s.status !== "succeeded") {
       document.body.setAttribute("data-state", s.status);
       return;
@@ -355,6 +381,10 @@
     const r = await api(base + "/result");
     if (current !== s.id) return;
     if (r.ok) {
+      const warn = numericsWarning(r.body);
+      const w = $("numerics-warning");
+      w.hidden = !warn;
+      w.textContent = warn || "";
       const rows = keyNumbers(s.kind, r.body);
       if (rows.length) kn.appendChild(el("div", {}, el("h3", { text: "Key numbers" }), table(["quantity", "value"], rows)));
       const t = paramsTable(s.kind, r.body);
