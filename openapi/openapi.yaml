@@ -990,7 +990,7 @@ components:
       properties:
         method: { type: string, enum: [rk4, dopri5], default: rk4, description: "RK4 (fixed step, switching events located inside the step) or Dormand–Prince 5(4) with error control." }
         friction: { type: string, enum: [coulomb, regularized], default: coulomb, description: "Exact Coulomb friction (event-driven stick and slip) or the regularized reference law F₀ sat(v / friction_width_in_s)." }
-        step_s: { type: [number, "null"], minimum: 0.000001, maximum: 0.01, description: "RK4 step; default MCM 0.0025 s, SCM 0.001 s." }
+        step_s: { type: [number, "null"], minimum: 0.000001, maximum: 0.01, description: "RK4 step; default MCM 0.005 s, SCM 0.001 s (the seed used 0.0025 s; docs/MODEL.md §6)." }
         rtol: { type: number, minimum: 1.0e-12, maximum: 0.01, default: 1.0e-6 }
         atol: { type: number, minimum: 1.0e-14, maximum: 0.01, default: 1.0e-8 }
         friction_width_in_s: { type: number, minimum: 0.000001, maximum: 10, default: 0.05, description: "Width of the regularized law (friction: regularized only)." }

@@ -26,6 +26,10 @@ use crate::params::VehicleParams;
 use crate::stick_slip::{self, FrictionLaw, Phases, SolveCache, MAX_DOF, MAX_ELEMENTS};
 use crate::track::{RailInput, RailState};
 
+/// A penetration deeper than this [in] closes a contact whatever its rate (round-off of a
+/// gap that sits at 0 is ~1e-16 in).
+const GAP_ROUND_OFF: f64 = 1e-9;
+
 /// Slots for independent coordinates in the state: configurations with 3 leave the
 /// fourth at zero (T and P are zero-padded), so the state is always [q; q̇] of length 8
 /// and the hot loops have fixed trip counts.
@@ -351,7 +355,7 @@ impl Rails {
         let s = input.at(t);
         let (ya, dya) = s.y();
         let a = if with_accel {
-            input.accel(t)
+            input.accel_with(t, &s)
         } else {
             crate::track::RailAccel::default()
         };
@@ -741,6 +745,12 @@ impl Mcm {
         lam
     }
 
+    /// Rate of a contact's gap.
+    fn gap_rate(&self, contact: Contact, xd: &[f64; 6]) -> f64 {
+        let (row, _) = contact.gap_row(&self.p);
+        row.iter().zip(xd).map(|(a, b)| a * b).sum::<f64>()
+    }
+
     fn gap(&self, contact: Contact, x: &[f64; 6]) -> f64 {
         let (row, g0) = contact.gap_row(&self.p);
         row.iter().zip(x).map(|(a, b)| a * b).sum::<f64>() + g0
@@ -880,7 +890,11 @@ impl HybridSystem for Mcm {
 
     fn events(&self, t: f64, y: &[f64], out: &mut Vec<f64>) {
         out.clear();
-        let ev = self.evaluation(t, y);
+        self.ensure_evaluated(t, y);
+        let last = self.last.borrow();
+        let Some((_, _, ev)) = &*last else {
+            return;
+        };
         let cfg = &CONFIGURATIONS[self.mode];
         if !self.hold {
             out.extend_from_slice(&ev.lam[..cfg.contacts.len()]);
@@ -935,9 +949,16 @@ impl HybridSystem for Mcm {
                         mask &= !contact.bit();
                     }
                 }
+                // A contact closes when it penetrates while approaching (a contact that has
+                // just opened sits at gap 0 ± round-off and must not close again at once), or
+                // when it penetrates beyond round-off.
                 for contact in Contact::ALL {
-                    if !cfg.contacts.contains(&contact) && self.gap(contact, &ev.x) < 0.0 {
-                        mask |= contact.bit();
+                    if !cfg.contacts.contains(&contact) {
+                        let gap = self.gap(contact, &ev.x);
+                        let rate = self.gap_rate(contact, &ev.xd);
+                        if gap < -GAP_ROUND_OFF || (gap < 0.0 && rate < 0.0) {
+                            mask |= contact.bit();
+                        }
                     }
                 }
                 if mask == cfg.mask() {
@@ -986,6 +1007,7 @@ struct Dynamics {
 #[derive(Debug, Clone, Copy)]
 struct Evaluation {
     x: [f64; 6],
+    xd: [f64; 6],
     /// Contact multipliers (vertical contacts, then lateral).
     lam: [f64; 3],
     /// Stuck friction multipliers.
@@ -1015,16 +1037,23 @@ impl Mcm {
         }
     }
 
+    /// Evaluate (t, y) into the cache unless it holds this very state.
+    fn ensure_evaluated(&self, t: f64, y: &[f64]) {
+        if self.with_cached(t, y, |_| ()).is_none() {
+            let ev = self.evaluate(t, y);
+            if let Some(yc) = y.first_chunk::<{ 2 * NQ }>() {
+                *self.last.borrow_mut() = Some((t, *yc, ev));
+            }
+        }
+    }
+
     /// The evaluation at (t, y), from the cache when it is this very state.
     fn evaluation(&self, t: f64, y: &[f64]) -> Evaluation {
-        if let Some(ev) = self.with_cached(t, y, |ev| *ev) {
-            return ev;
+        self.ensure_evaluated(t, y);
+        match self.with_cached(t, y, |ev| *ev) {
+            Some(ev) => ev,
+            None => self.evaluate(t, y),
         }
-        let ev = self.evaluate(t, y);
-        if let Some(yc) = y.first_chunk::<{ 2 * NQ }>() {
-            *self.last.borrow_mut() = Some((t, *yc, ev));
-        }
-        ev
     }
 
     fn evaluate(&self, t: f64, y: &[f64]) -> Evaluation {
@@ -1063,6 +1092,7 @@ impl Mcm {
         };
         Evaluation {
             x,
+            xd,
             lam,
             lam_fr,
             v: self.friction_rates(&xd, &seen),
@@ -1090,7 +1120,9 @@ impl VehicleModel for Mcm {
 
     fn sample(&self, t: f64, y: &[f64]) -> Sample {
         // `events` and `update` have just evaluated this very state; reuse it.
-        self.evaluation(t, y).sample
+        self.ensure_evaluated(t, y);
+        self.with_cached(t, y, |ev| ev.sample)
+            .unwrap_or_else(|| self.evaluate(t, y).sample)
     }
 
     fn static_wheel_load(&self) -> f64 {

@@ -52,7 +52,8 @@ pub struct SolverSpec {
     pub method: Method,
     /// Friction law (default the exact Coulomb law).
     pub friction: FrictionModel,
-    /// Fixed step of RK4 [s]; `None` = model default (MCM 0.0025 s as the seed, SCM 0.001 s).
+    /// Fixed step of RK4 [s]; `None` = model default (MCM 0.005 s, SCM 0.001 s: the
+    /// largest steps converged to 1 % with the exact friction law, docs/MODEL.md §6).
     pub step_s: Option<f64>,
     /// Relative tolerance of the adaptive method.
     pub rtol: f64,
@@ -101,7 +102,7 @@ impl SolverSpec {
     /// The fixed step used for `model`.
     pub fn step_for(&self, model: ModelKind) -> f64 {
         self.step_s.unwrap_or(match model {
-            ModelKind::Mcm => 0.0025,
+            ModelKind::Mcm => 0.005,
             ModelKind::Scm => 0.001,
         })
     }

@@ -197,6 +197,7 @@ impl TrackSpec {
             y_fund,
             kind,
             last: std::cell::Cell::new((f64::NAN, RailState::default())),
+            anchor: std::cell::Cell::new((f64::NAN, 0.0, 1.0)),
         }
     }
 }
@@ -291,6 +292,9 @@ pub struct RailInput {
     /// Last evaluation: RK4 asks for each half step twice and for each step end twice
     /// (stage 4, then stage 1 of the next step), so this halves the trigonometry.
     last: std::cell::Cell<(f64, RailState)>,
+    /// (φ, sin φ, cos φ) of the last directly computed phase φ = ωt/2: nearby phases are
+    /// rotated from it ([`RailInput::sin_cos_half`]).
+    anchor: std::cell::Cell<(f64, f64, f64)>,
 }
 
 /// Fourier series of |sin(ωt/2)| (left = false) or |cos(ωt/2)| (left = true), eqs. 3.2, 3.4.
@@ -349,6 +353,7 @@ impl RailInput {
             y_fund: 0.0,
             kind: InputKind::Time(std::sync::Arc::new(samples)),
             last: std::cell::Cell::new((f64::NAN, RailState::default())),
+            anchor: std::cell::Cell::new((f64::NAN, 0.0, 1.0)),
         }
     }
 
@@ -382,10 +387,11 @@ impl RailInput {
             InputKind::RectifiedSine => {
                 // One sin_cos serves both rails: |cos φ| has derivative −sin φ · sgn(cos φ).
                 let phi = half * t;
-                let (s, c) = phi.sin_cos();
+                let (s, c) = self.sin_cos_half(phi);
                 // At a joint (φ a multiple of π/2) the kinked rail's rate is the one after
                 // the joint (rising), whatever the rounding of sin_cos.
-                let q = (phi / std::f64::consts::FRAC_PI_2).round();
+                // Nearest multiple of π/2 (`floor` of the shifted value: no libm call).
+                let q = (phi * std::f64::consts::FRAC_2_PI + 0.5).floor();
                 let at_joint =
                     (phi - q * std::f64::consts::FRAC_PI_2).abs() <= KINK_SNAP * phi.abs().max(1.0);
                 let even = (q as i64).rem_euclid(2) == 0;
@@ -461,14 +467,40 @@ impl RailInput {
         }
     }
 
+    /// sin φ and cos φ, by rotating the anchor phase when φ is within 0.05 rad of it (a
+    /// Taylor series to degree 8 in the difference: the error, below δ⁹/9! ≈ 5e-18, is
+    /// under the rounding of sin_cos itself), else directly (and φ becomes the anchor). A
+    /// run steps φ by ωh/4 at a time, so one sin_cos serves about a dozen evaluations.
+    #[inline]
+    fn sin_cos_half(&self, phi: f64) -> (f64, f64) {
+        let (pa, sa, ca) = self.anchor.get();
+        let d = phi - pa;
+        if d.abs() <= 0.05 {
+            let d2 = d * d;
+            let sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)));
+            let cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0)));
+            (sa * cd + ca * sd, ca * cd - sa * sd)
+        } else {
+            let (s, c) = phi.sin_cos();
+            self.anchor.set((phi, s, c));
+            (s, c)
+        }
+    }
+
     /// Rail accelerations at `t` (the second derivative between kinks; piecewise-linear
     /// inputs have none).
     pub fn accel(&self, t: f64) -> RailAccel {
+        self.accel_with(t, &self.at(t))
+    }
+
+    /// [`RailInput::accel`] given the state `st` at `t` (which the rectified sine's
+    /// accelerations are made of).
+    #[inline]
+    pub fn accel_with(&self, t: f64, st: &RailState) -> RailAccel {
         let half = 0.5 * self.omega;
         let mut a = match &self.kind {
             InputKind::RectifiedSine => {
-                // Z = Z0|sin(ωt/2)| between joints: Z̈ = −(ω/2)² Z, from the cached state.
-                let st = self.at(t);
+                // Z = Z0|sin(ωt/2)| between joints: Z̈ = −(ω/2)² Z.
                 let k = -half * half;
                 let (fy_r, fy_l) = if self.y_fund != 0.0 {
                     let c = (self.omega * t).cos();

@@ -95,7 +95,16 @@ async fn a_long_study_that_looks_quick_is_moved_off_the_quick_lane() {
         })
         .await;
     assert_eq!(st["progress"]["done"], 0);
-    let c = s.get_json(&format!("/v1/studies/{impostor}/chunks")).await;
+    // The chunk row follows its study within the same demotion; poll briefly rather than
+    // race the coordinator's bookkeeping.
+    let mut c = Value::Null;
+    for _ in 0..50 {
+        c = s.get_json(&format!("/v1/studies/{impostor}/chunks")).await;
+        if c["chunks"][0]["status"] == "queued" {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
     assert_eq!(c["chunks"][0]["status"], "queued", "{c}");
     assert_eq!(c["chunks"][0]["attempts"], 0, "{c}");
     assert!(s.log().contains("moved to the normal lane"));
