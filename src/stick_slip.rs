@@ -22,10 +22,16 @@ pub const MAX_DOF: usize = 9;
 pub const MAX_ELEMENTS: usize = 4;
 
 /// Relative velocity [in/s] below which a slipping element is considered at rest and is
-/// tested for sticking. Located events bring |v| far below it (≈ event time tolerance ×
-/// relative acceleration ≈ 1e-6 in/s); a slipping element passing slowly through
-/// |v| < V_REST is stuck at most this much early.
+/// tested for sticking. A slipping element passing slowly through |v| < V_REST is stuck at
+/// most this much early.
 pub const V_REST: f64 = 1e-4;
+
+/// Largest relative velocity [in/s] of a slipping element whose velocity has reversed
+/// (its located reversal lands up to event tolerance × relative acceleration past zero:
+/// ~1e-6 in/s with RK4, up to ~1e-3 with Dopri5's 1e-7-s tolerance) that is still tested
+/// for sticking; the projection that then zeroes it is a negligible impulse. A larger
+/// reversal is a missed one: the element slips the other way.
+pub const V_CATCH: f64 = 1e-2;
 
 /// How a friction element acts now.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -259,7 +265,7 @@ pub fn resolve(
                 phases.phase[k] = Phase::Slipping { dir: v[k].signum() };
                 changed = true;
             }
-            Phase::Slipping { dir } if dir * v[k] < -V_REST => {
+            Phase::Slipping { dir } if dir * v[k] < -V_CATCH => {
                 // A reversal the step did not locate: slip the other way.
                 phases.phase[k] = Phase::Slipping { dir: v[k].signum() };
                 changed = true;
@@ -269,11 +275,13 @@ pub fn resolve(
     }
     for _ in 0..4 * MAX_ELEMENTS {
         let mut any = false;
-        // Slipping elements at rest: stick if the force needed to hold them is available,
-        // else slip in the direction the excess force drives them.
+        // Slipping elements at rest, or whose velocity has just reversed: stick if the force
+        // needed to hold them is available, else slip in the direction the excess force
+        // drives them (the only consistent one).
         for k in 0..n {
             if let Phase::Slipping { dir } = phases.phase[k] {
-                if v[k].abs() <= V_REST {
+                let reversed = dir * v[k] < 0.0 && v[k].abs() <= V_CATCH;
+                if v[k].abs() <= V_REST || reversed {
                     let mut trial = *phases;
                     trial.phase[k] = Phase::Stuck;
                     let lam = lambda(&trial);
