@@ -56,6 +56,13 @@ fn single_runs(c: &mut Criterion) {
             "time_series": false, "solver": {"friction": "regularized", "verify": false}}),
         );
         g.bench_function(format!("{model}_regularized_rk4"), |b| b.iter(|| run(&s)));
+        let s = spec(
+            json!({"kind": "simulate", "model": model, "speed_mph": 15, "duration_s": 15,
+            "time_series": false, "solver": {"friction": "regularized", "method": "dopri5", "verify": false}}),
+        );
+        g.bench_function(format!("{model}_regularized_dopri5_1e-6"), |b| {
+            b.iter(|| run(&s))
+        });
     }
     g.finish();
 }

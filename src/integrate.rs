@@ -191,7 +191,7 @@ fn dopri_step<S: HybridSystem>(
 
 /// Time tolerance of event location in an RK4 step of length `h`.
 pub fn rk4_event_tol(h: f64) -> f64 {
-    (1e-6 * h).max(1e-10)
+    (1e-4 * h).max(1e-10)
 }
 
 /// Sign change between two event values (a value exactly 0 belongs to neither side, so a

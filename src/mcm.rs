@@ -351,15 +351,12 @@ struct Rails {
 }
 
 impl Rails {
-    fn of(input: &RailInput, t: f64, lift: [bool; 2], with_accel: bool) -> Self {
+    /// The rails at `t` (positions, rates, accelerations), without lift.
+    fn of(input: &RailInput, t: f64) -> Self {
         let s = input.at(t);
         let (ya, dya) = s.y();
-        let a = if with_accel {
-            input.accel_with(t, &s)
-        } else {
-            crate::track::RailAccel::default()
-        };
-        let mut r = Rails {
+        let a = input.accel_with(t, &s);
+        Rails {
             z_r: s.z_r,
             dz_r: s.dz_r,
             ddz_r: a.z_r,
@@ -369,14 +366,19 @@ impl Rails {
             ya,
             dya,
             ddya: 0.5 * (a.y_r + a.y_l),
-        };
+        }
+    }
+
+    /// These rails as a car with wheels `lift` sees them (a lifted wheel gets none).
+    #[inline]
+    fn lifted(mut self, lift: [bool; 2]) -> Self {
         if lift[0] {
-            (r.z_r, r.dz_r, r.ddz_r) = (0.0, 0.0, 0.0);
+            (self.z_r, self.dz_r, self.ddz_r) = (0.0, 0.0, 0.0);
         }
         if lift[1] {
-            (r.z_l, r.dz_l, r.ddz_l) = (0.0, 0.0, 0.0);
+            (self.z_l, self.dz_l, self.ddz_l) = (0.0, 0.0, 0.0);
         }
-        r
+        self
     }
 
     fn at_rest(s: &RailState) -> Self {
@@ -442,6 +444,8 @@ pub struct Mcm {
     /// RK4's first stage of the next step), keyed by (t, y) with the current mode,
     /// phases and lift; cleared whenever one of those changes.
     last: std::cell::RefCell<Option<(f64, [f64; 2 * NQ], Evaluation)>>,
+    /// The rails at the last instant asked for (RK4's two middle stages share one).
+    rails_cache: std::cell::Cell<(f64, Rails)>,
 }
 
 impl Mcm {
@@ -490,6 +494,7 @@ impl Mcm {
             switches: 0,
             friction_switches: 0,
             last: std::cell::RefCell::new(None),
+            rails_cache: std::cell::Cell::new((f64::NAN, Rails::default())),
         })
     }
 
@@ -540,6 +545,20 @@ impl Mcm {
     /// The friction law.
     pub fn law(&self) -> FrictionLaw {
         self.law
+    }
+
+    /// The rails at `t` as a car with wheels `lift` sees them.
+    #[inline]
+    fn rails(&self, t: f64, lift: [bool; 2]) -> Rails {
+        let (tc, r) = self.rails_cache.get();
+        let r = if tc == t {
+            r
+        } else {
+            let r = Rails::of(&self.input, t);
+            self.rails_cache.set((t, r));
+            r
+        };
+        r.lifted(lift)
     }
 
     fn coulomb(&self) -> bool {
@@ -694,7 +713,7 @@ impl Mcm {
         } else {
             0
         };
-        let rails = Rails::of(&self.input, t, self.lift, mask != 0);
+        let rails = self.rails(t, self.lift);
         let (mut f, aux) = self.forces_with(&x, &xd, &rails, phases);
         let mut b = [0.0; MAX_ELEMENTS];
         if mask != 0 {
@@ -841,7 +860,7 @@ impl Mcm {
             .filter(|k| mask & (1 << k) != 0)
             .fold(0.0_f64, |m, k| m.max(v[k].abs()));
         if drift > 1e-12 {
-            let rails = Rails::of(&self.input, t, self.lift, false);
+            let rails = self.rails(t, self.lift);
             let mut w = [0.0; MAX_ELEMENTS];
             for (k, (_, term, _)) in self.friction.iter().enumerate() {
                 w[k] = term.rate(&rails);
@@ -873,7 +892,7 @@ impl HybridSystem for Mcm {
         } else {
             0
         };
-        let rails = Rails::of(&self.input, t, self.lift, mask != 0);
+        let rails = self.rails(t, self.lift);
         let (f, _) = self.forces_with(&x, &xd, &rails, &self.phases);
         let l = c.lean(mask);
         let mut b = [0.0; MAX_ELEMENTS];
@@ -1067,7 +1086,7 @@ impl Mcm {
         let (actual, aux_act) = if self.lift == [false, false] {
             (seen, d.aux)
         } else {
-            let actual = Rails::of(&self.input, t, [false, false], false);
+            let actual = self.rails(t, [false, false]);
             (actual, self.forces_with(&x, &xd, &actual, &self.phases).1)
         };
         let (r_r, r_l) = self.wheel_loads(&aux_act.with_multipliers(&lam_fr));

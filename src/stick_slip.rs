@@ -28,7 +28,7 @@ pub const V_REST: f64 = 1e-4;
 
 /// Largest relative velocity [in/s] of a slipping element whose velocity has reversed
 /// (its located reversal lands up to event tolerance × relative acceleration past zero:
-/// ~1e-6 in/s with RK4, up to ~1e-3 with Dopri5's 1e-7-s tolerance) that is still tested
+/// ~1e-4 in/s with RK4, up to ~1e-3 with Dopri5's 1e-7-s tolerance) that is still tested
 /// for sticking; the projection that then zeroes it is a negligible impulse. A larger
 /// reversal is a missed one: the element slips the other way.
 pub const V_CATCH: f64 = 1e-2;

@@ -390,8 +390,14 @@ impl RailInput {
                 let (s, c) = self.sin_cos_half(phi);
                 // At a joint (φ a multiple of π/2) the kinked rail's rate is the one after
                 // the joint (rising), whatever the rounding of sin_cos.
-                // Nearest multiple of π/2 (`floor` of the shifted value: no libm call).
-                let q = (phi * std::f64::consts::FRAC_2_PI + 0.5).floor();
+                // Nearest multiple of π/2 (φ ≥ 0 in a run: truncation is the floor, and
+                // compiles to one instruction where `floor` and `round` are libm calls).
+                let shifted = phi * std::f64::consts::FRAC_2_PI + 0.5;
+                let q = if shifted >= 0.0 {
+                    (shifted as i64) as f64
+                } else {
+                    shifted.floor()
+                };
                 let at_joint =
                     (phi - q * std::f64::consts::FRAC_PI_2).abs() <= KINK_SNAP * phi.abs().max(1.0);
                 let even = (q as i64).rem_euclid(2) == 0;
