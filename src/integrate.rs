@@ -209,14 +209,15 @@ fn any_crossed(old: &[f64], new: &[f64]) -> bool {
 /// `probe(τ, out)` integrates the step to length τ and writes the event values there.
 /// Illinois-modified regula falsi on the earliest crossing function, bracketing every
 /// function (a function crossing earlier takes the lead). Returns the step length just
-/// past the first crossing, within `tol`.
+/// past the first crossing, within `tol`, and whether the last probe was taken there (then
+/// the caller's step state is already the one at that length).
 fn locate(
     mut probe: impl FnMut(f64, &mut Vec<f64>),
     h: f64,
     ev_start: &[f64],
     ev_end: &[f64],
     tol: f64,
-) -> f64 {
+) -> (f64, bool) {
     let (mut lo, mut hi) = (0.0, h);
     let mut f_lo = ev_start.to_vec();
     let mut f_hi = ev_end.to_vec();
@@ -258,7 +259,7 @@ fn locate(
             side = -1;
         }
     }
-    hi
+    (hi, side == 1)
 }
 
 /// Upper bound on events located in a row without the time moving by more than the event
@@ -314,7 +315,7 @@ pub fn integrate<S: HybridSystem>(
                     located = true;
                     let y_start = y.clone();
                     let mut evals = 0u64;
-                    let tau = locate(
+                    let (tau, at_tau) = locate(
                         |tau, out| {
                             rk4_step(sys, t, &y_start, tau, &mut w);
                             evals += 4;
@@ -327,8 +328,10 @@ pub fn integrate<S: HybridSystem>(
                     );
                     stats.rhs_evaluations += evals;
                     if tau < step {
-                        rk4_step(sys, t, &y_start, tau, &mut w);
-                        stats.rhs_evaluations += 4;
+                        if !at_tau {
+                            rk4_step(sys, t, &y_start, tau, &mut w);
+                            stats.rhs_evaluations += 4;
+                        }
                         step = tau;
                         t_next = t + tau;
                     }
@@ -404,7 +407,7 @@ pub fn integrate<S: HybridSystem>(
                 if any_crossed(&ev_old, &ev_new) && h > event_tol && stalled < MAX_STALLED_EVENTS {
                     let y_start = y.clone();
                     let mut evals = 0u64;
-                    let tau = locate(
+                    let (tau, at_tau) = locate(
                         |tau, out| {
                             dopri_step(sys, t, &y_start, tau, rtol, atol, &mut w);
                             evals += 7;
@@ -417,8 +420,10 @@ pub fn integrate<S: HybridSystem>(
                     );
                     stats.rhs_evaluations += evals;
                     if tau < h {
-                        dopri_step(sys, t, &y_start, tau, rtol, atol, &mut w);
-                        stats.rhs_evaluations += 7;
+                        if !at_tau {
+                            dopri_step(sys, t, &y_start, tau, rtol, atol, &mut w);
+                            stats.rhs_evaluations += 7;
+                        }
                         h_taken = tau;
                     }
                     stats.events_located += 1;
