@@ -262,6 +262,42 @@ fn locate(
     (hi, side == 1)
 }
 
+/// Cubic Hermite interpolant of one step from its end values and slopes (third order,
+/// enough to place a switch within the RK4 event tolerance).
+struct Hermite {
+    h: f64,
+    y0: Vec<f64>,
+    f0: Vec<f64>,
+    y1: Vec<f64>,
+    f1: Vec<f64>,
+}
+
+impl Hermite {
+    fn new<S: HybridSystem>(sys: &S, t: f64, y0: &[f64], f0: &[f64], h: f64, y1: &[f64]) -> Self {
+        let mut f1 = vec![0.0; y1.len()];
+        sys.rhs(t + h, y1, &mut f1);
+        Self {
+            h,
+            y0: y0.to_vec(),
+            f0: f0.to_vec(),
+            y1: y1.to_vec(),
+            f1,
+        }
+    }
+
+    fn at(&self, tau: f64, out: &mut [f64]) {
+        let s = tau / self.h;
+        let (s2, s3) = (s * s, s * s * s);
+        let h00 = 2.0 * s3 - 3.0 * s2 + 1.0;
+        let h10 = (s3 - 2.0 * s2 + s) * self.h;
+        let h01 = -2.0 * s3 + 3.0 * s2;
+        let h11 = (s3 - s2) * self.h;
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = h00 * self.y0[i] + h10 * self.f0[i] + h01 * self.y1[i] + h11 * self.f1[i];
+        }
+    }
+}
+
 /// Upper bound on events located in a row without the time moving by more than the event
 /// tolerance; past it the integrator takes whole steps (a Zeno guard).
 const MAX_STALLED_EVENTS: u32 = 64;
@@ -286,6 +322,7 @@ pub fn integrate<S: HybridSystem>(
     observe(t, &y, sys);
     let mut ev_old = Vec::new();
     let mut ev_new = Vec::new();
+    let mut ev_tau = Vec::new();
     sys.events(t, &y, &mut ev_old);
     let mut stalled = 0u32;
     match scheme {
@@ -314,23 +351,48 @@ pub fn integrate<S: HybridSystem>(
                 {
                     located = true;
                     let y_start = y.clone();
-                    let mut evals = 0u64;
-                    let (tau, at_tau) = locate(
+                    // First on the step's cubic Hermite interpolant (one right-hand side at
+                    // the step's end instead of a re-integrated step per probe), then the
+                    // true step to the located time; only when that step has not crossed
+                    // yet (the interpolant's root late by more than the tolerance) are the
+                    // probes re-integrated.
+                    let dense = Hermite::new(sys, t, &y_start, &w.k[0], step, &w.y_new);
+                    stats.rhs_evaluations += 1;
+                    let mut y_tau = y_start.clone();
+                    let (tau, _) = locate(
                         |tau, out| {
-                            rk4_step(sys, t, &y_start, tau, &mut w);
-                            evals += 4;
-                            sys.events(t + tau, &w.y_new, out);
+                            dense.at(tau, &mut y_tau);
+                            sys.events(t + tau, &y_tau, out);
                         },
                         step,
                         &ev_old,
                         &ev_new,
                         event_tol,
                     );
-                    stats.rhs_evaluations += evals;
+                    let mut tau = tau;
                     if tau < step {
-                        if !at_tau {
-                            rk4_step(sys, t, &y_start, tau, &mut w);
-                            stats.rhs_evaluations += 4;
+                        rk4_step(sys, t, &y_start, tau, &mut w);
+                        stats.rhs_evaluations += 4;
+                        sys.events(t + tau, &w.y_new, &mut ev_tau);
+                        if !any_crossed(&ev_old, &ev_tau) {
+                            let mut evals = 0u64;
+                            let (exact, at_exact) = locate(
+                                |tau, out| {
+                                    rk4_step(sys, t, &y_start, tau, &mut w);
+                                    evals += 4;
+                                    sys.events(t + tau, &w.y_new, out);
+                                },
+                                step,
+                                &ev_old,
+                                &ev_new,
+                                event_tol,
+                            );
+                            stats.rhs_evaluations += evals;
+                            tau = exact;
+                            if !at_exact {
+                                rk4_step(sys, t, &y_start, tau, &mut w);
+                                stats.rhs_evaluations += 4;
+                            }
                         }
                         step = tau;
                         t_next = t + tau;
