@@ -10,6 +10,7 @@ pub mod config;
 pub mod coordinator;
 pub mod dashboard;
 pub mod healthcheck;
+pub mod lookup;
 pub mod metrics;
 pub mod node;
 pub mod openapi;

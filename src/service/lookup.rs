@@ -1,0 +1,41 @@
+//! Looking a study and its stored result up for a handler, outside `routes` so that
+//! handlers living elsewhere (`plots`) need not import from `routes`, which imports them.
+//!
+//! The same lookups are still defined in `routes::studies` (`parse_id`, `find`) and
+//! `routes::results` (`succeeded_result`); those can become re-exports of these.
+
+use uuid::Uuid;
+
+use crate::service::problem::ApiError;
+use crate::service::store::{Status, StudyRow};
+use crate::service::AppState;
+
+/// Ids are UUIDs; anything else cannot name a study.
+pub fn parse_id(id: &str) -> Result<String, ApiError> {
+    Uuid::parse_str(id)
+        .map(|u| u.to_string())
+        .map_err(|_| ApiError::StudyNotFound(id.to_string()))
+}
+
+/// Look a study up or 404.
+pub async fn find(state: &AppState, id: &str) -> Result<StudyRow, ApiError> {
+    let id = parse_id(id)?;
+    state
+        .store
+        .get(&id)
+        .await?
+        .ok_or(ApiError::StudyNotFound(id))
+}
+
+/// The stored result of a succeeded study (409-style `NoResult` otherwise).
+pub async fn succeeded_result(state: &AppState, row: &StudyRow) -> Result<String, ApiError> {
+    let status = row.status()?;
+    if status != Status::Succeeded {
+        return Err(ApiError::NoResult { status });
+    }
+    state
+        .store
+        .result(&row.id)
+        .await?
+        .ok_or_else(|| ApiError::Internal(format!("study {} has no stored result", row.id)))
+}
