@@ -240,7 +240,8 @@ pub fn pieces(bytes: Bytes, permit: Option<OwnedSemaphorePermit>) -> Body {
 
 // ------------------------------------------------------------------ CSV tables
 
-/// One cell of a time-series column: a number as parsed, or the text the CSV shows.
+/// One cell of a time-series column: a number as parsed, or the text of any other value
+/// (before CSV quoting).
 #[derive(Debug, Clone, PartialEq)]
 pub enum Cell {
     Num(Number),
@@ -248,30 +249,25 @@ pub enum Cell {
 }
 
 impl Cell {
-    fn write(&self, out: &mut String) {
+    /// The cell as a field of `w` (quoted by the writer where needed); `num` is scratch
+    /// space for a number's text.
+    fn write(&self, w: &mut csv::Writer<Vec<u8>>, num: &mut String) {
         use std::fmt::Write;
-        match self {
+        let field = match self {
             Cell::Num(n) => {
-                let _ = write!(out, "{n}");
+                num.clear();
+                let _ = write!(num, "{n}");
+                num.as_str()
             }
-            Cell::Text(t) => out.push_str(t),
-        }
+            Cell::Text(t) => t,
+        };
+        w.write_field(field).expect("writing into memory");
     }
 }
 
-/// The text `study::csv` writes for a value that is not a number.
+/// The text `study::csv` writes for a value that is not a number (before quoting).
 fn text_cell(v: &Value) -> Box<str> {
-    match v {
-        Value::Null => "".into(),
-        Value::String(s) => {
-            if s.contains([',', '"', '\n']) {
-                format!("\"{}\"", s.replace('"', "\"\"")).into()
-            } else {
-                s.as_str().into()
-            }
-        }
-        other => other.to_string().into(),
-    }
+    crate::study::csv::cell_text(v).into()
 }
 
 /// A result's CSV table: the columns of a time series (streamed row by row), or the text
@@ -318,26 +314,27 @@ impl Table {
                 return None;
             };
             let n = columns.first().map_or(0, Vec::len);
-            let mut out = String::with_capacity(PIECE + 1024);
+            // The same writer as `study::csv::to_csv`, so the bytes are the same.
+            let mut w = crate::study::csv::writer();
             let mut i = row;
             if i == 0 {
-                out.push_str(&names.join(","));
-                out.push('\n');
+                crate::study::csv::record(&mut w, names);
             } else if i > n {
                 return None;
             }
-            while i < n && out.len() < PIECE {
-                for (k, c) in columns.iter().enumerate() {
-                    if k > 0 {
-                        out.push(',');
-                    }
-                    if let Some(cell) = c.get(i) {
-                        cell.write(&mut out);
+            let mut num = String::new();
+            // The writer's own buffer lags behind its Vec by at most a few KiB.
+            while i < n && w.get_ref().len() < PIECE {
+                for c in columns {
+                    match c.get(i) {
+                        Some(cell) => cell.write(&mut w, &mut num),
+                        None => w.write_field("").expect("writing into memory"),
                     }
                 }
-                out.push('\n');
+                w.write_record(None::<&[u8]>).expect("writing into memory");
                 i += 1;
             }
+            let out = crate::study::csv::finish(w);
             // One step past the end marks the stream done after this piece.
             let next = if i >= n { n + 1 } else { i };
             Some((Ok::<_, Infallible>(Bytes::from(out)), (t, next, permit)))
@@ -675,9 +672,10 @@ mod tests {
         );
         // Odd cells, ragged columns, members that are no columns, a sweep table.
         for v in [
-            serde_json::json!({"time_series":{"a":[1,-2,3.5,null,true,"x,y","q\"",[1,2],{"k":1}],
+            serde_json::json!({"time_series":{"a":[1,-2,3.5,null,true,"x,y","q\"","r\rs",[1,2],{"k":1}],
                 "b":[1e300,-0.0],"note":"not a column","c":{"nested":[1]}}}),
             serde_json::json!({"time_series":{}}),
+            serde_json::json!({"time_series":{"only":[1,null,"",2]}}),
             serde_json::json!({"time_series":null,"points":[{"speed_mph":10,"x":1},{"speed_mph":11,"y":"a"}]}),
             serde_json::json!({"kind":"stochastic","psd":[1,2]}),
         ] {

@@ -1,20 +1,49 @@
 //! The tabular part of a result as CSV: the `time_series` columns of a run, or the
 //! rows of `points` (sweeps), `history` (optimizations) or `rows` (sensitivity).
+//!
+//! Written with the `csv` crate (RFC 4180): a field is quoted, its `"` doubled, when it holds
+//! `,`, `"`, `\r` or `\n`, and a record that would be an empty line is written as `""` so
+//! that a reader keeps it. Ordinary cells (numbers, plain strings) come out as they are.
+
+use std::borrow::Cow;
 
 use serde_json::Value;
 
-fn cell(v: &Value) -> String {
+/// The text of a cell before quoting: a string as it is, `null` empty, anything else as its
+/// JSON text.
+pub fn cell_text(v: &Value) -> Cow<'_, str> {
     match v {
-        Value::Null => String::new(),
-        Value::String(s) => {
-            if s.contains([',', '"', '\n']) {
-                format!("\"{}\"", s.replace('"', "\"\""))
-            } else {
-                s.clone()
-            }
-        }
-        other => other.to_string(),
+        Value::Null => Cow::Borrowed(""),
+        Value::String(s) => Cow::Borrowed(s),
+        other => Cow::Owned(other.to_string()),
     }
+}
+
+/// A CSV writer into memory with the crate's defaults (`,` between fields, `\n` after each
+/// record). Flexible, so a ragged table is written as it is rather than refused.
+pub fn writer() -> ::csv::Writer<Vec<u8>> {
+    ::csv::WriterBuilder::new()
+        .flexible(true)
+        .from_writer(Vec::new())
+}
+
+/// The text a [`writer`] has written.
+pub fn finish(w: ::csv::Writer<Vec<u8>>) -> String {
+    // Writing into a Vec cannot fail, and every field written was a `str`.
+    let bytes = w.into_inner().expect("flushing into memory");
+    String::from_utf8(bytes).expect("UTF-8 fields")
+}
+
+/// One record into an in-memory writer (which cannot fail: no I/O, flexible lengths).
+pub fn record<I, S>(w: &mut ::csv::Writer<Vec<u8>>, fields: I)
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<str>,
+{
+    for f in fields {
+        w.write_field(f.as_ref()).expect("writing into memory");
+    }
+    w.write_record(None::<&[u8]>).expect("writing into memory");
 }
 
 /// CSV of the result's main table, or `None` if it has none.
@@ -25,21 +54,15 @@ pub fn to_csv(result: &Value) -> Option<String> {
             .filter_map(|(k, v)| v.as_array().map(|a| (k, a)))
             .collect();
         let n = cols.first().map(|c| c.1.len()).unwrap_or(0);
-        let mut out = cols
-            .iter()
-            .map(|c| c.0.as_str())
-            .collect::<Vec<_>>()
-            .join(",");
-        out.push('\n');
+        let mut w = writer();
+        record(&mut w, cols.iter().map(|c| c.0.as_str()));
         for i in 0..n {
-            let row: Vec<String> = cols
+            let row = cols
                 .iter()
-                .map(|c| c.1.get(i).map(cell).unwrap_or_default())
-                .collect();
-            out.push_str(&row.join(","));
-            out.push('\n');
+                .map(|c| c.1.get(i).map(cell_text).unwrap_or_default());
+            record(&mut w, row);
         }
-        return Some(out);
+        return Some(finish(w));
     }
     for key in ["points", "rows", "history"] {
         if let Some(rows) = result.get(key).and_then(Value::as_array) {
@@ -53,17 +76,15 @@ pub fn to_csv(result: &Value) -> Option<String> {
                     }
                 }
             }
-            let mut out = header.join(",");
-            out.push('\n');
+            let mut w = writer();
+            record(&mut w, &header);
             for r in rows {
-                let row: Vec<String> = header
+                let row = header
                     .iter()
-                    .map(|k| r.get(k).map(cell).unwrap_or_default())
-                    .collect();
-                out.push_str(&row.join(","));
-                out.push('\n');
+                    .map(|k| r.get(k).map(cell_text).unwrap_or_default());
+                record(&mut w, row);
             }
-            return Some(out);
+            return Some(finish(w));
         }
     }
     None
@@ -84,5 +105,31 @@ mod tests {
     fn points_become_rows() {
         let r = json!({"points": [{"speed_mph": 8.0, "x": 1}, {"speed_mph": 9.0, "x": 2}]});
         assert_eq!(to_csv(&r).unwrap(), "speed_mph,x\n8.0,1\n9.0,2\n");
+    }
+
+    #[test]
+    fn ordinary_cells_are_written_as_before() {
+        // What the hand-written writer gave: no quotes unless `,`, `"` or `\n`.
+        let r = json!({"rows": [
+            {"parameter": "k_s", "value": -1.5e-7, "ok": true, "note": null, "u": "in/s"},
+            {"parameter": "a,b", "value": 2, "ok": false, "note": "say \"hi\"", "u": "x\ny"}]});
+        assert_eq!(
+            to_csv(&r).unwrap(),
+            "parameter,value,ok,note,u\nk_s,-1.5e-7,true,,in/s\n\"a,b\",2,false,\"say \"\"hi\"\"\",\"x\ny\"\n"
+        );
+    }
+
+    #[test]
+    fn awkward_fields_round_trip_through_a_csv_reader() {
+        let awkward = "a\rb, \"c\"\nd\r\n";
+        let r = json!({"points": [{"label": awkward, "x": 1}, {"label": "plain", "x": 2}]});
+        let text = to_csv(&r).unwrap();
+        let mut rd = ::csv::Reader::from_reader(text.as_bytes());
+        assert_eq!(rd.headers().unwrap(), vec!["label", "x"]);
+        let rows: Vec<::csv::StringRecord> = rd.records().map(Result::unwrap).collect();
+        assert_eq!(rows.len(), 2, "{text:?}");
+        assert_eq!(&rows[0][0], awkward);
+        assert_eq!(&rows[0][1], "1");
+        assert_eq!(&rows[1][0], "plain");
     }
 }
