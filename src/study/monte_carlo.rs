@@ -7,6 +7,7 @@ use std::sync::atomic::AtomicBool;
 
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
+use statrs::distribution::{ChiSquared, ContinuousCDF, StudentsT};
 
 use crate::error::{StudyError, Validator};
 use crate::integrate::{integrate, Scheme};
@@ -352,26 +353,15 @@ pub struct MonteCarloResult {
     pub numerics: MonteCarloNumerics,
 }
 
-/// Two-sided 97.5 % Student t quantile for `dof` degrees of freedom.
+/// The 97.5 % point of Student's t for `dof` degrees of freedom (half-width factor of a
+/// two-sided 95 % interval); infinite without a degree of freedom.
 fn t975(dof: usize) -> f64 {
-    const T: [f64; 30] = [
-        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
-        2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056,
-        2.052, 2.048, 2.045, 2.042,
-    ];
-    if dof == 0 {
-        f64::INFINITY
-    } else if dof <= 30 {
-        T[dof - 1]
-    } else {
-        1.96 + 2.4 / dof as f64
-    }
+    StudentsT::new(0.0, 1.0, dof as f64).map_or(f64::INFINITY, |t| t.inverse_cdf(0.975))
 }
 
-/// χ² quantile by the Wilson–Hilferty approximation (z = standard normal quantile).
-fn chi2_quantile(k: f64, z: f64) -> f64 {
-    let a = 2.0 / (9.0 * k);
-    k * (1.0 - a + z * a.sqrt()).powi(3)
+/// The `p` quantile of χ² with `k` (real, positive) degrees of freedom.
+fn chi2_quantile(k: f64, p: f64) -> f64 {
+    ChiSquared::new(k).map_or(f64::NAN, |c| c.inverse_cdf(p))
 }
 
 /// Lower-triangular L with L Lᵀ ≈ S (symmetric PSD), via the eigen decomposition so that a
@@ -642,8 +632,8 @@ pub(crate) fn drive(spec: &MonteCarloSpec, b: &Batches) -> Result<MonteCarloResu
     // χ² interval with ≈ 2·K·(1.9/2) degrees of freedom for 50 % overlapped Hann segments.
     let dof = (1.9 * segments as f64).max(2.0);
     let (lo_f, hi_f) = (
-        dof / chi2_quantile(dof, 1.96),
-        dof / chi2_quantile(dof, -1.96),
+        dof / chi2_quantile(dof, 0.975),
+        dof / chi2_quantile(dof, 0.025),
     );
     let lin_psd = sol
         .psd(&[2], &omegas)
@@ -711,4 +701,41 @@ pub(crate) fn drive(spec: &MonteCarloSpec, b: &Batches) -> Result<MonteCarloResu
         wheel_lift_fraction: realizations.iter().filter(|r| r.wheel_lift).count() as f64 / n,
         numerics,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Tabulated quantiles (Abramowitz & Stegun 26.7 and 26.4) to the digits they give.
+    #[test]
+    fn the_t_and_chi_squared_quantiles_are_the_tabulated_ones() {
+        for (dof, t) in [
+            (1, 12.7062),
+            (2, 4.3027),
+            (10, 2.2281),
+            (30, 2.0423),
+            (120, 1.9799),
+        ] {
+            assert!((t975(dof) - t).abs() < 1e-4, "t({dof}) = {}", t975(dof));
+        }
+        assert_eq!(t975(0), f64::INFINITY);
+        for (k, lo, hi) in [
+            (10.0, 3.24697, 20.4832),
+            (19.0, 8.90652, 32.8523),
+            (100.0, 74.2219, 129.561),
+        ] {
+            assert!(
+                (chi2_quantile(k, 0.025) / lo - 1.0).abs() < 1e-5,
+                "χ²({k}) 2.5 %"
+            );
+            assert!(
+                (chi2_quantile(k, 0.975) / hi - 1.0).abs() < 1e-5,
+                "χ²({k}) 97.5 %"
+            );
+        }
+        // A real number of degrees of freedom (1.9 per Welch segment) lies between.
+        let q = chi2_quantile(19.5, 0.975);
+        assert!(q > 32.8523 && q < chi2_quantile(20.0, 0.975));
+    }
 }
