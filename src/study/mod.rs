@@ -13,6 +13,7 @@ pub mod optimize;
 pub mod sensitivity;
 pub mod stochastic;
 pub mod sweep;
+mod welch;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;

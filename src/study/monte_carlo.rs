@@ -22,6 +22,7 @@ use crate::spec::{FrictionModel, Method, ModelKind, SolverSpec, StudySpec};
 use crate::stick_slip::FrictionLaw;
 use crate::study::fanout::{self, Batches, Task, TaskOutput};
 use crate::study::stochastic::{default_speed, scm, TrackPsdSpec};
+use crate::study::welch::welch;
 use crate::study::RunContext;
 use crate::track::{RailInput, TimeSamples};
 
@@ -590,44 +591,18 @@ pub(crate) fn drive(spec: &MonteCarloSpec, b: &Batches) -> Result<MonteCarloResu
     let rms = mean_var.sqrt();
     let ci = [(mean_var - half).max(0.0).sqrt(), (mean_var + half).sqrt()];
     let lin_rms = sol.variance(2).sqrt();
-    // Welch PSD (Hann, 50 % overlap), one-sided per rad/s, by direct DFT up to max ω.
+    // Welch PSD (Hann, 50 % overlap), one-sided per rad/s, up to max ω.
     let seg = (spec.segment_s / DT_OUT).round() as usize;
-    let hop = (seg / 2).max(1);
-    let window: Vec<f64> = (0..seg)
-        .map(|k| 0.5 - 0.5 * (2.0 * std::f64::consts::PI * k as f64 / seg as f64).cos())
-        .collect();
-    let u: f64 = window.iter().map(|w| w * w).sum();
     let df = 1.0 / (seg as f64 * DT_OUT);
     let kmax = ((spec.max_omega_rad_s / (2.0 * std::f64::consts::PI)) / df).floor() as usize;
-    let mut acc = vec![0.0; kmax + 1];
-    let mut segments = 0usize;
-    for r in &realizations {
-        let mut start = 0;
-        while start + seg <= r.theta_c_rad.len() {
-            let x = &r.theta_c_rad[start..start + seg];
-            let m = x.iter().sum::<f64>() / seg as f64;
-            for (k, a) in acc.iter_mut().enumerate().skip(1) {
-                let (mut re, mut im) = (0.0, 0.0);
-                let dphi = -2.0 * std::f64::consts::PI * k as f64 / seg as f64;
-                for (j, xv) in x.iter().enumerate() {
-                    let (s, c) = (dphi * j as f64).sin_cos();
-                    let v = (xv - m) * window[j];
-                    re += v * c;
-                    im += v * s;
-                }
-                // One-sided per Hz: 2 dt |X|² / Σw²; per rad/s: divide by 2π.
-                *a += 2.0 * DT_OUT * (re * re + im * im) / u / (2.0 * std::f64::consts::PI);
-            }
-            segments += 1;
-            start += hop;
-        }
-    }
+    let (mc, segments) = welch(
+        realizations.iter().map(|r| r.theta_c_rad.as_slice()),
+        seg,
+        DT_OUT,
+        kmax,
+    );
     let omegas: Vec<f64> = (1..=kmax)
         .map(|k| 2.0 * std::f64::consts::PI * k as f64 * df)
-        .collect();
-    let mc: Vec<f64> = acc[1..]
-        .iter()
-        .map(|a| a / segments.max(1) as f64)
         .collect();
     // χ² interval with ≈ 2·K·(1.9/2) degrees of freedom for 50 % overlapped Hann segments.
     let dof = (1.9 * segments as f64).max(2.0);
