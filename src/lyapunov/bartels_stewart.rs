@@ -3,8 +3,8 @@
 
 use nalgebra::DMatrix;
 
-use super::schur::RealSchur;
 use super::error::{check_finite, check_shape, check_square, symmetric_part, LyapunovError};
+use super::schur::RealSchur;
 
 /// Solves the small Sylvester equation T11 Y + Y T22ᵀ = R for a p×q block (p, q ∈ {1, 2}) by
 /// Gaussian elimination with partial pivoting on its Kronecker form

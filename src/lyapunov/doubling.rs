@@ -4,8 +4,8 @@
 use nalgebra::{DMatrix, Schur};
 use serde::{Deserialize, Serialize};
 
-use super::schur::RealSchur;
 use super::error::{check_finite, check_shape, check_square, symmetric_part, LyapunovError};
+use super::schur::RealSchur;
 
 /// Options of the doubling solver [`solve_continuous_lyapunov_doubling`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -158,4 +158,3 @@ pub(super) fn check_finite(m: &DMatrix<f64>, what: &'static str) -> Result<(), L
 pub(super) fn symmetric_part(m: &DMatrix<f64>) -> DMatrix<f64> {
     (m + m.transpose()) * 0.5
 }
-

@@ -56,8 +56,8 @@ pub(crate) use bartels_stewart::bartels_stewart;
 pub use bartels_stewart::{balance, solve_continuous_lyapunov};
 pub use convention::PsdConvention;
 pub use doubling::{solve_continuous_lyapunov_doubling, DoublingOptions};
-use error::{check_finite, check_shape, check_square, symmetric_part};
 pub use error::LyapunovError;
+use error::{check_finite, check_shape, check_square, symmetric_part};
 pub use response_psd::{response_psd, ResponsePsd};
 
 /// Relative residual ‖A P + P Aᵀ + Q‖_F / ‖Q‖_F of a Lyapunov solution.

@@ -3,8 +3,8 @@
 
 use nalgebra::{Complex, DMatrix};
 
-use super::schur::RealSchur;
 use super::error::{check_finite, check_shape, check_square, symmetric_part, LyapunovError};
+use super::schur::RealSchur;
 
 /// Output PSDs of y = C x for ẋ = A x + B w, E[w(t) w(t+τ)ᵀ] = W δ(τ), over frequency.
 ///

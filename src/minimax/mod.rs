@@ -13,6 +13,10 @@
 //!
 //! Everything is deterministic: the random starts come from the crate's seeded SplitMix64
 //! (`crate::rng`) and ties are broken by order.
+//!
+//! Layout: one file per method (`pattern_search`, `rotating_coordinates`, `nelder_mead`);
+//! what they share is `types` (the public options and results), `space` (the normalized
+//! box) and `run` (one start's evaluation bookkeeping and the restart loop).
 
 mod nelder_mead;
 mod pattern_search;
