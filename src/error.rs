@@ -57,6 +57,12 @@ pub enum StudyError {
     /// The numerical solution failed (e.g. the adaptive step size collapsed, a state blew up).
     #[error("numerical failure: {0}")]
     Numerical(String),
+    /// A broken contract between the parts of a run, not a verdict on its inputs: an
+    /// executor (the cluster behind it) answered a batch with outputs that do not match
+    /// its tasks, or a result could not be encoded. It fails the study; an optimizer never
+    /// scores it as an infeasible design (only [`StudyError::Numerical`] is).
+    #[error("internal error: {0}")]
+    Internal(String),
     /// The spec is valid JSON but the study cannot be run with it.
     #[error("invalid spec: {0}")]
     Spec(#[from] SpecError),

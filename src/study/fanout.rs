@@ -224,7 +224,7 @@ impl<'a> Batches<'a> {
         };
         let outputs = self.exec.execute(tasks, &batch_ctx)?;
         if outputs.len() != count {
-            return Err(StudyError::Numerical(format!(
+            return Err(StudyError::Internal(format!(
                 "the executor returned {} outputs for {count} tasks",
                 outputs.len()
             )));
@@ -404,7 +404,7 @@ pub(crate) fn one_sweep(
 
 /// An executor's output of the wrong kind.
 pub(crate) fn unexpected(expected: &str) -> StudyError {
-    StudyError::Numerical(format!(
+    StudyError::Internal(format!(
         "the executor returned an output that is not the {expected} output of its task"
     ))
 }
@@ -438,7 +438,7 @@ fn point_floats(p: &SweepPoint) -> [f64; 8] {
 }
 
 fn encode<T: Serialize>(result: T) -> Result<serde_json::Value, StudyError> {
-    serde_json::to_value(result).map_err(|e| StudyError::Numerical(format!("result encoding: {e}")))
+    serde_json::to_value(result).map_err(|e| StudyError::Internal(format!("result encoding: {e}")))
 }
 
 /// A lock that survives a panicking progress callback (the count stays meaningful).
@@ -475,11 +475,11 @@ mod tests {
     }
 
     fn wire<T: Serialize>(v: &T) -> Result<String, StudyError> {
-        serde_json::to_string(v).map_err(|e| StudyError::Numerical(e.to_string()))
+        serde_json::to_string(v).map_err(|e| StudyError::Internal(e.to_string()))
     }
 
     fn unwire<T: serde::de::DeserializeOwned>(s: &str) -> Result<T, StudyError> {
-        serde_json::from_str(s).map_err(|e| StudyError::Numerical(format!("{e}: {s}")))
+        serde_json::from_str(s).map_err(|e| StudyError::Internal(format!("{e}: {s}")))
     }
 
     impl Executor for ChunkedJsonExecutor<'_> {
@@ -755,5 +755,58 @@ mod tests {
             cancel: &cancel,
         };
         assert!(matches!(run(&spec, &ctx), Err(StudyError::Cancelled)));
+    }
+
+    /// An executor that breaks the protocol: it answers every batch with one output too
+    /// few, or with outputs of the wrong kind.
+    struct BrokenExecutor<'a> {
+        spec: &'a StudySpec,
+        wrong_kind: bool,
+    }
+
+    impl Executor for BrokenExecutor<'_> {
+        fn execute(
+            &self,
+            tasks: Vec<Task>,
+            ctx: &RunContext,
+        ) -> Result<Vec<TaskOutput>, StudyError> {
+            let mut out = LocalExecutor { spec: self.spec }.execute(tasks, ctx)?;
+            if self.wrong_kind {
+                Ok(out
+                    .into_iter()
+                    .map(|_| TaskOutput::Whole(serde_json::Value::Null))
+                    .collect())
+            } else {
+                out.pop();
+                Ok(out)
+            }
+        }
+    }
+
+    #[test]
+    fn a_protocol_failure_of_the_executor_is_an_internal_error_not_a_numerical_one() {
+        // An optimizer scores numerical failures as infeasible designs; a broken executor
+        // must fail the study instead.
+        let cancel = AtomicBool::new(false);
+        let quiet = |_: u64, _: u64| {};
+        let ctx = RunContext {
+            progress: &quiet,
+            cancel: &cancel,
+        };
+        for spec in [small_optimize(), small_sensitivity()] {
+            let spec = StudySpec::from_value(spec).expect("valid spec");
+            for wrong_kind in [false, true] {
+                let exec = BrokenExecutor {
+                    spec: &spec,
+                    wrong_kind,
+                };
+                match run_with(&spec, &ctx, &exec) {
+                    Err(StudyError::Internal(m)) => {
+                        assert!(m.contains("the executor returned"), "{m}")
+                    }
+                    other => panic!("{} (wrong kind {wrong_kind}): {other:?}", spec.kind()),
+                }
+            }
+        }
     }
 }

@@ -779,6 +779,21 @@ pub struct StochasticOptimizeResult {
     pub after_point: StochasticPoint,
 }
 
+/// The objective of one design of the stochastic optimization. A design whose equivalent
+/// system has no stationary response, or whose linearization fails numerically or does
+/// not converge, scores +∞ (extreme barrier); any other error (cancellation, an internal
+/// one) ends the study.
+fn score(
+    solved: Result<Solution, StudyError>,
+    objective: impl Fn(&Solution) -> Result<f64, StudyError>,
+) -> Result<f64, StudyError> {
+    match solved {
+        Ok(sol) if sol.converged => objective(&sol),
+        Ok(_) | Err(StudyError::Numerical(_)) => Ok(f64::INFINITY),
+        Err(e) => Err(e),
+    }
+}
+
 /// Run a `stochastic_optimize` study.
 pub fn optimize(
     spec: &StochasticOptimizeSpec,
@@ -829,13 +844,7 @@ pub fn optimize(
             pts.par_iter()
                 .map(|x| {
                     ctx.check()?;
-                    // A design whose equivalent system has no stationary response, or whose
-                    // linearization does not converge, scores +∞ (extreme barrier).
-                    let v = match solve(&with(x)) {
-                        Ok(sol) if sol.converged => objective(&sol)?,
-                        Ok(_) | Err(StudyError::Numerical(_)) => f64::INFINITY,
-                        Err(e) => return Err(e),
-                    };
+                    let v = score(solve(&with(x)), &objective)?;
                     counter.tick(1);
                     Ok(v)
                 })
@@ -901,5 +910,23 @@ mod tests {
         let (x, v) = brent_max(&mut f, (1.0, 1.5), 1.25, peak(1.25)).unwrap();
         assert!((x - 1.234_567_89).abs() < 1e-8, "{x}");
         assert!((v - 1e4).abs() < 1e-8 * 1e4, "{v}");
+    }
+
+    #[test]
+    fn only_numerical_failures_of_a_design_score_infinity() {
+        let never = |_: &Solution| -> Result<f64, StudyError> { unreachable!() };
+        let numerical = score(Err(StudyError::Numerical("unstable".into())), never);
+        assert_eq!(numerical.ok(), Some(f64::INFINITY));
+        for e in [
+            StudyError::Internal("the executor returned 2 outputs for 3 tasks".into()),
+            StudyError::Remote("chunk 0/1: unreadable output".into()),
+            StudyError::Cancelled,
+        ] {
+            let text = e.to_string();
+            match score(Err(e), never) {
+                Err(back) => assert_eq!(back.to_string(), text),
+                Ok(v) => panic!("{text} scored {v}"),
+            }
+        }
     }
 }

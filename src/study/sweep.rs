@@ -539,7 +539,7 @@ fn continuation(
             last = Some((r, block_start));
         }
         let (mut r, block_start) =
-            last.ok_or_else(|| StudyError::Numerical("empty continuation block".into()))?;
+            last.ok_or_else(|| StudyError::Internal("empty continuation block".into()))?;
         if verify {
             run_spec.solver.verify = true;
             simulate::verify(&run_spec, block_start.as_ref(), &mut r, ctx.cancel)?;
