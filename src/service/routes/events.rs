@@ -17,6 +17,7 @@ use axum::response::sse::{Event, KeepAlive, Sse};
 use futures::stream::{self, Stream};
 use serde_json::json;
 use tokio::sync::{broadcast, watch};
+use tokio::time::Instant;
 
 use crate::service::bus::{Change, Snapshot};
 use crate::service::problem::ApiError;
@@ -87,6 +88,8 @@ struct Cursor {
     rx: broadcast::Receiver<Change>,
     last: Option<Snapshot>,
     pending: Option<Change>,
+    /// When the database is re-read if nothing about this study comes before.
+    quiet_until: Instant,
     ended: bool,
     shutdown: watch::Receiver<bool>,
 }
@@ -114,24 +117,33 @@ impl Cursor {
         }
     }
 
-    /// The next change of this study.
+    /// The next change of this study. The database is re-read when nothing about this
+    /// study has come for [`QUIET`]: the deadline moves only with this study's own
+    /// news (or a re-read), never with the bus traffic of other studies, so a study
+    /// coordinated by another node is followed even while this one is busy.
     async fn next_change(&mut self) -> Option<Change> {
         if let Some(c) = self.pending.take() {
+            self.quiet_until = Instant::now() + QUIET;
             return Some(c);
         }
         loop {
             tokio::select! {
                 r = self.rx.recv() => match r {
-                    Ok(c) if c.id() == self.id => return Some(c),
+                    Ok(c) if c.id() == self.id => {
+                        self.quiet_until = Instant::now() + QUIET;
+                        return Some(c);
+                    }
                     Ok(_) => {}
                     Err(broadcast::error::RecvError::Lagged(_)) => {
+                        self.quiet_until = Instant::now() + QUIET;
                         if let Some(c) = self.reread().await {
                             return Some(c);
                         }
                     }
                     Err(broadcast::error::RecvError::Closed) => return None,
                 },
-                _ = tokio::time::sleep(QUIET) => {
+                _ = tokio::time::sleep_until(self.quiet_until) => {
+                    self.quiet_until = Instant::now() + QUIET;
                     if let Some(c) = self.reread().await {
                         return Some(c);
                     }
@@ -204,6 +216,7 @@ pub async fn events(
         rx,
         last: None,
         pending: Some(Change::Updated(first)),
+        quiet_until: Instant::now() + QUIET,
         ended: false,
         shutdown: state.shutdown.clone(),
     };
@@ -229,5 +242,59 @@ mod tests {
         drop(one);
         assert_eq!(s.count(a), 1);
         assert!(s.open(a, 2).is_some());
+    }
+
+    /// Defect: the quiet-period timer restarted on every bus message about another
+    /// study, so a study coordinated by another node (whose changes reach this node only
+    /// through the database) was never re-read while this node was busy.
+    #[tokio::test]
+    async fn a_busy_bus_about_other_studies_does_not_delay_the_reread() {
+        use crate::service::bus::Bus;
+        use crate::service::store::{Inserted, NewStudy};
+
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::connect(&dir.path().join("t.db").display().to_string())
+            .await
+            .unwrap();
+        let new = NewStudy {
+            kind: "simulate".into(),
+            spec: json!({"kind": "simulate", "speed_mph": 15}),
+            total: 1,
+            idempotency_key: None,
+            quick: false,
+        };
+        let Inserted::Created(row) = store.insert(new, 10).await.unwrap() else {
+            panic!("not created")
+        };
+        let bus = Bus::new();
+        let (_stop, shutdown) = watch::channel(false);
+        let mut cursor = Cursor {
+            _slot: None,
+            store: store.clone(),
+            id: row.id.clone(),
+            rx: bus.subscribe(),
+            last: None,
+            pending: Some(Change::Updated(Snapshot::from_row(&row).unwrap())),
+            quiet_until: Instant::now() + QUIET,
+            ended: false,
+            shutdown,
+        };
+        assert!(cursor.next_change().await.is_some(), "the first state");
+        // Another study's changes, ten a second.
+        let noise = tokio::spawn(async move {
+            loop {
+                bus.publish(Change::Deleted("another-study".into()));
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+        });
+        let started = Instant::now();
+        let next = tokio::time::timeout(QUIET * 3, cursor.next_change()).await;
+        noise.abort();
+        match next {
+            Ok(Some(Change::Updated(s))) => assert_eq!(s.id, row.id),
+            other => panic!("no re-read within {:?}: {other:?}", QUIET * 3),
+        }
+        assert!(started.elapsed() >= QUIET / 2, "{:?}", started.elapsed());
+        store.close().await;
     }
 }
