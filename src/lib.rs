@@ -9,6 +9,8 @@
 
 pub mod config;
 pub mod error;
+#[cfg(test)]
+mod hygiene;
 pub mod integrate;
 pub mod linearize;
 pub mod lyapunov;

@@ -179,6 +179,28 @@ impl VehiclePreset {
     }
 }
 
+/// `get_mut` and `get` over one list of the parameters' JSON names (the field names).
+macro_rules! by_name {
+    ($($name:ident),* $(,)?) => {
+        /// Mutable access to a parameter by its JSON name (for sweeps, sensitivity and
+        /// optimization).
+        pub fn get_mut(&mut self, name: &str) -> Option<&mut f64> {
+            Some(match name {
+                $(stringify!($name) => &mut self.$name,)*
+                _ => return None,
+            })
+        }
+
+        /// Value of a parameter by its JSON name.
+        pub fn get(&self, name: &str) -> Option<f64> {
+            Some(match name {
+                $(stringify!($name) => self.$name,)*
+                _ => return None,
+            })
+        }
+    };
+}
+
 impl VehicleParams {
     /// The car of the App. VIII listing (the response-PSD program of chapters 7–8), read
     /// value by value; docs/MODEL.md §2.1 lists each value and the garbled ones. Fields the
@@ -244,50 +266,41 @@ pub const PARAM_NAMES: &[&str] = &[
 ];
 
 impl VehicleParams {
-    /// Mutable access to a parameter by its JSON name (for sweeps, sensitivity and optimization).
-    pub fn get_mut(&mut self, name: &str) -> Option<&mut f64> {
-        Some(match name {
-            "m_c" => &mut self.m_c,
-            "i_c" => &mut self.i_c,
-            "m_t" => &mut self.m_t,
-            "i_t" => &mut self.i_t,
-            "m_w" => &mut self.m_w,
-            "i_w" => &mut self.i_w,
-            "b1" => &mut self.b1,
-            "b2" => &mut self.b2,
-            "c1" => &mut self.c1,
-            "c2" => &mut self.c2,
-            "d" => &mut self.d,
-            "e" => &mut self.e,
-            "f" => &mut self.f,
-            "h" => &mut self.h,
-            "w_b" => &mut self.w_b,
-            "r1" => &mut self.r1,
-            "r2" => &mut self.r2,
-            "k" => &mut self.k,
-            "k_h" => &mut self.k_h,
-            "k_h_gib" => &mut self.k_h_gib,
-            "k_p" => &mut self.k_p,
-            "k_b" => &mut self.k_b,
-            "k_g" => &mut self.k_g,
-            "k_pl" => &mut self.k_pl,
-            "k_r" => &mut self.k_r,
-            "k_rl" => &mut self.k_rl,
-            "c_t" => &mut self.c_t,
-            "c_c" => &mut self.c_c,
-            "f_t" => &mut self.f_t,
-            "f_c" => &mut self.f_c,
-            "side_bearing_clearance" => &mut self.side_bearing_clearance,
-            "gib_clearance" => &mut self.gib_clearance,
-            "flangeway_clearance" => &mut self.flangeway_clearance,
-            "g" => &mut self.g,
-            _ => return None,
-        })
-    }
-
-    /// Value of a parameter by its JSON name.
-    pub fn get(&self, name: &str) -> Option<f64> {
-        self.clone().get_mut(name).map(|v| *v)
+    by_name! {
+        m_c,
+        i_c,
+        m_t,
+        i_t,
+        m_w,
+        i_w,
+        b1,
+        b2,
+        c1,
+        c2,
+        d,
+        e,
+        f,
+        h,
+        w_b,
+        r1,
+        r2,
+        k,
+        k_h,
+        k_h_gib,
+        k_p,
+        k_b,
+        k_g,
+        k_pl,
+        k_r,
+        k_rl,
+        c_t,
+        c_c,
+        f_t,
+        f_c,
+        side_bearing_clearance,
+        gib_clearance,
+        flangeway_clearance,
+        g,
     }
 
     /// Copy with one parameter set; `None` if the name is unknown.
@@ -385,6 +398,19 @@ mod tests {
         for name in PARAM_NAMES {
             assert!(p.get(name).is_some(), "{name}");
         }
+    }
+
+    #[test]
+    fn get_reads_the_field_that_get_mut_writes() {
+        let mut p = VehicleParams::default();
+        for (i, name) in PARAM_NAMES.iter().enumerate() {
+            *p.get_mut(name).unwrap() = 1000.0 + i as f64;
+        }
+        for (i, name) in PARAM_NAMES.iter().enumerate() {
+            assert_eq!(p.get(name), Some(1000.0 + i as f64), "{name}");
+        }
+        assert_eq!(p.get("nope"), None);
+        assert!(p.get_mut("nope").is_none());
     }
 
     #[test]

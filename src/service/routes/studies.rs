@@ -194,8 +194,6 @@ fn size_field(spec: &StudySpec) -> &'static str {
         StudySpec::Stochastic(_) => "speeds_mph",
         StudySpec::StochasticOptimize(_) => "max_evaluations",
         StudySpec::MonteCarlo(_) => "realizations",
-        #[allow(unreachable_patterns)]
-        _ => "kind",
     }
 }
 
