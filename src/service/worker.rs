@@ -150,25 +150,30 @@ impl NodeSettings {
     }
 }
 
-/// Run a database call, retrying connection failures with back-off for up to `budget`
-/// (a lease: past it the claim has lapsed anyway). Other errors return at once.
+/// Run a database call, retrying connection failures with back-off (100 ms doubling to
+/// 2 s, by `backon`) for up to `budget` (a lease: past it the claim has lapsed anyway): a
+/// retry is made only while its wait ends before the budget does. Other errors return at
+/// once.
 pub async fn retry_transient<T, F, Fut>(what: &str, budget: Duration, f: F) -> Result<T, StoreError>
 where
     F: Fn() -> Fut,
     Fut: std::future::Future<Output = Result<T, StoreError>>,
 {
-    let deadline = std::time::Instant::now() + budget;
-    let mut wait = Duration::from_millis(100);
-    loop {
-        match f().await {
-            Err(e) if e.is_transient() && std::time::Instant::now() + wait < deadline => {
-                tracing::warn!(error = %e, "{what}: retrying in {wait:?}");
-                tokio::time::sleep(wait).await;
-                wait = (wait * 2).min(Duration::from_secs(2));
-            }
-            r => return r,
-        }
-    }
+    use backon::{BackoffBuilder, ExponentialBuilder, Retryable};
+    let deadline = tokio::time::Instant::now() + budget;
+    // Asked for the next wait only after a failed call, so the budget check sees the
+    // time the calls took.
+    let waits = ExponentialBuilder::new()
+        .with_min_delay(Duration::from_millis(100))
+        .with_max_delay(Duration::from_secs(2))
+        .with_factor(2.0)
+        .without_max_times()
+        .build()
+        .take_while(move |wait| tokio::time::Instant::now() + *wait < deadline);
+    f.retry(waits)
+        .when(StoreError::is_transient)
+        .notify(|e, wait| tracing::warn!(error = %e, "{what}: retrying in {wait:?}"))
+        .await
 }
 
 /// What coordinators and compute slots need.
@@ -561,5 +566,56 @@ async fn finish_chunk(ctx: &WorkerContext, chunk: &ChunkRow, outcome: ChunkOutco
             "chunk no longer ours (taken over or cancelled); outcome dropped"),
         Err(e) => tracing::error!(study = %chunk.study_id, error = %e,
             "cannot record a chunk; its lease will expire and another run redo it"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::atomic::AtomicU32;
+
+    use super::*;
+
+    /// Calls `retry_transient` with `budget` on a call that fails `fails` times with
+    /// `error`, then succeeds; the result and the number of calls made.
+    async fn retried(
+        budget: Duration,
+        fails: u32,
+        error: fn() -> StoreError,
+    ) -> (Result<u32, StoreError>, u32) {
+        let calls = AtomicU32::new(0);
+        let r = retry_transient("test", budget, || async {
+            let n = calls.fetch_add(1, Ordering::SeqCst);
+            if n < fails {
+                Err(error())
+            } else {
+                Ok(n)
+            }
+        })
+        .await;
+        (r, calls.load(Ordering::SeqCst))
+    }
+
+    #[tokio::test]
+    async fn transient_failures_are_retried_with_back_off_within_the_budget() {
+        let transient = || StoreError::Db(sqlx::Error::PoolTimedOut);
+        let started = tokio::time::Instant::now();
+        let (r, calls) = retried(Duration::from_secs(30), 3, transient).await;
+        assert_eq!((r.ok(), calls), (Some(3), 4));
+        // 100 + 200 + 400 ms of back-off.
+        let took = started.elapsed();
+        assert!(took >= Duration::from_millis(700), "{took:?}");
+        assert!(took < Duration::from_secs(5), "{took:?}");
+        // Past the budget the last error is returned: waits of 100 and 200 ms fit in
+        // 350 ms, the next one (400 ms) would not.
+        let (r, calls) = retried(Duration::from_millis(350), 10, transient).await;
+        assert!(r.is_err_and(|e| e.is_transient()));
+        assert_eq!(calls, 3);
+        // Other errors are not retried.
+        let (r, calls) = retried(Duration::from_secs(30), 1, || {
+            StoreError::Corrupt("x".into())
+        })
+        .await;
+        assert!(r.is_err());
+        assert_eq!(calls, 1);
     }
 }

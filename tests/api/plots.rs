@@ -7,68 +7,15 @@ use serde_json::{json, Value};
 
 use crate::helpers::{long_spec, TestServer};
 
-/// A minimal well-formedness check: one root `<svg>`, balanced tags, quoted attributes.
-pub fn check_well_formed(svg: &str) -> Result<(), String> {
-    let s = svg.trim_start();
-    let s = if s.starts_with("<?xml") {
-        let end = s.find("?>").ok_or("unterminated XML declaration")?;
-        s[end + 2..].trim_start()
-    } else {
-        s
-    };
-    if !s.starts_with("<svg") {
-        return Err(format!(
-            "does not start with <svg: {:?}",
-            &s[..s.len().min(40)]
-        ));
+/// Parse `svg` as XML (`roxmltree`: well-formed, one root) and check that the root is an
+/// `<svg>` element.
+pub fn parse_svg(svg: &str) -> Result<roxmltree::Document<'_>, String> {
+    let doc = roxmltree::Document::parse(svg).map_err(|e| e.to_string())?;
+    let root = doc.root_element().tag_name().name();
+    if root != "svg" {
+        return Err(format!("the root element is <{root}>, not <svg>"));
     }
-    let mut stack: Vec<String> = Vec::new();
-    let mut rest = s;
-    let mut roots = 0;
-    while let Some(i) = rest.find('<') {
-        if stack.is_empty() && !rest[..i].trim().is_empty() {
-            return Err("text outside the root element".into());
-        }
-        rest = &rest[i..];
-        if rest.starts_with("<!--") {
-            let end = rest.find("-->").ok_or("unterminated comment")?;
-            rest = &rest[end + 3..];
-            continue;
-        }
-        let end = rest.find('>').ok_or("unterminated tag")?;
-        let tag = &rest[1..end];
-        if tag.matches('"').count() % 2 != 0 {
-            return Err(format!("unbalanced quotes in <{tag}>"));
-        }
-        if let Some(name) = tag.strip_prefix('/') {
-            let open = stack.pop().ok_or(format!("stray </{name}>"))?;
-            if open != name.trim() {
-                return Err(format!("</{name}> closes <{open}>"));
-            }
-        } else {
-            let name: String = tag
-                .chars()
-                .take_while(|c| !c.is_whitespace() && *c != '/')
-                .collect();
-            if name.is_empty() {
-                return Err(format!("bad tag <{tag}>"));
-            }
-            if stack.is_empty() {
-                roots += 1;
-            }
-            if !tag.ends_with('/') {
-                stack.push(name);
-            }
-        }
-        rest = &rest[end + 1..];
-    }
-    if !stack.is_empty() {
-        return Err(format!("unclosed elements: {stack:?}"));
-    }
-    if roots != 1 {
-        return Err(format!("{roots} root elements"));
-    }
-    Ok(())
+    Ok(doc)
 }
 
 struct Case {
@@ -217,20 +164,22 @@ async fn every_plot_of_every_kind_is_a_valid_svg_with_its_series() {
             assert_eq!(r.headers()["content-type"], "image/svg+xml");
             let svg = r.text().await.unwrap();
             std::fs::write(artifacts().join(format!("{}-{plot}.svg", c.name)), &svg).unwrap();
-            check_well_formed(&svg).unwrap_or_else(|e| panic!("{} {plot}: {e}", c.name));
-            let lines = svg.matches("<polyline").count();
+            let doc = parse_svg(&svg).unwrap_or_else(|e| panic!("{} {plot}: {e}", c.name));
+            let lines = doc
+                .descendants()
+                .filter(|n| n.has_tag_name("polyline"))
+                .count();
             assert!(
                 lines >= *min_lines,
                 "{} {plot}: {lines} polylines, want ≥ {min_lines}",
                 c.name
             );
+            // Text content with its entities decoded (or anywhere in the document, as in
+            // an attribute).
+            let text: Vec<&str> = doc.descendants().filter_map(|n| n.text()).collect();
             for t in texts {
-                let esc = t
-                    .replace('&', "&amp;")
-                    .replace('<', "&lt;")
-                    .replace('>', "&gt;");
                 assert!(
-                    svg.contains(t) || svg.contains(&esc),
+                    text.iter().any(|x| x.contains(t)) || svg.contains(t),
                     "{} {plot}: no text {t:?}",
                     c.name
                 );
@@ -288,8 +237,10 @@ async fn an_unknown_plot_is_404_and_an_unfinished_study_409() {
 
 #[test]
 fn the_well_formedness_check_rejects_broken_documents() {
-    assert!(check_well_formed("<svg><g></g></svg>").is_ok());
-    assert!(check_well_formed("<svg><g></svg>").is_err());
-    assert!(check_well_formed("<html></html>").is_err());
-    assert!(check_well_formed("<svg a=\"1></svg>").is_err());
+    assert!(parse_svg("<svg><g></g></svg>").is_ok());
+    assert!(parse_svg("<svg><g></svg>").is_err());
+    assert!(parse_svg("<html></html>").is_err());
+    assert!(parse_svg("<svg a=\"1></svg>").is_err());
+    assert!(parse_svg("<svg></svg><svg></svg>").is_err());
+    assert!(parse_svg("<svg>&undefined;</svg>").is_err());
 }

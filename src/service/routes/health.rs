@@ -10,7 +10,7 @@ use crate::service::metrics::Cluster;
 use crate::service::openapi;
 use crate::service::problem::ApiError;
 use crate::service::routes::nodes::node_state;
-use crate::service::store::now_ms;
+use crate::service::store::{now_ms, NodeState};
 use crate::service::AppState;
 
 /// GET /healthz — the process is up.
@@ -61,22 +61,19 @@ pub async fn metrics(State(state): State<AppState>) -> Result<impl IntoResponse,
     };
     for n in state.store.nodes(now - 24 * 3600 * 1000).await? {
         let st = node_state(&n, now, lease);
-        if st == "alive" {
+        if st == NodeState::Alive {
             cluster.slots += n.slots;
         }
-        match cluster.nodes.iter_mut().find(|(s, _)| *s == st) {
+        match cluster.nodes.iter_mut().find(|(s, _)| *s == st.as_str()) {
             Some((_, c)) => *c += 1,
-            None => cluster.nodes.push((st, 1)),
+            None => cluster.nodes.push((st.as_str(), 1)),
         }
     }
     let text = state
         .metrics
         .render(&counts, state.settings.node.workers, &cluster);
     Ok((
-        [(
-            header::CONTENT_TYPE,
-            "text/plain; version=0.0.4; charset=utf-8",
-        )],
+        [(header::CONTENT_TYPE, crate::service::metrics::CONTENT_TYPE)],
         text,
     ))
 }

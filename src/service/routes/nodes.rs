@@ -8,7 +8,7 @@ use serde::Serialize;
 
 use crate::service::problem::ApiError;
 use crate::service::routes::studies::find;
-use crate::service::store::{now_ms, ChunkInfo, NodeRow};
+use crate::service::store::{now_ms, ChunkInfo, NodeRow, NodeState};
 use crate::service::AppState;
 
 /// Nodes not heard from for this long are no longer listed [ms].
@@ -21,7 +21,7 @@ pub struct NodeView {
     pub node: NodeRow,
     /// `alive` (heartbeat within a lease), `lost` (silent longer: its work is taken over
     /// when the leases expire) or `stopped` (shut down cleanly).
-    pub state: &'static str,
+    pub state: NodeState,
     pub last_heartbeat: String,
 }
 
@@ -37,13 +37,13 @@ fn rfc3339(ms: i64) -> String {
 }
 
 /// Liveness of a node from its last heartbeat.
-pub fn node_state(row: &NodeRow, now: i64, lease_ms: i64) -> &'static str {
+pub fn node_state(row: &NodeRow, now: i64, lease_ms: i64) -> NodeState {
     if row.stopped_at.is_some() {
-        "stopped"
+        NodeState::Stopped
     } else if now - row.heartbeat_ms <= lease_ms {
-        "alive"
+        NodeState::Alive
     } else {
-        "lost"
+        NodeState::Lost
     }
 }
 

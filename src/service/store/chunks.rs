@@ -65,6 +65,25 @@ pub struct ChunkInfo {
     pub finished_at: Option<String>,
 }
 
+/// State of a chunk (the `status` column); its names come from `strum`.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, strum::IntoStaticStr, strum::EnumString, strum::VariantArray,
+)]
+#[strum(serialize_all = "lowercase")]
+pub enum ChunkStatus {
+    Queued,
+    Running,
+    Done,
+    Failed,
+    Cancelled,
+}
+
+impl ChunkStatus {
+    pub fn as_str(self) -> &'static str {
+        self.into()
+    }
+}
+
 /// How a chunk run ended.
 #[derive(Debug, Clone)]
 pub enum ChunkOutcome {
@@ -280,8 +299,8 @@ impl Store {
         outcome: &ChunkOutcome,
     ) -> Result<bool, StoreError> {
         let (status, output, error) = match outcome {
-            ChunkOutcome::Done { output } => ("done", Some(output.as_str()), None),
-            ChunkOutcome::Failed { error } => ("failed", None, Some(error.as_str())),
+            ChunkOutcome::Done { output } => (ChunkStatus::Done, Some(output.as_str()), None),
+            ChunkOutcome::Failed { error } => (ChunkStatus::Failed, None, Some(error.as_str())),
         };
         let r = writer!(self, |db| {
             sqlx::query(
@@ -290,7 +309,7 @@ impl Store {
                      progress_done = CASE WHEN $1 = 'done' THEN simulations ELSE progress_done END \
                  WHERE seq = $5 AND status = 'running' AND node_id = $6 AND attempts = $7",
             )
-            .bind(status)
+            .bind(status.as_str())
             .bind(output)
             .bind(error)
             .bind(now())
@@ -357,10 +376,10 @@ impl Store {
             if !quick {
                 state.slow += n;
             }
-            match status.as_str() {
-                "done" => state.done += n,
-                "failed" | "cancelled" => bad = true,
-                _ => {}
+            match status.parse() {
+                Ok(ChunkStatus::Done) => state.done += n,
+                Ok(ChunkStatus::Failed | ChunkStatus::Cancelled) => bad = true,
+                Ok(ChunkStatus::Queued | ChunkStatus::Running) | Err(_) => {}
             }
         }
         if bad {

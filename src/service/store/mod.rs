@@ -21,8 +21,8 @@ mod chunks;
 mod nodes;
 mod retention;
 
-pub use chunks::{BatchState, ChunkInfo, ChunkOutcome, ChunkRow, NewChunk};
-pub use nodes::{NodeInfo, NodeRow};
+pub use chunks::{BatchState, ChunkInfo, ChunkOutcome, ChunkRow, ChunkStatus, NewChunk};
+pub use nodes::{NodeInfo, NodeRow, NodeState};
 pub use retention::Retained;
 
 use std::collections::HashMap;
@@ -39,9 +39,28 @@ use sqlx::Connection as _;
 use sqlx::{FromRow, PgPool, SqlitePool};
 use uuid::Uuid;
 
-/// Lifecycle state of a study.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+/// Lifecycle state of a study. Its names (`as_str`, `Display`, `FromStr`, the list of
+/// all of them) come from `strum`, in the lowercase spelling serde also uses.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    Serialize,
+    Deserialize,
+    strum::IntoStaticStr,
+    strum::Display,
+    strum::EnumString,
+    strum::VariantArray,
+)]
 #[serde(rename_all = "lowercase")]
+#[strum(
+    serialize_all = "lowercase",
+    parse_err_ty = String,
+    parse_err_fn = unknown_status
+)]
 pub enum Status {
     Queued,
     Running,
@@ -50,49 +69,21 @@ pub enum Status {
     Cancelled,
 }
 
+fn unknown_status(s: &str) -> String {
+    let all: Vec<&str> = Status::ALL.iter().map(|s| s.as_str()).collect();
+    format!("unknown status `{s}`; one of {}", all.join(", "))
+}
+
 impl Status {
-    pub const ALL: [Status; 5] = [
-        Status::Queued,
-        Status::Running,
-        Status::Succeeded,
-        Status::Failed,
-        Status::Cancelled,
-    ];
+    /// Every status, in lifecycle order.
+    pub const ALL: &'static [Status] = <Status as strum::VariantArray>::VARIANTS;
 
     pub fn as_str(self) -> &'static str {
-        match self {
-            Status::Queued => "queued",
-            Status::Running => "running",
-            Status::Succeeded => "succeeded",
-            Status::Failed => "failed",
-            Status::Cancelled => "cancelled",
-        }
+        self.into()
     }
 
     pub fn is_terminal(self) -> bool {
         matches!(self, Status::Succeeded | Status::Failed | Status::Cancelled)
-    }
-}
-
-impl std::fmt::Display for Status {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
-
-impl FromStr for Status {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Status::ALL
-            .into_iter()
-            .find(|st| st.as_str() == s)
-            .ok_or_else(|| {
-                format!(
-                    "unknown status `{s}`; one of {}",
-                    Status::ALL.map(|s| s.as_str()).join(", ")
-                )
-            })
     }
 }
 
@@ -1023,7 +1014,7 @@ impl Store {
         )
         .fetch_all(db)
         .await?);
-        let mut m: HashMap<Status, i64> = Status::ALL.into_iter().map(|s| (s, 0)).collect();
+        let mut m: HashMap<Status, i64> = Status::ALL.iter().map(|s| (*s, 0)).collect();
         for (s, n) in rows {
             let st: Status = s.parse().map_err(StoreError::Corrupt)?;
             m.insert(st, n);
@@ -1723,6 +1714,32 @@ mod tests {
         assert!(!dup.is_transient(), "{dup}");
         assert!(!StoreError::Corrupt("x".into()).is_transient());
         s.close().await;
+    }
+
+    #[test]
+    fn statuses_are_named_as_serde_names_them_and_parse_back() {
+        for s in Status::ALL {
+            let serde = serde_json::to_value(s).unwrap();
+            assert_eq!(serde.as_str(), Some(s.as_str()));
+            assert_eq!(s.to_string(), s.as_str());
+            assert_eq!(s.as_str().parse::<Status>(), Ok(*s));
+        }
+        assert_eq!(
+            Status::ALL.iter().map(|s| s.as_str()).collect::<Vec<_>>(),
+            ["queued", "running", "succeeded", "failed", "cancelled"]
+        );
+        assert_eq!(
+            "done".parse::<Status>(),
+            Err(
+                "unknown status `done`; one of queued, running, succeeded, failed, cancelled"
+                    .into()
+            )
+        );
+        let chunk: Vec<&str> = <ChunkStatus as strum::VariantArray>::VARIANTS
+            .iter()
+            .map(|s| s.as_str())
+            .collect();
+        assert_eq!(chunk, ["queued", "running", "done", "failed", "cancelled"]);
     }
 
     #[test]

@@ -155,3 +155,21 @@ impl Store {
         Ok(rows)
     }
 }
+
+/// Liveness of a node; its names come from `strum` (and serde, in the same spelling).
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, strum::IntoStaticStr, strum::VariantArray,
+)]
+#[serde(rename_all = "lowercase")]
+#[strum(serialize_all = "lowercase")]
+pub enum NodeState {
+    Alive,
+    Lost,
+    Stopped,
+}
+
+impl NodeState {
+    pub fn as_str(self) -> &'static str {
+        self.into()
+    }
+}
