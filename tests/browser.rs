@@ -2,8 +2,10 @@
 //! (submits an example sweep from the page, waits for it to finish, sees its plot), fails
 //! on any JavaScript error, and captures screenshots into `target/artifacts/`.
 //!
-//! Chromium is required in CI (`CI=true`, installed by `.ci/run`); elsewhere the test
-//! skips with a message when no `chromium` is on PATH (or `ROCKSTUDY_CHROMIUM`).
+//! The tests are `#[ignore]`d, so a plain `cargo test` never counts them as passed on a
+//! machine without a browser; `.ci/run` installs Debian's chromium and runs them
+//! (`cargo test --release --test browser -- --ignored`). Run that way, a test fails when
+//! no `chromium` is on PATH (or at `ROCKSTUDY_CHROMIUM`).
 
 #[allow(dead_code)]
 #[path = "api/helpers.rs"]
@@ -31,17 +33,12 @@ fn chromium() -> Option<PathBuf> {
     None
 }
 
-fn require_chromium() -> Option<PathBuf> {
-    match chromium() {
-        Some(p) => Some(p),
-        None if std::env::var("CI").is_ok_and(|v| v == "true" || v == "1") => {
-            panic!("CI=true but chromium is not installed (.ci/run installs Debian's chromium)")
-        }
-        None => {
-            eprintln!("SKIPPED: chromium not found on PATH (set ROCKSTUDY_CHROMIUM or install chromium); the browser test runs in CI");
-            None
-        }
-    }
+fn require_chromium() -> PathBuf {
+    chromium().unwrap_or_else(|| {
+        panic!(
+            "this test needs chromium on PATH (or ROCKSTUDY_CHROMIUM); .ci/run installs Debian's chromium"
+        )
+    })
 }
 
 fn artifacts() -> PathBuf {
@@ -139,10 +136,9 @@ fn body_state(dom: &str) -> Option<String> {
 }
 
 #[tokio::test(flavor = "multi_thread")]
+#[ignore = "needs chromium; run by .ci/run"]
 async fn the_dashboard_submits_an_example_sweep_and_shows_its_plot() {
-    let Some(bin) = require_chromium() else {
-        return;
-    };
+    let bin = require_chromium();
     let t0 = Instant::now();
     let s = TestServer::spawn().await;
     let profile = tempfile::tempdir().expect("profile dir");
@@ -248,10 +244,9 @@ async fn the_dashboard_submits_an_example_sweep_and_shows_its_plot() {
 }
 
 #[tokio::test(flavor = "multi_thread")]
+#[ignore = "needs chromium; run by .ci/run"]
 async fn the_form_shows_validation_errors_inline() {
-    let Some(bin) = require_chromium() else {
-        return;
-    };
+    let bin = require_chromium();
     let s = TestServer::spawn().await;
     let profile = tempfile::tempdir().expect("profile dir");
     let url = format!(
@@ -284,10 +279,9 @@ async fn the_form_shows_validation_errors_inline() {
 }
 
 #[tokio::test(flavor = "multi_thread")]
+#[ignore = "needs chromium; run by .ci/run"]
 async fn the_list_follows_a_running_study_over_its_event_stream() {
-    let Some(bin) = require_chromium() else {
-        return;
-    };
+    let bin = require_chromium();
     let s = TestServer::spawn_with(helpers::Options {
         workers: Some(1),
         ..Default::default()
@@ -322,10 +316,9 @@ async fn the_list_follows_a_running_study_over_its_event_stream() {
 }
 
 #[tokio::test(flavor = "multi_thread")]
+#[ignore = "needs chromium; run by .ci/run"]
 async fn a_study_not_shown_to_be_converged_shows_a_warning() {
-    let Some(bin) = require_chromium() else {
-        return;
-    };
+    let bin = require_chromium();
     let s = TestServer::spawn().await;
     let profile = tempfile::tempdir().expect("profile dir");
     // The old default (regularized friction, RK4 at 1 ms) is not converged; the new one is.

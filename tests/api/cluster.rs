@@ -1,6 +1,8 @@
 //! Scale-out on a real PostgreSQL server: API and worker nodes as separate processes on
-//! one shared database (a scratch database per test; see `store::testing`). Without a
-//! server these tests are skipped with a note — except in CI (`CI` set), where they fail.
+//! one shared database (a scratch database per test; see `store::testing`). They are
+//! `#[ignore]`d, so a plain `cargo test` never counts them as passed without a server;
+//! `.ci/run` runs them (`cargo test --release --test api -- --ignored cluster:: ...`),
+//! and without a server they fail.
 
 use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
@@ -57,10 +59,9 @@ fn transient_sweep(model: &str, step: f64, duration_s: f64) -> Value {
 }
 
 #[tokio::test]
+#[ignore = "needs PostgreSQL; run by .ci/run"]
 async fn the_full_study_lifecycle_runs_on_postgres() {
-    let Some(db) = Scratch::new().await else {
-        return;
-    };
+    let db = Scratch::new().await;
     let s = api_node(&db, 2, &["--lease-s", "2", "--chunk-size", "6"]).await;
 
     // A single run and a fanned-out sweep run to completion.
@@ -147,10 +148,9 @@ async fn the_full_study_lifecycle_runs_on_postgres() {
 }
 
 #[tokio::test]
+#[ignore = "needs PostgreSQL; run by .ci/run"]
 async fn three_worker_processes_share_one_large_sweep_and_run_every_chunk_once() {
-    let Some(db) = Scratch::new().await else {
-        return;
-    };
+    let db = Scratch::new().await;
     let api = api_node(&db, 0, &["--lease-s", "5"]).await;
     let flags = ["--lease-s", "5", "--chunk-size", "8"];
     let mut workers = Vec::new();
@@ -232,11 +232,10 @@ async fn three_worker_processes_share_one_large_sweep_and_run_every_chunk_once()
 }
 
 #[tokio::test]
+#[ignore = "needs PostgreSQL; run by .ci/run"]
 async fn a_worker_killed_mid_chunk_has_its_chunk_finished_by_another_node_after_its_lease_expires()
 {
-    let Some(db) = Scratch::new().await else {
-        return;
-    };
+    let db = Scratch::new().await;
     let api = api_node(&db, 0, &["--lease-s", "1.5"]).await;
     let flags = ["--lease-s", "1.5", "--chunk-size", "12"];
     let mut a = WorkerProc::spawn(&db.url, api.dir.path(), 1, &flags).await;
@@ -292,10 +291,9 @@ async fn a_worker_killed_mid_chunk_has_its_chunk_finished_by_another_node_after_
 }
 
 #[tokio::test]
+#[ignore = "needs PostgreSQL; run by .ci/run"]
 async fn sqlite_and_postgres_give_the_same_result_for_the_same_spec() {
-    let Some(db) = Scratch::new().await else {
-        return;
-    };
+    let db = Scratch::new().await;
     let specs = [
         json!({"kind": "sensitivity", "model": "mcm", "duration_s": 4,
                "speeds_mph": {"from": 10, "to": 20, "step": 2},

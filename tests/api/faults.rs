@@ -127,10 +127,9 @@ async fn set_read_only(url: &str, on: bool) {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs PostgreSQL; run by .ci/run"]
 async fn a_database_made_read_only_under_the_server_answers_503_and_recovers_by_itself() {
-    let Some(db) = Scratch::new().await else {
-        return;
-    };
+    let db = Scratch::new().await;
     let s = TestServer::spawn_with(Options {
         db: Some(db.url.clone()),
         ..Default::default()
@@ -202,18 +201,13 @@ impl Drop for Cluster {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+#[ignore = "needs PostgreSQL (a local cluster, restarted); run by .ci/run"]
 async fn postgres_restarted_under_load_loses_no_acknowledged_study() {
     // Exclusive: no other test of this binary talks to PostgreSQL during the restart.
     let _pg = PG_SERVER.write().await;
-    let Some(db) = Scratch::while_exclusive().await else {
-        return;
-    };
+    let db = Scratch::while_exclusive().await;
     let Some(cluster) = Cluster::find() else {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "pg_ctlcluster is needed in CI"
-        );
-        return;
+        panic!("this test restarts the local cluster with pg_ctlcluster, which is missing");
     };
     let s = std::sync::Arc::new(
         TestServer::spawn_with(Options {

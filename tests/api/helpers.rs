@@ -369,19 +369,21 @@ pub struct Scratch {
 }
 
 impl Scratch {
-    /// `None` (skip) when no server answers, except in CI.
-    pub async fn new() -> Option<Self> {
+    /// Panics when no server answers (the tests that need one are `#[ignore]`d and
+    /// run by `.ci/run`).
+    pub async fn new() -> Self {
         let shared = PG_SERVER.read().await;
-        let mut s = Self::while_exclusive().await?;
+        let mut s = Self::while_exclusive().await;
         s._shared = Some(shared);
-        Some(s)
+        s
     }
 
     /// For a test holding [`PG_SERVER`] exclusively.
-    pub async fn while_exclusive() -> Option<Self> {
-        rockstudy::service::store::testing::scratch_database()
-            .await
-            .map(|url| Self { url, _shared: None })
+    pub async fn while_exclusive() -> Self {
+        Self {
+            url: rockstudy::service::store::testing::scratch_database().await,
+            _shared: None,
+        }
     }
 }
 

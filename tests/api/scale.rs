@@ -58,9 +58,7 @@ async fn cluster_seconds_env(
     flags: &[&str],
     env: &[(&str, &str)],
 ) -> Vec<f64> {
-    let db = testing::scratch_database()
-        .await
-        .expect("the scale figures need PostgreSQL");
+    let db = testing::scratch_database().await;
     let api = TestServer::spawn_with(Options {
         db: Some(db.clone()),
         workers: Some(0),

@@ -402,6 +402,9 @@ pub struct Store {
     url: Option<String>,
 }
 
+/// The PostgreSQL advisory lock key that serializes submissions (the queue limit).
+const SUBMIT_LOCK: i64 = 0x726f_636b_7375_626d; // "rocksubm"
+
 /// Ending a study ends its chunks: waiting ones are cancelled, leases dropped, stored
 /// outputs dropped (the result holds them). `$1` = now, `$2` = study id.
 pub(crate) const END_CHUNKS: &str = "UPDATE chunks SET \
@@ -562,17 +565,31 @@ impl Store {
         Ok(inserted)
     }
 
+    /// The queue limit holds across API nodes: the count and the insert are one
+    /// statement, and on PostgreSQL the submissions of all nodes are serialized by a
+    /// transaction-scoped advisory lock (in READ COMMITTED two concurrent statements would
+    /// each count without the other's row; the lock makes the second one start after the
+    /// first has committed). SQLite has one writer, whose transactions cannot interleave.
     async fn insert_row(&self, new: NewStudy, queue_limit: u64) -> Result<Inserted, StoreError> {
         let select_key = format!("SELECT {COLUMNS} FROM studies WHERE idempotency_key = $1");
+        // The WHERE also keeps SQLite's parser from reading ON CONFLICT as a join.
         let insert = format!(
             "INSERT INTO studies (id, kind, status, spec, idempotency_key, progress_total, created_at, \
                  quick, stored_bytes) \
-             VALUES ($1, $2, 'queued', $3, $4, $5, $6, $7, $8) \
+             SELECT $1, $2, 'queued', $3, $4, $5, $6, $7, $8 \
+             WHERE (SELECT COUNT(*) FROM studies WHERE status = 'queued') < $9 \
              ON CONFLICT (idempotency_key) DO NOTHING RETURNING {COLUMNS}"
         );
         let spec = new.spec.to_string();
+        let postgres = self.backend() == Backend::Postgres;
         writer!(self, |db| {
             let mut tx = db.begin().await?;
+            if postgres {
+                sqlx::query("SELECT pg_advisory_xact_lock($1)")
+                    .bind(SUBMIT_LOCK)
+                    .execute(&mut *tx)
+                    .await?;
+            }
             if let Some(key) = &new.idempotency_key {
                 let existing: Option<StudyRow> = sqlx::query_as(&select_key)
                     .bind(key)
@@ -581,13 +598,6 @@ impl Store {
                 if let Some(row) = existing {
                     return Ok(Inserted::Existing(row));
                 }
-            }
-            let (queued,): (i64,) =
-                sqlx::query_as("SELECT COUNT(*) FROM studies WHERE status = 'queued'")
-                    .fetch_one(&mut *tx)
-                    .await?;
-            if queued as u64 >= queue_limit {
-                return Ok(Inserted::QueueFull);
             }
             let row: Option<StudyRow> = sqlx::query_as(&insert)
                 .bind(Uuid::new_v4().to_string())
@@ -598,18 +608,25 @@ impl Store {
                 .bind(now())
                 .bind(new.quick)
                 .bind(spec.len() as i64)
+                .bind(int(queue_limit))
                 .fetch_optional(&mut *tx)
                 .await?;
             tx.commit().await?;
             match row {
                 Some(row) => Ok(Inserted::Created(row)),
-                // Another API node committed the same key between our check and insert.
                 None => {
-                    let row: StudyRow = sqlx::query_as(&select_key)
-                        .bind(&new.idempotency_key)
-                        .fetch_one(db)
-                        .await?;
-                    Ok(Inserted::Existing(row))
+                    // Not inserted: the queue is full, or another writer took the key
+                    // between our check and the insert.
+                    let existing: Option<StudyRow> = match &new.idempotency_key {
+                        Some(key) => {
+                            sqlx::query_as(&select_key)
+                                .bind(key)
+                                .fetch_optional(db)
+                                .await?
+                        }
+                        None => None,
+                    };
+                    Ok(existing.map_or(Inserted::QueueFull, Inserted::Existing))
                 }
             }
         })
@@ -1035,20 +1052,16 @@ pub mod testing {
             .unwrap_or_else(|_| "postgres://postgres@127.0.0.1:5432/postgres".into())
     }
 
-    /// A new empty database; its URL. `None` (with a note on stderr) when no server
-    /// answers — unless `CI` is set, where that is a failure.
-    pub async fn scratch_database() -> Option<String> {
+    /// A new empty database; its URL. Panics when no server answers: the tests that
+    /// need one are `#[ignore]`d, and a test that runs must not pass without its server.
+    pub async fn scratch_database() -> String {
         let server = server_url();
         let mut conn = match PgConnection::connect(&server).await {
             Ok(c) => c,
-            Err(e) => {
-                assert!(
-                    std::env::var_os("CI").is_none(),
-                    "PostgreSQL at {server} is required in CI: {e}"
-                );
-                eprintln!("skipping: no PostgreSQL at {server}: {e}");
-                return None;
-            }
+            Err(e) => panic!(
+                "this test needs PostgreSQL at {server} (set ROCKSTUDY_TEST_PG; .ci/run \
+                 starts one): {e}"
+            ),
         };
         let name = format!("rockstudy_test_{}", uuid::Uuid::new_v4().simple());
         sqlx::query(&format!("CREATE DATABASE {name}"))
@@ -1056,7 +1069,7 @@ pub mod testing {
             .await
             .expect("create scratch database");
         let base = server.rsplit_once('/').map_or(server.as_str(), |(b, _)| b);
-        Some(format!("{base}/{name}"))
+        format!("{base}/{name}")
     }
 
     /// Drop a scratch database (best effort; leftovers are named `rockstudy_test_*`).
@@ -1077,17 +1090,62 @@ pub mod testing {
 mod tests {
     use super::*;
 
-    /// A store on each backend (PostgreSQL only when a server answers).
-    async fn stores() -> Vec<(Store, Box<dyn std::any::Any>, Option<String>)> {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("with space?#.db").display().to_string();
-        let mut v: Vec<(Store, Box<dyn std::any::Any>, Option<String>)> =
-            vec![(Store::connect(&path).await.unwrap(), Box::new(dir), None)];
-        if let Some(url) = testing::scratch_database().await {
-            v.push((Store::connect(&url).await.unwrap(), Box::new(()), Some(url)));
+    /// A store on `backend` (PostgreSQL: a scratch database of the test server, which
+    /// must answer; those tests are `#[ignore]`d and run by `.ci/run`).
+    async fn stores(backend: Backend) -> Vec<(Store, Box<dyn std::any::Any>, Option<String>)> {
+        match backend {
+            Backend::Sqlite => {
+                let dir = tempfile::tempdir().unwrap();
+                let path = dir.path().join("with space?#.db").display().to_string();
+                vec![(Store::connect(&path).await.unwrap(), Box::new(dir), None)]
+            }
+            Backend::Postgres => {
+                let url = testing::scratch_database().await;
+                vec![(Store::connect(&url).await.unwrap(), Box::new(()), Some(url))]
+            }
         }
-        v
     }
+
+    /// Each listed test (an `async fn(Backend)` of this module) as a test on SQLite, in
+    /// `sqlite::`, and one on PostgreSQL, in `postgres::`: ignored by a plain `cargo test`
+    /// (a missing server must not pass as a skipped test), run by `.ci/run` with
+    /// `cargo test --release --lib -- --ignored service::store::tests::postgres::`.
+    macro_rules! on_both_backends {
+        ($($name:ident),* $(,)?) => {
+            mod sqlite {
+                $(
+                    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+                    async fn $name() {
+                        super::$name(super::Backend::Sqlite).await
+                    }
+                )*
+            }
+            mod postgres {
+                $(
+                    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+                    #[ignore = "needs PostgreSQL; run by .ci/run"]
+                    async fn $name() {
+                        super::$name(super::Backend::Postgres).await
+                    }
+                )*
+            }
+        };
+    }
+
+    on_both_backends!(
+        the_queue_limit_holds_for_concurrent_submissions_from_many_nodes,
+        concurrent_claims_never_hand_out_a_study_twice,
+        recovery_requeues_running_studies_and_fails_those_out_of_attempts,
+        an_expired_lease_is_taken_over_and_the_old_claim_is_fenced_off,
+        a_cancel_whose_coordinator_died_ends_the_study_when_the_lease_expires,
+        chunks_are_served_in_fair_virtual_time_across_studies,
+        chunks_are_claimed_once_renewed_fenced_and_reused,
+        nodes_register_heartbeat_and_show_their_work,
+        idempotency_keys_and_the_queue_limit,
+        the_result_and_the_state_are_written_together,
+        the_quick_lane_claims_only_quick_work_and_a_demoted_one_leaves_it,
+        retention_deletes_ended_studies_by_age_then_by_bytes_oldest_first,
+    );
 
     async fn done(v: Vec<(Store, Box<dyn std::any::Any>, Option<String>)>) {
         for (s, _, url) in v {
@@ -1112,9 +1170,8 @@ mod tests {
         now_ms() + 30_000
     }
 
-    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-    async fn concurrent_claims_never_hand_out_a_study_twice() {
-        let all_stores = stores().await;
+    async fn concurrent_claims_never_hand_out_a_study_twice(backend: Backend) {
+        let all_stores = stores(backend).await;
         for (s, ..) in &all_stores {
             for _ in 0..50 {
                 assert!(matches!(
@@ -1149,9 +1206,8 @@ mod tests {
         done(all_stores).await;
     }
 
-    #[tokio::test]
-    async fn recovery_requeues_running_studies_and_fails_those_out_of_attempts() {
-        let all = stores().await;
+    async fn recovery_requeues_running_studies_and_fails_those_out_of_attempts(backend: Backend) {
+        let all = stores(backend).await;
         for (s, ..) in &all {
             s.insert(new(None), 10).await.unwrap();
             s.insert(new(None), 10).await.unwrap();
@@ -1179,9 +1235,8 @@ mod tests {
         Claim { node, attempt }
     }
 
-    #[tokio::test]
-    async fn an_expired_lease_is_taken_over_and_the_old_claim_is_fenced_off() {
-        let all = stores().await;
+    async fn an_expired_lease_is_taken_over_and_the_old_claim_is_fenced_off(backend: Backend) {
+        let all = stores(backend).await;
         for (s, ..) in &all {
             s.insert(new(None), 10).await.unwrap();
             let a = s
@@ -1281,9 +1336,10 @@ mod tests {
         done(all).await;
     }
 
-    #[tokio::test]
-    async fn a_cancel_whose_coordinator_died_ends_the_study_when_the_lease_expires() {
-        let all = stores().await;
+    async fn a_cancel_whose_coordinator_died_ends_the_study_when_the_lease_expires(
+        backend: Backend,
+    ) {
+        let all = stores(backend).await;
         for (s, ..) in &all {
             s.insert(new(None), 10).await.unwrap();
             let a = s
@@ -1320,9 +1376,8 @@ mod tests {
         done(all).await;
     }
 
-    #[tokio::test]
-    async fn chunks_are_served_in_fair_virtual_time_across_studies() {
-        let all = stores().await;
+    async fn chunks_are_served_in_fair_virtual_time_across_studies(backend: Backend) {
+        let all = stores(backend).await;
         for (s, ..) in &all {
             let mut studies = Vec::new();
             for _ in 0..2 {
@@ -1389,9 +1444,8 @@ mod tests {
         done(all).await;
     }
 
-    #[tokio::test]
-    async fn chunks_are_claimed_once_renewed_fenced_and_reused() {
-        let all = stores().await;
+    async fn chunks_are_claimed_once_renewed_fenced_and_reused(backend: Backend) {
+        let all = stores(backend).await;
         for (s, ..) in &all {
             s.insert(new(None), 10).await.unwrap();
             let st = s
@@ -1546,9 +1600,8 @@ mod tests {
         done(all).await;
     }
 
-    #[tokio::test]
-    async fn nodes_register_heartbeat_and_show_their_work() {
-        let all = stores().await;
+    async fn nodes_register_heartbeat_and_show_their_work(backend: Backend) {
+        let all = stores(backend).await;
         for (s, ..) in &all {
             let info = NodeInfo {
                 id: "node-1".into(),
@@ -1578,9 +1631,44 @@ mod tests {
         done(all).await;
     }
 
-    #[tokio::test]
-    async fn idempotency_keys_and_the_queue_limit() {
-        let all = stores().await;
+    /// Defect: the limit was a COUNT and then an INSERT, so API nodes submitting at the
+    /// same moment each saw room and together overfilled the queue.
+    async fn the_queue_limit_holds_for_concurrent_submissions_from_many_nodes(backend: Backend) {
+        const LIMIT: u64 = 5;
+        let all = stores(backend).await;
+        for (s, _, url) in &all {
+            // Four API nodes (PostgreSQL: four pools on the one database).
+            let mut nodes = vec![s.clone()];
+            if let Some(url) = url {
+                for _ in 0..3 {
+                    nodes.push(Store::connect(url).await.unwrap());
+                }
+            }
+            let tasks: Vec<_> = (0..48)
+                .map(|i| {
+                    let node = nodes[i % nodes.len()].clone();
+                    tokio::spawn(async move { node.insert(new(None), LIMIT).await })
+                })
+                .collect();
+            let mut created = 0;
+            for t in tasks {
+                match t.await.unwrap().unwrap() {
+                    Inserted::Created(_) => created += 1,
+                    Inserted::QueueFull => {}
+                    Inserted::Existing(row) => panic!("no key, yet existing: {row:?}"),
+                }
+            }
+            assert_eq!(created, LIMIT, "studies accepted");
+            assert_eq!(s.counts().await.unwrap()[&Status::Queued], LIMIT as i64);
+            for n in nodes.iter().skip(1) {
+                n.close().await;
+            }
+        }
+        done(all).await;
+    }
+
+    async fn idempotency_keys_and_the_queue_limit(backend: Backend) {
+        let all = stores(backend).await;
         for (s, ..) in &all {
             let Inserted::Created(a) = s.insert(new(Some("k")), 2).await.unwrap() else {
                 panic!()
@@ -1598,9 +1686,8 @@ mod tests {
         done(all).await;
     }
 
-    #[tokio::test]
-    async fn the_result_and_the_state_are_written_together() {
-        let all = stores().await;
+    async fn the_result_and_the_state_are_written_together(backend: Backend) {
+        let all = stores(backend).await;
         for (s, ..) in &all {
             s.insert(new(None), 10).await.unwrap();
             let r = s
@@ -1757,9 +1844,8 @@ mod tests {
         assert!(!sqlite_code_is_transient(19) && !sqlite_code_is_transient(11));
     }
 
-    #[tokio::test]
-    async fn the_quick_lane_claims_only_quick_work_and_a_demoted_one_leaves_it() {
-        let all = stores().await;
+    async fn the_quick_lane_claims_only_quick_work_and_a_demoted_one_leaves_it(backend: Backend) {
+        let all = stores(backend).await;
         for (s, ..) in &all {
             let quick = |q: bool| NewStudy {
                 quick: q,
@@ -1834,9 +1920,8 @@ mod tests {
         done(all).await;
     }
 
-    #[tokio::test]
-    async fn retention_deletes_ended_studies_by_age_then_by_bytes_oldest_first() {
-        let all = stores().await;
+    async fn retention_deletes_ended_studies_by_age_then_by_bytes_oldest_first(backend: Backend) {
+        let all = stores(backend).await;
         for (s, ..) in &all {
             let mut ended = Vec::new();
             for _ in 0..4 {
