@@ -844,7 +844,7 @@ pub fn optimize(
             pts.par_iter()
                 .map(|x| {
                     ctx.check()?;
-                    let v = score(solve(&with(x)), &objective)?;
+                    let v = score(solve(&with(x)), objective)?;
                     counter.tick(1);
                     Ok(v)
                 })
