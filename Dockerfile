@@ -5,8 +5,11 @@ FROM rust:1-bookworm AS builder
 WORKDIR /src
 # Build dependencies first so source edits do not rebuild them.
 COPY Cargo.toml Cargo.lock ./
-RUN mkdir -p src benches && echo 'fn main() {}' > src/main.rs && touch src/lib.rs \
-    && cargo fetch --locked
+COPY crates/rockstudy-core/Cargo.toml crates/rockstudy-core/
+# (cargo reads every target of the manifest, the bench included, so each gets a stub.)
+RUN mkdir -p src benches crates/rockstudy-core/src \
+    && echo 'fn main() {}' > src/main.rs && echo 'fn main() {}' > benches/core.rs \
+    && touch src/lib.rs crates/rockstudy-core/src/lib.rs && cargo fetch --locked
 COPY . .
 RUN cargo build --release --locked --bin rockstudy \
     && strip target/release/rockstudy

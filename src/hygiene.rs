@@ -30,9 +30,12 @@ fn sources(dirs: &[&str]) -> Vec<(PathBuf, String)> {
         .collect()
 }
 
-/// The names of the entries of `[section]` in Cargo.toml (`name = ...` lines).
-fn manifest_entries(section: &str) -> Vec<String> {
-    let manifest = include_str!("../Cargo.toml");
+/// The service crate's and the core crate's manifests.
+const MANIFEST: &str = include_str!("../Cargo.toml");
+const CORE_MANIFEST: &str = include_str!("../crates/rockstudy-core/Cargo.toml");
+
+/// The names of the entries of `[section]` in a Cargo.toml (`name = ...` lines).
+fn manifest_entries(manifest: &str, section: &str) -> Vec<String> {
     let header = format!("[{section}]");
     let mut names = Vec::new();
     let mut inside = false;
@@ -56,7 +59,7 @@ fn manifest_entries(section: &str) -> Vec<String> {
 #[test]
 fn no_match_silences_its_exhaustiveness_check() {
     let needle = ["allow(", "unreachable_patterns)"].concat();
-    let offenders: Vec<String> = sources(&["src", "tests", "benches"])
+    let offenders: Vec<String> = sources(&["src", "crates/rockstudy-core/src", "tests", "benches"])
         .into_iter()
         .filter(|(_, text)| text.contains(&needle))
         .map(|(p, _)| p.display().to_string())
@@ -64,29 +67,35 @@ fn no_match_silences_its_exhaustiveness_check() {
     assert!(offenders.is_empty(), "{needle} in {offenders:?}");
 }
 
-/// Every dependency is named somewhere in the code (as `crate_name::` or `use crate_name`).
+/// Every dependency of both crates is named somewhere in that crate's code (as
+/// `crate_name::` or `use crate_name`).
 #[test]
 fn every_dependency_is_used() {
-    let code: String = sources(&["src"])
-        .into_iter()
-        .map(|(_, text)| text)
-        .collect();
-    let dev: String = sources(&["src", "tests", "benches"])
-        .into_iter()
-        .map(|(_, text)| text)
-        .collect();
+    let text =
+        |dirs: &[&str]| -> String { sources(dirs).into_iter().map(|(_, text)| text).collect() };
     let used = |text: &str, name: &str| {
         let ident = name.replace('-', "_");
         text.contains(&format!("{ident}::")) || text.contains(&format!("use {ident}"))
     };
-    let mut unused: Vec<String> = manifest_entries("dependencies")
-        .into_iter()
-        .filter(|n| !used(&code, n))
-        .collect();
-    unused.extend(
-        manifest_entries("dev-dependencies")
-            .into_iter()
-            .filter(|n| !used(&dev, n)),
-    );
+    let mut unused = Vec::new();
+    for (manifest, code, dev) in [
+        (MANIFEST, text(&["src"]), text(&["src", "tests", "benches"])),
+        (
+            CORE_MANIFEST,
+            text(&["crates/rockstudy-core/src"]),
+            text(&["crates/rockstudy-core/src"]),
+        ),
+    ] {
+        unused.extend(
+            manifest_entries(manifest, "dependencies")
+                .into_iter()
+                .filter(|n| !used(&code, n)),
+        );
+        unused.extend(
+            manifest_entries(manifest, "dev-dependencies")
+                .into_iter()
+                .filter(|n| !used(&dev, n)),
+        );
+    }
     assert!(unused.is_empty(), "unused dependencies: {unused:?}");
 }

@@ -1,32 +1,9 @@
-// Index loops mirror the matrix algebra of the seed (q̈ = P f, row by row); iterator
-// chains would hide it. NaN-aware comparisons (`!(err <= 1.0)`) are deliberate.
-#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
+//! rockstudy: the HTTP batch-study service over [`rockstudy_core`] (the models and studies,
+//! re-exported here so `rockstudy::params`, `rockstudy::study`, … keep their paths). The
+//! service layer owns threads, tokio, SQL and time; the core below it is pure.
 
-//! rockstudy: freight-car rock-and-roll on jointed track — the seed thesis' multiconfiguration
-//! and single configuration models, their studies, and (in `service`) an HTTP batch-study
-//! service. The core (`params` → `mcm`/`scm` → `integrate` → `simulate` → `study`) is pure
-//! and deterministic; threads, SQL and time live in the service layer.
+pub use rockstudy_core::*;
 
-pub mod config;
-pub mod error;
 #[cfg(test)]
 mod hygiene;
-pub mod integrate;
-pub mod linearize;
-pub mod lyapunov;
-pub mod mcm;
-pub mod minimax;
-pub mod model;
-pub mod params;
-pub mod rng;
-pub mod scm;
 pub mod service;
-pub mod simulate;
-pub mod spec;
-pub mod stick_slip;
-pub mod study;
-pub mod track;
-pub mod track_psd;
-
-pub use error::{FieldError, SpecError, StudyError};
-pub use spec::StudySpec;

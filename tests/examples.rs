@@ -13,7 +13,9 @@ fn root() -> PathBuf {
 }
 
 fn digest_path(name: &str) -> PathBuf {
-    root().join("tests/data/examples").join(format!("{name}.sha256"))
+    root()
+        .join("tests/data/examples")
+        .join(format!("{name}.sha256"))
 }
 
 fn hex(bytes: &[u8]) -> String {
@@ -96,5 +98,8 @@ fn every_example_file_is_pinned() {
     files.sort();
     let mut names: Vec<String> = NAMES.iter().map(|s| s.to_string()).collect();
     names.sort();
-    assert_eq!(files, names, "add the new example to tests/examples.rs and bless it");
+    assert_eq!(
+        files, names,
+        "add the new example to tests/examples.rs and bless it"
+    );
 }

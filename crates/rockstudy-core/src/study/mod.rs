@@ -160,7 +160,7 @@ pub fn examples() -> Vec<(&'static str, serde_json::Value)> {
 
 macro_rules! example_files {
     ($($name:literal),* $(,)?) => {
-        &[$(($name, include_str!(concat!("../../examples/", $name, ".json")))),*]
+        &[$(($name, include_str!(concat!("../../../../examples/", $name, ".json")))),*]
     };
 }
 
