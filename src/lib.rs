@@ -16,6 +16,7 @@ pub mod mcm;
 pub mod minimax;
 pub mod model;
 pub mod params;
+pub mod periodic;
 pub mod rng;
 pub mod scm;
 pub mod service;

@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{FieldError, SpecError, Validator};
 use crate::params::{VehicleParams, VehiclePreset};
 use crate::study::monte_carlo::MonteCarloSpec;
+use crate::study::periodic::PeriodicSpec;
 use crate::study::stochastic::{StochasticOptimizeSpec, StochasticSpec};
 use crate::study::{OptimizeSpec, SensitivitySpec, SweepSpec};
 use crate::track::TrackSpec;
@@ -356,6 +357,7 @@ pub enum StudySpec {
     Stochastic(StochasticSpec),
     StochasticOptimize(StochasticOptimizeSpec),
     MonteCarlo(MonteCarloSpec),
+    PeriodicResponse(PeriodicSpec),
 }
 
 /// Kinds a spec may name.
@@ -367,6 +369,7 @@ pub const KINDS: &[&str] = &[
     "stochastic",
     "stochastic_optimize",
     "monte_carlo",
+    "periodic_response",
 ];
 
 /// Upper bound of simulations in one study (each at most [`MAX_DURATION_S`]).
@@ -433,6 +436,7 @@ impl StudySpec {
             "stochastic" => StudySpec::Stochastic(de(rest)?),
             "stochastic_optimize" => StudySpec::StochasticOptimize(de(rest)?),
             "monte_carlo" => StudySpec::MonteCarlo(de(rest)?),
+            "periodic_response" => StudySpec::PeriodicResponse(de(rest)?),
             other => {
                 return Err(malformed(
                     "kind",
@@ -455,6 +459,7 @@ impl StudySpec {
             StudySpec::Stochastic(_) => "stochastic",
             StudySpec::StochasticOptimize(_) => "stochastic_optimize",
             StudySpec::MonteCarlo(_) => "monte_carlo",
+            StudySpec::PeriodicResponse(_) => "periodic_response",
         }
     }
 
@@ -469,6 +474,7 @@ impl StudySpec {
             StudySpec::Stochastic(s) => s.validate(&mut v),
             StudySpec::StochasticOptimize(s) => s.validate(&mut v),
             StudySpec::MonteCarlo(s) => s.validate(&mut v),
+            StudySpec::PeriodicResponse(s) => s.validate(&mut v),
         }
         if v.is_empty_so_far() {
             let n = self.total_simulations();
@@ -492,6 +498,7 @@ impl StudySpec {
             StudySpec::Stochastic(s) => s.total_simulations(),
             StudySpec::StochasticOptimize(s) => s.total_simulations(),
             StudySpec::MonteCarlo(s) => s.total_simulations(),
+            StudySpec::PeriodicResponse(s) => s.total_simulations(),
         }
     }
 }
@@ -661,6 +668,7 @@ mod tests {
             StudySpec::Stochastic(s) => s.vehicle.clone(),
             StudySpec::StochasticOptimize(s) => s.vehicle.clone(),
             StudySpec::MonteCarlo(s) => s.vehicle.clone(),
+            StudySpec::PeriodicResponse(s) => s.vehicle.clone(),
         }
     }
 

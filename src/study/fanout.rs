@@ -277,7 +277,8 @@ pub(crate) fn drive(
         StudySpec::Simulate(_)
         | StudySpec::Sweep(_)
         | StudySpec::Stochastic(_)
-        | StudySpec::StochasticOptimize(_) => match b.run(vec![Task::Whole])?.pop() {
+        | StudySpec::StochasticOptimize(_)
+        | StudySpec::PeriodicResponse(_) => match b.run(vec![Task::Whole])?.pop() {
             Some(TaskOutput::Whole(v)) => v,
             _ => return Err(unexpected("whole")),
         },
@@ -313,6 +314,7 @@ fn whole(spec: &StudySpec, ctx: &RunContext) -> Result<serde_json::Value, StudyE
         }
         StudySpec::Stochastic(s) => encode(stochastic::run(s, ctx)?),
         StudySpec::StochasticOptimize(s) => encode(stochastic::optimize(s, ctx)?),
+        StudySpec::PeriodicResponse(s) => encode(super::periodic::run(s, ctx)?),
         // The kinds that fan out, run here in one piece (their drivers send no Whole task).
         StudySpec::Sweep(_)
         | StudySpec::Sensitivity(_)

@@ -10,6 +10,7 @@ pub mod csv;
 pub mod fanout;
 pub mod monte_carlo;
 pub mod optimize;
+pub mod periodic;
 pub mod sensitivity;
 pub mod stochastic;
 pub mod sweep;
@@ -178,6 +179,7 @@ const EXAMPLES: &[(&str, &str)] = example_files![
     "fig-9.x-stochastic-rms-vs-speed",
     "sec-8.3-stochastic-minimax",
     "monte-carlo-17mph",
+    "periodic-response-scm",
 ];
 
 #[cfg(test)]

@@ -1,0 +1,340 @@
+//! `kind: "periodic_response"`: the periodic response curve over speed by shooting and
+//! pseudo-arclength continuation, with Floquet stability and located bifurcations
+//! (issue 15; the core is `crate::periodic`, the method docs/MODEL.md §13).
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{StudyError, Validator};
+use crate::params::VehicleParams;
+use crate::periodic::{
+    self, Bifurcation, ContinuationOptions, CurvePoint, ScmAt, ShootingOptions,
+};
+use crate::spec::ModelKind;
+use crate::study::RunContext;
+use crate::track::TrackSpec;
+
+/// Speeds of the curve [mph]: it starts from the settled response at `from` and ends once
+/// past `to` (or back below `from`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CurveSpeeds {
+    pub from: f64,
+    pub to: f64,
+}
+
+impl Default for CurveSpeeds {
+    fn default() -> Self {
+        Self { from: 8.0, to: 25.0 }
+    }
+}
+
+/// Shooting options (`shooting` in the spec).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ShootingSpec {
+    /// RK4 step [s]; default the model's (SCM 1 ms), rounded down to fill kT exactly.
+    pub step_s: Option<f64>,
+    /// Subharmonic order k: orbits of period kT.
+    pub period_multiple: u32,
+    /// Newton tolerance on the weighted shooting residual [in] (angles × 40 in, rates / ω).
+    pub tolerance_in: f64,
+    pub max_iterations: u32,
+    /// Forward-difference increment of the monodromy [in, weighted as the residual].
+    pub fd_step_in: f64,
+}
+
+impl Default for ShootingSpec {
+    fn default() -> Self {
+        let d = ShootingOptions::default();
+        Self {
+            step_s: None,
+            period_multiple: d.period_multiple,
+            tolerance_in: d.tol_in,
+            max_iterations: d.max_iter,
+            fd_step_in: d.fd_step_in,
+        }
+    }
+}
+
+/// Continuation options (`continuation` in the spec).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ContinuationSpec {
+    /// Arclength steps in weighted inches ⊕ mph: first, smallest, largest.
+    pub initial_step: f64,
+    pub min_step: f64,
+    pub max_step: f64,
+    pub max_points: u32,
+    /// Corrector iterations before a step is cut.
+    pub max_corrector_iterations: u32,
+    /// Folds, period doublings and Neimark–Sacker points are located until the speeds of
+    /// the bracket lie within this of the estimate [mph].
+    pub locate_tolerance_mph: f64,
+    /// Forcing periods of the settling run at `speeds_mph.from`.
+    pub start_periods: u32,
+}
+
+impl Default for ContinuationSpec {
+    fn default() -> Self {
+        let d = ContinuationOptions::default();
+        Self {
+            initial_step: d.initial_step,
+            min_step: d.min_step,
+            max_step: d.max_step,
+            max_points: d.max_points as u32,
+            max_corrector_iterations: d.max_corrector,
+            locate_tolerance_mph: d.locate_tol_mph,
+            start_periods: d.start_periods,
+        }
+    }
+}
+
+/// `kind: "periodic_response"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PeriodicSpec {
+    #[serde(default = "scm")]
+    pub model: ModelKind,
+    #[serde(default)]
+    pub speeds_mph: CurveSpeeds,
+    #[serde(default)]
+    pub vehicle: VehicleParams,
+    #[serde(default)]
+    pub track: TrackSpec,
+    #[serde(default)]
+    pub shooting: ShootingSpec,
+    #[serde(default)]
+    pub continuation: ContinuationSpec,
+}
+
+fn scm() -> ModelKind {
+    ModelKind::Scm
+}
+
+fn count(v: &mut Validator, field: &str, n: u32, lo: u32, hi: u32) {
+    if !(lo..=hi).contains(&n) {
+        v.error(field, format!("must be between {lo} and {hi}, got {n}"));
+    }
+}
+
+impl PeriodicSpec {
+    pub fn validate(&self, v: &mut Validator) {
+        if self.model != ModelKind::Scm {
+            v.error(
+                "model",
+                "periodic_response supports the scm so far (the mcm's section state changes \
+                 dimension with its configuration)",
+            );
+        }
+        v.nested("speeds_mph", |v| {
+            v.range("from", self.speeds_mph.from, 0.5, 150.0);
+            v.range("to", self.speeds_mph.to, 0.5, 150.0);
+            if self.speeds_mph.to <= self.speeds_mph.from {
+                v.error(
+                    "to",
+                    format!(
+                        "must be > from ({}), got {}",
+                        self.speeds_mph.from, self.speeds_mph.to
+                    ),
+                );
+            }
+        });
+        v.nested("vehicle", |v| self.vehicle.validate(v));
+        v.nested("track", |v| self.track.validate(v));
+        v.nested("shooting", |v| {
+            let s = &self.shooting;
+            if let Some(h) = s.step_s {
+                v.range("step_s", h, 1e-5, 0.005);
+            }
+            count(v, "period_multiple", s.period_multiple, 1, 8);
+            v.range("tolerance_in", s.tolerance_in, 1e-11, 1e-3);
+            count(v, "max_iterations", s.max_iterations, 1, 100);
+            v.range("fd_step_in", s.fd_step_in, 1e-10, 1e-4);
+        });
+        v.nested("continuation", |v| {
+            let c = &self.continuation;
+            v.range("initial_step", c.initial_step, 1e-4, 5.0);
+            v.range("min_step", c.min_step, 1e-6, 1.0);
+            v.range("max_step", c.max_step, 1e-3, 5.0);
+            if c.min_step > c.max_step {
+                v.error("min_step", "must be <= max_step");
+            }
+            count(v, "max_points", c.max_points, 2, 5000);
+            count(
+                v,
+                "max_corrector_iterations",
+                c.max_corrector_iterations,
+                2,
+                50,
+            );
+            v.range("locate_tolerance_mph", c.locate_tolerance_mph, 1e-4, 1.0);
+            count(v, "start_periods", c.start_periods, 0, 1000);
+        });
+    }
+
+    /// The unit of progress: curve points (the bound is `max_points`).
+    pub fn total_simulations(&self) -> u64 {
+        self.continuation.max_points as u64
+    }
+
+    pub fn shooting_options(&self) -> ShootingOptions {
+        ShootingOptions {
+            step_s: self.shooting.step_s.unwrap_or(1e-3),
+            period_multiple: self.shooting.period_multiple,
+            tol_in: self.shooting.tolerance_in,
+            max_iter: self.shooting.max_iterations,
+            fd_step_in: self.shooting.fd_step_in,
+        }
+    }
+
+    pub fn continuation_options(&self) -> ContinuationOptions {
+        let c = &self.continuation;
+        ContinuationOptions {
+            from: self.speeds_mph.from,
+            to: self.speeds_mph.to,
+            initial_step: c.initial_step,
+            min_step: c.min_step,
+            max_step: c.max_step.max(c.min_step),
+            max_points: c.max_points as usize,
+            max_corrector: c.max_corrector_iterations,
+            locate_tol_mph: c.locate_tolerance_mph,
+            start_periods: c.start_periods,
+        }
+    }
+}
+
+/// One periodic orbit of the curve.
+#[derive(Debug, Clone, Serialize)]
+pub struct ResponsePoint {
+    pub speed_mph: f64,
+    pub omega_rad_s: f64,
+    /// Amplitude of the θ_c fundamental (at the forcing frequency) [deg].
+    pub amplitude_deg: f64,
+    pub max_abs_rock_angle_deg: f64,
+    pub peak_to_peak_rock_angle_deg: f64,
+    pub min_wheel_load_fraction: f64,
+    pub stable: bool,
+    pub max_abs_multiplier: f64,
+    /// The four largest Floquet multipliers [re, im].
+    pub multipliers: Vec<[f64; 2]>,
+    /// Zero multipliers: directions stuck friction removes at the section.
+    pub constrained_directions: usize,
+    /// Time per configuration over the orbit (the contact set's nearest) [s].
+    pub configuration_time_s: BTreeMap<String, f64>,
+    /// Arclength along the curve (weighted inches ⊕ mph).
+    pub arclength: f64,
+    /// Weighted shooting residual [in].
+    pub residual_in: f64,
+}
+
+/// A run of points of equal stability.
+#[derive(Debug, Clone, Serialize)]
+pub struct ResponseBranch {
+    pub stable: bool,
+    pub points: Vec<ResponsePoint>,
+}
+
+/// The largest stable response in the range.
+#[derive(Debug, Clone, Serialize)]
+pub struct WorstStable {
+    pub speed_mph: f64,
+    pub amplitude_deg: f64,
+    pub max_abs_rock_angle_deg: f64,
+}
+
+/// Result of `kind: "periodic_response"`.
+#[derive(Debug, Clone, Serialize)]
+pub struct PeriodicResult {
+    pub model: ModelKind,
+    pub period_multiple: u32,
+    pub branches: Vec<ResponseBranch>,
+    pub bifurcations: Vec<Bifurcation>,
+    /// Largest max |θ_c| over the stable orbits with from ≤ v ≤ to (null: none stable).
+    pub worst_stable: Option<WorstStable>,
+    pub points: usize,
+    /// Why the continuation ended.
+    pub stop: String,
+    /// One-period runs made (finite-difference columns included).
+    pub flow_runs: u64,
+}
+
+fn point_of(p: &CurvePoint<impl Copy>, track: &TrackSpec) -> ResponsePoint {
+    let o = &p.orbit;
+    let m = &o.measures;
+    let configuration_time_s = m
+        .configuration_time
+        .iter()
+        .enumerate()
+        .filter(|(_, t)| **t > 0.0)
+        .map(|(i, t)| (crate::config::label(i).to_string(), *t))
+        .collect();
+    ResponsePoint {
+        speed_mph: o.speed_mph,
+        omega_rad_s: track.omega(o.speed_mph),
+        amplitude_deg: m.amplitude_deg,
+        max_abs_rock_angle_deg: m.max_abs_rock_angle_deg,
+        peak_to_peak_rock_angle_deg: m.peak_to_peak_rock_angle_deg,
+        min_wheel_load_fraction: m.min_wheel_load_fraction,
+        stable: o.floquet.stable,
+        max_abs_multiplier: o.floquet.max_abs_multiplier,
+        multipliers: o.floquet.multipliers.iter().take(4).copied().collect(),
+        constrained_directions: o.floquet.constrained_directions,
+        configuration_time_s,
+        arclength: p.s,
+        residual_in: o.residual_in,
+    }
+}
+
+/// Run the study in process.
+pub fn run(spec: &PeriodicSpec, ctx: &RunContext) -> Result<PeriodicResult, StudyError> {
+    let total = spec.total_simulations();
+    (ctx.progress)(0, total);
+    let at = ScmAt {
+        vehicle: spec.vehicle.clone(),
+        track: spec.track.clone(),
+    };
+    let progress = |n: usize| (ctx.progress)((n as u64).min(total), total);
+    let curve = periodic::continue_curve(
+        &at,
+        &spec.shooting_options(),
+        &spec.continuation_options(),
+        &progress,
+        ctx.cancel,
+    )?;
+    let mut branches: Vec<ResponseBranch> = Vec::new();
+    for p in &curve.points {
+        let rp = point_of(p, &spec.track);
+        match branches.last_mut() {
+            Some(b) if b.stable == rp.stable => b.points.push(rp),
+            _ => branches.push(ResponseBranch {
+                stable: rp.stable,
+                points: vec![rp],
+            }),
+        }
+    }
+    let (from, to) = (spec.speeds_mph.from, spec.speeds_mph.to);
+    let worst_stable = branches
+        .iter()
+        .filter(|b| b.stable)
+        .flat_map(|b| b.points.iter())
+        .filter(|p| p.speed_mph >= from - 1e-9 && p.speed_mph <= to + 1e-9)
+        .max_by(|a, b| a.max_abs_rock_angle_deg.total_cmp(&b.max_abs_rock_angle_deg))
+        .map(|p| WorstStable {
+            speed_mph: p.speed_mph,
+            amplitude_deg: p.amplitude_deg,
+            max_abs_rock_angle_deg: p.max_abs_rock_angle_deg,
+        });
+    (ctx.progress)(total, total);
+    Ok(PeriodicResult {
+        model: spec.model,
+        period_multiple: spec.shooting.period_multiple,
+        points: curve.points.len(),
+        branches,
+        bifurcations: curve.bifurcations,
+        worst_stable,
+        stop: curve.stop,
+        flow_runs: curve.flow_runs,
+    })
+}

@@ -1,0 +1,298 @@
+//! Periodic responses (issue 15): the finite-difference monodromy against the linear
+//! limit, the shooting orbit against a long run, the Jacobian against central differences,
+//! the continuation's folds against the steady-state sweep's jumps, and spec errors.
+
+use std::sync::atomic::AtomicBool;
+use std::time::Instant;
+
+use nalgebra::DMatrix;
+use rockstudy::model::VehicleModel;
+use rockstudy::params::VehicleParams;
+use rockstudy::periodic::{
+    self, floquet, linearize, ContinuationOptions, ModelAt, PeriodicModel, PoincareMap, ScmAt,
+    ShootingOptions,
+};
+use rockstudy::spec::{ModelKind, SimulateSpec};
+use rockstudy::track::{RailState, TrackSpec};
+use rockstudy::StudySpec;
+
+fn never() -> AtomicBool {
+    AtomicBool::new(false)
+}
+
+fn baseline() -> ScmAt {
+    ScmAt {
+        vehicle: VehicleParams::default(),
+        track: TrackSpec::default(),
+    }
+}
+
+/// W M W⁻¹ for the model's weights (every entry in comparable units).
+fn weighted(m: &DMatrix<f64>, w: &[f64]) -> DMatrix<f64> {
+    DMatrix::from_fn(m.nrows(), m.ncols(), |i, j| w[i] * m[(i, j)] / w[j])
+}
+
+/// With friction off and an input so small that no contact changes state, the SCM is the
+/// linear system ẏ = A y + g(t): the monodromy from finite differences of the flow must be
+/// RK4's propagator R(hA)^N to round-off, and its Floquet multipliers exp(λ T) for the
+/// eigenvalues λ of A.
+#[test]
+fn in_the_linear_limit_the_monodromy_is_the_matrix_exponential() {
+    let vehicle = VehicleParams {
+        f_t: 0.0,
+        f_c: 0.0,
+        ..VehicleParams::default()
+    };
+    let track = TrackSpec {
+        cross_level_in: 0.01,
+        ..TrackSpec::default()
+    };
+    let at = ScmAt {
+        vehicle,
+        track: track.clone(),
+    };
+    let v = 15.0;
+    let (scm, omega) = at.at(v).unwrap();
+    // A from the generalized forces about static equilibrium (exact: piecewise linear).
+    let mut y_s = vec![0.0; 18];
+    y_s[..9].copy_from_slice(&scm.static_state());
+    let level = RailState::default();
+    let f0 = scm.generalized_forces(&y_s, &level);
+    let mass = scm.mass();
+    let mut a = DMatrix::zeros(18, 18);
+    for j in 0..18 {
+        let mut y = y_s.clone();
+        let h = 1e-6;
+        y[j] += h;
+        let f = scm.generalized_forces(&y, &level);
+        for i in 0..9 {
+            a[(9 + i, j)] = (f[i] - f0[i]) / h / mass[i];
+        }
+    }
+    for i in 0..9 {
+        a[(i, 9 + i)] = 1.0;
+    }
+    let lam = a.clone().complex_eigenvalues();
+    let fastest = lam.iter().map(|z| z.norm()).fold(0.0, f64::max);
+    let opts = ShootingOptions {
+        step_s: (0.15 / fastest).min(2.5e-4),
+        ..ShootingOptions::default()
+    };
+    let map = PoincareMap::new(scm.clone(), omega, &opts);
+    let y0 = scm.initial_state();
+    let lin = linearize(&map, &y0, scm.discrete(), None, &opts, &never()).unwrap();
+    // The contacts kept their state over the orbit: still the linear system.
+    assert!(lin.measures.max_abs_rock_angle_deg < 0.5, "{:?}", lin.measures);
+    let n_steps = (map.span_s / opts.step_s / 2.0).ceil() * 2.0;
+    let h = map.span_s / n_steps;
+    let ha = &a * h;
+    let ha2 = &ha * &ha;
+    let ha3 = &ha2 * &ha;
+    let ha4 = &ha3 * &ha;
+    let r = DMatrix::identity(18, 18) + &ha + &ha2 / 2.0 + &ha3 / 6.0 + &ha4 / 24.0;
+    let propagator = r.pow(n_steps as u32);
+    let w = scm.weights(18, omega);
+    let (mw, pw) = (weighted(&lin.monodromy, &w), weighted(&propagator, &w));
+    let err = (&mw - &pw).amax() / pw.amax();
+    assert!(err < 1e-6, "monodromy vs R(hA)^N: relative error {err:e}");
+    // Floquet multipliers against exp(λ T).
+    let t = 2.0 * std::f64::consts::PI / omega;
+    let fl = floquet(&lin.monodromy);
+    let mut worst: f64 = 0.0;
+    for l in lam.iter() {
+        let want = (l * t).exp();
+        let d = fl
+            .multipliers
+            .iter()
+            .map(|z| (nalgebra::Complex::new(z[0], z[1]) - want).norm())
+            .fold(f64::INFINITY, f64::min);
+        worst = worst.max(d);
+    }
+    assert!(worst < 5e-3, "multipliers vs exp(λT): worst distance {worst:e}");
+    let max_exact = lam.iter().map(|l| (l * t).exp().norm()).fold(0.0, f64::max);
+    assert!(
+        (fl.max_abs_multiplier - max_exact).abs() < 1e-3 * max_exact.max(1e-3),
+        "{} vs {max_exact}",
+        fl.max_abs_multiplier
+    );
+    assert!(fl.stable && max_exact < 1.0);
+}
+
+/// The orbit found by shooting is the response a long run settles into (light rocking at
+/// 12 mph, below the up jump), and its forward-difference monodromy agrees with central
+/// differences although the orbit sticks and slips.
+#[test]
+fn a_shooting_orbit_is_the_settled_long_run_and_its_jacobian_matches_central_differences() {
+    let opts = ShootingOptions::default();
+    let at = baseline();
+    let v = 12.0;
+    let orbit = periodic::steady_orbit(&at, v, 40, &opts, &never()).unwrap();
+    assert!(orbit.residual_in < opts.tol_in);
+    assert!(orbit.floquet.stable, "{:?}", orbit.floquet);
+    // A long ordinary run (independent step grid, 1 ms not fitted to T).
+    let spec = SimulateSpec {
+        model: ModelKind::Scm,
+        speed_mph: v,
+        duration_s: 60.0,
+        vehicle: VehicleParams::default(),
+        track: TrackSpec::default(),
+        solver: rockstudy::spec::SolverSpec {
+            verify: false,
+            ..Default::default()
+        },
+        criteria: rockstudy::spec::CriteriaSpec {
+            settle_s: 30.0,
+            ..Default::default()
+        },
+        initial: None,
+        time_series: false,
+    };
+    let run = rockstudy::simulate::run(&spec, &never()).unwrap();
+    let long_max = run.measures.max_abs_rock_angle_deg;
+    let long_amp = run.steady_state.as_ref().unwrap().amplitude_rad.to_degrees();
+    let m = &orbit.measures;
+    eprintln!(
+        "12 mph: orbit max {:.4}° amp {:.4}°, long run max {long_max:.4}° amp {long_amp:.4}°, \
+         max|μ| {:.4}, zero multipliers {}",
+        m.max_abs_rock_angle_deg,
+        m.amplitude_deg,
+        orbit.floquet.max_abs_multiplier,
+        orbit.floquet.constrained_directions
+    );
+    assert!(
+        (m.max_abs_rock_angle_deg - long_max).abs() < 0.01 * long_max,
+        "max |θ_c|: orbit {} vs long run {long_max}",
+        m.max_abs_rock_angle_deg
+    );
+    assert!(
+        (m.amplitude_deg - long_amp).abs() < 0.01 * long_amp,
+        "amplitude: orbit {} vs long run {long_amp}",
+        m.amplitude_deg
+    );
+    // Central differences at the orbit, in the same weighted increments.
+    let (model, omega) = at.at(v).unwrap();
+    let map = PoincareMap::new(model.clone(), omega, &opts);
+    let w = model.weights(18, omega);
+    let eps = 1e-6;
+    let mut central = DMatrix::zeros(18, 18);
+    for j in 0..18 {
+        let mut yp = orbit.y0.clone();
+        let mut ym = orbit.y0.clone();
+        yp[j] += eps / w[j];
+        ym[j] -= eps / w[j];
+        let (p, _, _) = map.apply(&yp, orbit.discrete, false, &never()).unwrap();
+        let (q, _, _) = map.apply(&ym, orbit.discrete, false, &never()).unwrap();
+        for i in 0..18 {
+            central[(i, j)] = (p[i] - q[i]) / (2.0 * eps / w[j]);
+        }
+    }
+    let (fw, cw) = (weighted(&orbit.monodromy, &w), weighted(&central, &w));
+    let err = (&fw - &cw).norm() / cw.norm();
+    eprintln!("forward vs central monodromy: relative error {err:e}");
+    assert!(err < 1e-3, "forward vs central: {err:e}");
+    let fc = floquet(&central);
+    assert!((fc.max_abs_multiplier - orbit.floquet.max_abs_multiplier).abs() < 1e-3);
+}
+
+/// On the baseline SCM the continuation from the light response at 8 mph passes the up
+/// fold inside the sweep's up-jump interval (14.5–15 mph, docs/MODEL.md §8), runs back along
+/// the unstable branch to the down fold inside the down-jump interval (9–9.5 mph), and
+/// both are located to 0.05 mph.
+#[test]
+fn the_continuation_finds_the_folds_the_steady_sweep_brackets() {
+    let at = baseline();
+    let copts = ContinuationOptions::default();
+    let t0 = Instant::now();
+    let curve = periodic::continue_curve(
+        &at,
+        &ShootingOptions::default(),
+        &copts,
+        &|_| {},
+        &never(),
+    )
+    .unwrap();
+    let secs = t0.elapsed().as_secs_f64();
+    eprintln!(
+        "8–25 mph curve: {} points, {} runs, {secs:.2} s, stop: {}",
+        curve.points.len(),
+        curve.flow_runs,
+        curve.stop
+    );
+    for p in &curve.points {
+        eprintln!(
+            "  v {:7.3}  amp {:7.3}°  max {:7.3}°  |μ| {:.4} {}",
+            p.orbit.speed_mph,
+            p.orbit.measures.amplitude_deg,
+            p.orbit.measures.max_abs_rock_angle_deg,
+            p.orbit.floquet.max_abs_multiplier,
+            if p.orbit.floquet.stable { "stable" } else { "unstable" }
+        );
+    }
+    for b in &curve.bifurcations {
+        eprintln!("  {b:?}");
+    }
+    let folds: Vec<_> = curve
+        .bifurcations
+        .iter()
+        .filter(|b| b.kind == "fold")
+        .collect();
+    let up = folds
+        .iter()
+        .find(|b| (14.5..=15.0).contains(&b.speed_mph))
+        .unwrap_or_else(|| panic!("no fold in 14.5–15 mph: {folds:?}"));
+    let down = folds
+        .iter()
+        .find(|b| (9.0..=9.5).contains(&b.speed_mph))
+        .unwrap_or_else(|| panic!("no fold in 9–9.5 mph: {folds:?}"));
+    for f in [up, down] {
+        assert!(
+            f.located && f.bracket_mph[1] - f.bracket_mph[0] <= 0.1,
+            "{f:?}"
+        );
+        assert!((f.bracket_mph[0] - f.speed_mph).abs() <= 0.05, "{f:?}");
+        assert!((f.bracket_mph[1] - f.speed_mph).abs() <= 0.05, "{f:?}");
+    }
+    // Between the folds the middle branch is unstable.
+    let mid = curve
+        .points
+        .iter()
+        .skip_while(|p| p.orbit.speed_mph < up.speed_mph - 0.5)
+        .find(|p| {
+            p.orbit.speed_mph < 12.0 && p.orbit.measures.max_abs_rock_angle_deg > 2.0
+        })
+        .expect("a point of the middle branch");
+    assert!(!mid.orbit.floquet.stable, "{:?}", mid.orbit.floquet);
+}
+
+#[test]
+fn a_bad_periodic_spec_names_the_field() {
+    for (spec, field) in [
+        (
+            r#"{"kind":"periodic_response","speeds_mph":{"from":20,"to":10}}"#,
+            "speeds_mph.to",
+        ),
+        (
+            r#"{"kind":"periodic_response","shooting":{"period_multiple":0}}"#,
+            "shooting.period_multiple",
+        ),
+        (
+            r#"{"kind":"periodic_response","continuation":{"max_step":100}}"#,
+            "continuation.max_step",
+        ),
+        (r#"{"kind":"periodic_response","model":"mcm"}"#, "model"),
+        (
+            r#"{"kind":"periodic_response","shooting":{"harmonics":3}}"#,
+            "shooting.harmonics",
+        ),
+    ] {
+        let e = StudySpec::from_json_str(spec).unwrap_err();
+        assert_eq!(e.fields()[0].field, field, "{spec}: {e}");
+    }
+    let e = StudySpec::from_json_str(
+        r#"{"kind":"periodic_response","shooting":{"period_multiple":0}}"#,
+    )
+    .unwrap_err();
+    assert!(e.fields()[0].message.contains("between 1 and 8"), "{e}");
+    let ok = StudySpec::from_json_str(include_str!("../examples/periodic-response-scm.json"));
+    assert!(ok.is_ok(), "{ok:?}");
+}
