@@ -37,6 +37,12 @@ pub trait PeriodicModel: VehicleModel + Clone + Send {
     /// Weight of each state component in the norms and finite differences: a unit change of
     /// component j counts as `w[j]` inches of motion (angles × a lever, rates / ω).
     fn weights(&self, n: usize, omega: f64) -> Vec<f64>;
+    /// Put the section state on the constraints of discrete state `d` (a stuck element at
+    /// rest relative to its ends). A Newton or predictor step of finite size moves the rates
+    /// of stuck elements by more than the integrator tolerates before it lets them slip
+    /// (`stick_slip::V_REST`); projecting keeps the step on the manifold the flow's
+    /// linearization describes.
+    fn project(&self, d: Self::Discrete, y: &mut [f64]);
 }
 
 /// Lever [in] that turns a roll angle into inches of motion (about the half-gauge f).
@@ -66,6 +72,38 @@ impl PeriodicModel for Scm {
             })
             .collect()
     }
+
+    fn project(&self, d: Phases, y: &mut [f64]) {
+        let mask = d.stuck_mask();
+        if mask == 0 || y.len() != 18 {
+            return;
+        }
+        // The stuck rows J from the relative rates of unit velocities; the M-orthogonal
+        // projection ẋ ← ẋ − M⁻¹Jᵀ(JM⁻¹Jᵀ)⁺Jẋ (the smallest kinetic-energy change).
+        let stuck: Vec<usize> = (0..d.n).filter(|k| mask & (1 << k) != 0).collect();
+        let mut j = DMatrix::zeros(stuck.len(), 9);
+        for c in 0..9 {
+            let mut e = [0.0; 18];
+            e[9 + c] = 1.0;
+            let rates = self.friction_rates(&e);
+            for (r, &k) in stuck.iter().enumerate() {
+                j[(r, c)] = rates[k];
+            }
+        }
+        let m_inv = DMatrix::from_diagonal(&DVector::from_iterator(
+            9,
+            self.mass().iter().map(|m| 1.0 / m),
+        ));
+        let xd = DVector::from_column_slice(&y[9..18]);
+        let g = &j * &m_inv * j.transpose();
+        let Ok(lam) = g.svd(true, true).solve(&(&j * &xd), 1e-12) else {
+            return;
+        };
+        let corr = &m_inv * j.transpose() * lam;
+        for i in 0..9 {
+            y[9 + i] -= corr[i];
+        }
+    }
 }
 
 /// Numerical settings of shooting and continuation.
@@ -89,7 +127,7 @@ impl Default for ShootingOptions {
             step_s: 1e-3,
             period_multiple: 1,
             tol_in: 1e-7,
-            max_iter: 12,
+            max_iter: 20,
             fd_step_in: 1e-7,
         }
     }
@@ -312,35 +350,124 @@ pub fn linearize<M: PeriodicModel>(
 /// Floquet multipliers of a monodromy matrix and what they say.
 #[derive(Debug, Clone, Serialize)]
 pub struct Floquet {
-    /// Multipliers as [re, im], by decreasing modulus.
+    /// Multipliers as [re, im], by decreasing modulus (neutral ones included).
     pub multipliers: Vec<[f64; 2]>,
+    /// Largest |μ| over the multipliers that are not neutral.
     pub max_abs_multiplier: f64,
-    /// All multipliers inside the unit circle (by `STABILITY_MARGIN`).
+    /// Every multiplier that is not neutral lies inside the unit circle (by
+    /// [`STABILITY_MARGIN`]).
     pub stable: bool,
     /// Multipliers of modulus below 1e-9: directions the section's constraints (stuck
     /// friction, whose rates are projected out) remove from the flow.
     pub constrained_directions: usize,
+    /// Multipliers at +1 of a continuum of orbits: friction stuck over the whole period
+    /// holds any constant deflection it is given (within its stick range), so the orbit is
+    /// one of a family; the multiplier is neither growth nor decay.
+    pub neutral_directions: usize,
+    /// Which of `multipliers` are neutral.
+    #[serde(skip)]
+    pub neutral: Vec<bool>,
 }
 
 /// A multiplier counts as outside the unit circle above 1 + this margin (the forward
 /// differences are good to ~1e-6).
 pub const STABILITY_MARGIN: f64 = 1e-5;
 
-/// Eigenvalues of `m` (the monodromy): its Floquet multipliers. The matrix is singular in
-/// the directions a stuck element's constraint removes (the flow projects them out at the
-/// first update), which gives exact zero multipliers: reported, harmless for stability and
-/// for Newton (M − I stays regular there).
-pub fn floquet(m: &DMatrix<f64>) -> Floquet {
+/// Singular values of the weighted W(M − I)W⁻¹ below this are neutral directions (when the
+/// speed derivative lies in the range, i.e. the orbit is one of a family; at a fold it
+/// does not). The forward differences are good to ~1e-6.
+pub const NEUTRAL_TOL: f64 = 1e-5;
+
+/// Eigenvalues of `m` (the monodromy): its Floquet multipliers; the `neutral` multipliers
+/// nearest +1 are set apart. The matrix is singular in the directions a stuck element's
+/// constraint removes (the flow projects them out at the first update): exact zero
+/// multipliers, harmless for stability and for Newton (M − I stays regular there).
+pub fn floquet_with(m: &DMatrix<f64>, neutral: usize) -> Floquet {
     let ev = m.clone().complex_eigenvalues();
     let mut mult: Vec<[f64; 2]> = ev.iter().map(|z| [z.re, z.im]).collect();
     mult.sort_by(|a, b| b[0].hypot(b[1]).total_cmp(&a[0].hypot(a[1])));
-    let max_abs = mult.first().map_or(0.0, |z| z[0].hypot(z[1]));
+    let mut by_one: Vec<usize> = (0..mult.len()).collect();
+    by_one.sort_by(|&i, &j| {
+        let d = |z: &[f64; 2]| (z[0] - 1.0).hypot(z[1]);
+        d(&mult[i]).total_cmp(&d(&mult[j]))
+    });
+    let skip: Vec<usize> = by_one.into_iter().take(neutral).collect();
+    let max_abs = (0..mult.len())
+        .filter(|i| !skip.contains(i))
+        .map(|i| mult[i][0].hypot(mult[i][1]))
+        .fold(0.0, f64::max);
     Floquet {
         constrained_directions: mult.iter().filter(|z| z[0].hypot(z[1]) < 1e-9).count(),
         stable: max_abs < 1.0 + STABILITY_MARGIN,
         max_abs_multiplier: max_abs,
+        neutral_directions: neutral,
+        neutral: (0..mult.len()).map(|i| skip.contains(&i)).collect(),
         multipliers: mult,
     }
+}
+
+/// [`floquet_with`] no neutral directions.
+pub fn floquet(m: &DMatrix<f64>) -> Floquet {
+    floquet_with(m, 0)
+}
+
+/// The neutral directions of the weighted W(M − I)W⁻¹ (`a`, n × n): right singular vectors
+/// with singular value below [`NEUTRAL_TOL`] whose left vector is (nearly) orthogonal to the
+/// weighted speed derivative `b` when given (else it is a fold, not a family). Columns.
+fn neutral_directions(a: &DMatrix<f64>, b: Option<&DVector<f64>>) -> DMatrix<f64> {
+    let n = a.nrows();
+    let svd = a.clone().svd(true, true);
+    let (Some(u), Some(vt)) = (svd.u.as_ref(), svd.v_t.as_ref()) else {
+        return DMatrix::zeros(n, 0);
+    };
+    let cols: Vec<DVector<f64>> = (0..svd.singular_values.len())
+        .filter(|&i| svd.singular_values[i] < NEUTRAL_TOL)
+        .filter(|&i| match b {
+            Some(b) => u.column(i).dot(b).abs() <= 1e-3 * b.norm().max(1e-12),
+            None => true,
+        })
+        .map(|i| vt.row(i).transpose())
+        .collect();
+    if cols.is_empty() {
+        DMatrix::zeros(n, 0)
+    } else {
+        DMatrix::from_columns(&cols)
+    }
+}
+
+/// Least-squares solve through the SVD (rank-deficient systems: the minimum-norm solution).
+fn lstsq(a: DMatrix<f64>, b: &DVector<f64>) -> Result<DVector<f64>, StudyError> {
+    let x = a
+        .svd(true, true)
+        .solve(b, 1e-12)
+        .map_err(|e| StudyError::Numerical(format!("singular shooting system: {e}")))?;
+    if x.iter().all(|v| v.is_finite()) {
+        Ok(x)
+    } else {
+        Err(StudyError::Numerical("non-finite Newton step".into()))
+    }
+}
+
+/// Stack `extra` (rows) under `a`, and zeros under `b`.
+fn with_rows(
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+    extra: &[DVector<f64>],
+    extra_rhs: &[f64],
+) -> (DMatrix<f64>, DVector<f64>) {
+    let (n, m) = a.shape();
+    let k = extra.len();
+    let mut big = DMatrix::zeros(n + k, m);
+    big.view_mut((0, 0), (n, m)).copy_from(a);
+    let mut rhs = DVector::zeros(n + k);
+    rhs.rows_mut(0, n).copy_from(b);
+    for (r, (row, v)) in extra.iter().zip(extra_rhs).enumerate() {
+        for j in 0..m.min(row.len()) {
+            big[(n + r, j)] = row[j];
+        }
+        rhs[n + r] = *v;
+    }
+    (big, rhs)
 }
 
 /// A converged periodic orbit at one speed.
@@ -358,19 +485,11 @@ pub struct Orbit<D> {
 }
 
 fn wnorm(v: &[f64], w: &[f64]) -> f64 {
-    v.iter().zip(w).map(|(a, b)| (a * b).powi(2)).sum::<f64>().sqrt()
-}
-
-/// Solve A x = b; a singular A (at a fold) falls back to the least-squares solution.
-fn solve(a: DMatrix<f64>, b: &DVector<f64>) -> Result<DVector<f64>, StudyError> {
-    if let Some(x) = a.clone().lu().solve(b) {
-        if x.iter().all(|v| v.is_finite()) {
-            return Ok(x);
-        }
-    }
-    a.svd(true, true)
-        .solve(b, 1e-12)
-        .map_err(|e| StudyError::Numerical(format!("singular shooting system: {e}")))
+    v.iter()
+        .zip(w)
+        .map(|(a, b)| (a * b).powi(2))
+        .sum::<f64>()
+        .sqrt()
 }
 
 /// Newton's method on r(y) = φ(y) − y from (y, d): the periodic orbit at the map's speed.
@@ -390,7 +509,10 @@ pub fn shoot<M: PeriodicModel>(
         let r: Vec<f64> = lin.phi.iter().zip(&y).map(|(a, b)| a - b).collect();
         let res = wnorm(&r, &w);
         if res < opts.tol_in && lin.d_end == d {
-            let fl = floquet(&lin.monodromy);
+            let a = DMatrix::from_fn(n, n, |i, j| {
+                w[i] * (lin.monodromy[(i, j)] - if i == j { 1.0 } else { 0.0 }) / w[j]
+            });
+            let fl = floquet_with(&lin.monodromy, neutral_directions(&a, None).ncols());
             return Ok(Orbit {
                 speed_mph,
                 y0: y,
@@ -408,10 +530,18 @@ pub fn shoot<M: PeriodicModel>(
             d = lin.d_end;
             continue;
         }
-        let a = &lin.monodromy - DMatrix::identity(n, n);
-        let dx = solve(a, &DVector::from_vec(r.iter().map(|v| -v).collect()))?;
-        // Damp steps that would grow the residual's scale by much (a poor start).
-        let step = wnorm(dx.as_slice(), &w);
+        // Weighted Newton step, orthogonal to the neutral directions (a family's member
+        // nearest the iterate).
+        let a = DMatrix::from_fn(n, n, |i, j| {
+            w[i] * (lin.monodromy[(i, j)] - if i == j { 1.0 } else { 0.0 }) / w[j]
+        });
+        let nd = neutral_directions(&a, None);
+        let rw = DVector::from_iterator(n, (0..n).map(|i| -w[i] * r[i]));
+        let extra: Vec<DVector<f64>> = nd.column_iter().map(|c| c.into_owned()).collect();
+        let zeros = vec![0.0; extra.len()];
+        let (big, rhs) = with_rows(&a, &rw, &extra, &zeros);
+        let dxw = lstsq(big, &rhs)?;
+        let step = dxw.norm();
         let damp = if res < last_res || step < 10.0 * res {
             1.0
         } else {
@@ -419,8 +549,9 @@ pub fn shoot<M: PeriodicModel>(
         };
         last_res = res;
         for i in 0..n {
-            y[i] += damp * dx[i];
+            y[i] += damp * dxw[i] / w[i];
         }
+        map.model.project(d, &mut y);
     }
     Err(StudyError::Numerical(format!(
         "shooting did not converge at {speed_mph} mph in {} iterations",
@@ -507,7 +638,7 @@ impl Default for ContinuationOptions {
             min_step: 1e-3,
             max_step: 1.0,
             max_points: 400,
-            max_corrector: 6,
+            max_corrector: 10,
             locate_tol_mph: 0.02,
             start_periods: 40,
         }
@@ -545,6 +676,9 @@ pub struct Bifurcation {
 /// The continued curve.
 #[derive(Debug, Clone)]
 pub struct Curve<D> {
+    /// Friction-locked orbits below the curve's start, by shooting alone (see
+    /// [`continue_curve`]).
+    pub locked: Vec<Orbit<D>>,
     pub points: Vec<CurvePoint<D>>,
     pub bifurcations: Vec<Bifurcation>,
     /// Why the continuation stopped.
@@ -561,10 +695,7 @@ struct Scale {
 impl Scale {
     fn up(&self, y: &[f64], v: f64) -> DVector<f64> {
         let n = y.len();
-        DVector::from_iterator(
-            n + 1,
-            y.iter().zip(&self.w).map(|(a, b)| a * b).chain([v]),
-        )
+        DVector::from_iterator(n + 1, y.iter().zip(&self.w).map(|(a, b)| a * b).chain([v]))
     }
 
     fn down(&self, u: &DVector<f64>) -> (Vec<f64>, f64) {
@@ -589,22 +720,37 @@ fn extended(lin: &Linearization<impl Copy>, w: &[f64]) -> Result<DMatrix<f64>, S
     }))
 }
 
-/// Unit tangent of the curve: the null vector of `jx` oriented along `prev`.
-fn tangent(jx: &DMatrix<f64>, prev: &DVector<f64>) -> Result<DVector<f64>, StudyError> {
+/// Unit tangent of the curve: the null vector of `jx` orthogonal to the neutral
+/// directions `nd` (a family of orbits at each speed), oriented along `prev`.
+fn tangent(
+    jx: &DMatrix<f64>,
+    nd: &[DVector<f64>],
+    prev: &DVector<f64>,
+) -> Result<DVector<f64>, StudyError> {
     let n = jx.nrows();
-    let mut b = DMatrix::zeros(n + 1, n + 1);
-    b.view_mut((0, 0), (n, n + 1)).copy_from(jx);
-    for j in 0..=n {
-        b[(n, j)] = prev[j];
-    }
-    let mut rhs = DVector::zeros(n + 1);
-    rhs[n] = 1.0;
-    let t = solve(b, &rhs)?;
+    let mut rows: Vec<DVector<f64>> = nd.to_vec();
+    rows.push(prev.clone());
+    let mut rhs = vec![0.0; nd.len()];
+    rhs.push(1.0);
+    let (big, b) = with_rows(jx, &DVector::zeros(n), &rows, &rhs);
+    let t = lstsq(big, &b)?;
     let norm = t.norm();
     if !(norm > 0.0 && norm.is_finite()) {
         return Err(StudyError::Numerical("degenerate tangent".into()));
     }
     Ok(t / norm)
+}
+
+/// The neutral directions of an extended Jacobian [A | b], as (n+1)-vectors with no speed
+/// component.
+fn neutral_of(jx: &DMatrix<f64>) -> Vec<DVector<f64>> {
+    let n = jx.nrows();
+    let a = jx.columns(0, n).into_owned();
+    let b = jx.column(n).into_owned();
+    neutral_directions(&a, Some(&b))
+        .column_iter()
+        .map(|c| DVector::from_iterator(n + 1, c.iter().copied().chain([0.0])))
+        .collect()
 }
 
 /// Pseudo-arclength continuation state for one model family.
@@ -622,6 +768,7 @@ struct Continuer<'a, M: PeriodicModel> {
 struct Corrected<D> {
     orbit: Orbit<D>,
     jx: DMatrix<f64>,
+    nd: Vec<DVector<f64>>,
     u: DVector<f64>,
 }
 
@@ -633,6 +780,15 @@ impl<M: PeriodicModel> Continuer<'_, M> {
             PoincareMap::new(m, om, &self.opts),
             PoincareMap::new(m2, om2, &self.opts),
         ))
+    }
+
+    /// u with its state put on the constraints of `d`.
+    fn on_section(&self, u: &mut DVector<f64>, d: M::Discrete) -> Result<(), StudyError> {
+        let (mut y, v) = self.scale.down(u);
+        let (m, _) = self.at.at(v)?;
+        m.project(d, &mut y);
+        *u = self.scale.up(&y, v);
+        Ok(())
     }
 
     /// Linearize at u with discrete state d (n + 2 runs).
@@ -674,13 +830,15 @@ impl<M: PeriodicModel> Continuer<'_, M> {
         u_pred: DVector<f64>,
         tau: &DVector<f64>,
         jx: &DMatrix<f64>,
+        nd: &[DVector<f64>],
         mut d: M::Discrete,
         max_iter: u32,
     ) -> Result<Option<(DVector<f64>, M::Discrete, u32)>, StudyError> {
-        let n = jx.nrows();
         let mut u = u_pred.clone();
+        self.on_section(&mut u, d)?;
         let mut jac = jx.clone();
-        let mut refreshed = false;
+        let mut nd = nd.to_vec();
+        let mut refreshed = 0;
         let mut last = f64::INFINITY;
         let mut it = 0;
         while it < max_iter {
@@ -691,30 +849,31 @@ impl<M: PeriodicModel> Continuer<'_, M> {
                 d = d_end;
                 continue;
             }
-            if res < self.opts.tol_in {
+            // The curve is piecewise smooth (every change of the event sequence is a kink),
+            // so Newton converges linearly near kinks: a looser tolerance on the curve.
+            if res < CORRECTOR_TOL_FACTOR * self.opts.tol_in {
                 return Ok(Some((u, d, it)));
             }
             if res > 0.5 * last || !res.is_finite() {
-                if refreshed || !res.is_finite() {
+                if refreshed >= 3 || !res.is_finite() {
                     return Ok(None);
                 }
                 let (_, j) = self.lin_at(&u, d)?;
+                nd = neutral_of(&j);
                 jac = j;
-                refreshed = true;
+                refreshed += 1;
             }
             last = res;
-            let mut b = DMatrix::zeros(n + 1, n + 1);
-            b.view_mut((0, 0), (n, n + 1)).copy_from(&jac);
-            for j in 0..=n {
-                b[(n, j)] = tau[j];
-            }
-            let mut rhs = DVector::zeros(n + 1);
-            for i in 0..n {
-                rhs[i] = -r[i];
-            }
-            rhs[n] = -tau.dot(&(&u - &u_pred));
-            let du = solve(b, &rhs)?;
+            // Rows: the residual, no step along a family's neutral directions, the
+            // hyperplane τᵀ(u − u_p) = 0.
+            let mut rows = nd.clone();
+            rows.push(tau.clone());
+            let mut extra = vec![0.0; nd.len()];
+            extra.push(-tau.dot(&(&u - &u_pred)));
+            let (big, rhs) = with_rows(&jac, &(-&r), &rows, &extra);
+            let du = lstsq(big, &rhs)?;
             u += du;
+            self.on_section(&mut u, d)?;
         }
         Ok(None)
     }
@@ -725,10 +884,11 @@ impl<M: PeriodicModel> Continuer<'_, M> {
         u_pred: DVector<f64>,
         tau: &DVector<f64>,
         jx: &DMatrix<f64>,
+        nd: &[DVector<f64>],
         d: M::Discrete,
         max_iter: u32,
     ) -> Result<Option<(Corrected<M::Discrete>, u32)>, StudyError> {
-        let Some((u, d, iters)) = self.correct(u_pred, tau, jx, d, max_iter)? else {
+        let Some((u, d, iters)) = self.correct(u_pred, tau, jx, nd, d, max_iter)? else {
             return Ok(None);
         };
         let (lin, jx) = self.lin_at(&u, d)?;
@@ -743,7 +903,8 @@ impl<M: PeriodicModel> Continuer<'_, M> {
             .zip(&self.scale.w)
             .map(|((a, b), w)| (a - b) * w)
             .collect();
-        let floquet = floquet(&lin.monodromy);
+        let nd = neutral_of(&jx);
+        let floquet = floquet_with(&lin.monodromy, nd.len());
         Ok(Some((
             Corrected {
                 orbit: Orbit {
@@ -757,6 +918,7 @@ impl<M: PeriodicModel> Continuer<'_, M> {
                     iterations: iters,
                 },
                 jx,
+                nd,
                 u,
             },
             iters,
@@ -779,7 +941,9 @@ fn test_value(t: Test, tau: &DVector<f64>, fl: &Floquet) -> f64 {
     let pick = |f: &dyn Fn(&[f64; 2]) -> bool| {
         fl.multipliers
             .iter()
-            .filter(|z| f(z))
+            .zip(&fl.neutral)
+            .filter(|(z, neutral)| !**neutral && f(z))
+            .map(|(z, _)| z)
             .map(|z| z[0].hypot(z[1]) - 1.0)
             .fold(-1.0, f64::max)
     };
@@ -792,8 +956,15 @@ fn test_value(t: Test, tau: &DVector<f64>, fl: &Floquet) -> f64 {
     }
 }
 
+/// Corrector tolerance on the curve, in units of the shooting tolerance.
+pub const CORRECTOR_TOL_FACTOR: f64 = 100.0;
+
+/// Speed step [mph] past friction-locked responses to the curve's start.
+pub const LOCKED_STEP_MPH: f64 = 0.5;
+
 /// Pseudo-arclength continuation of the periodic response in speed, from the settled
-/// response at `copts.from`; bifurcations are located on the way.
+/// response at `copts.from` (or the first speed above whose response slips); bifurcations
+/// are located on the way.
 pub fn continue_curve<M: PeriodicModel>(
     at: &dyn ModelAt<M>,
     opts: &ShootingOptions,
@@ -801,8 +972,33 @@ pub fn continue_curve<M: PeriodicModel>(
     progress: &(dyn Fn(usize) + Sync),
     cancel: &AtomicBool,
 ) -> Result<Curve<M::Discrete>, StudyError> {
-    let start = steady_orbit(at, copts.from, copts.start_periods, opts, cancel)?;
-    let (m0, om0) = at.at(copts.from)?;
+    // A friction-locked orbit (every friction element stuck through the period) is one of
+    // a family: stuck friction holds any constant deflection within its stick range. The
+    // settled run ends at the family's edge, where an element just grazes its slip limit,
+    // and the map is not differentiable there (a perturbation of 1e-5 in changes the
+    // linearization by 60 %): such orbits are reported by shooting alone, and the curve
+    // starts at the first speed, in steps of `LOCKED_STEP_MPH`, whose response slips.
+    let mut locked = Vec::new();
+    let mut v0 = copts.from;
+    let start = loop {
+        let o = steady_orbit(at, v0, copts.start_periods, opts, cancel)?;
+        progress(locked.len() + 1);
+        if o.floquet.neutral_directions == 0 {
+            break o;
+        }
+        locked.push(o);
+        v0 += LOCKED_STEP_MPH;
+        if v0 > copts.to {
+            return Ok(Curve {
+                locked,
+                points: vec![],
+                bifurcations: vec![],
+                stop: "friction-locked over the whole range".into(),
+                flow_runs: 0,
+            });
+        }
+    };
+    let (m0, om0) = at.at(v0)?;
     let n = start.y0.len();
     let scale = Scale {
         w: m0.weights(n, om0),
@@ -815,17 +1011,20 @@ pub fn continue_curve<M: PeriodicModel>(
         runs: (copts.start_periods as u64) + (n as u64 + 1) * (start.iterations as u64 + 1),
         dv: 1e-4,
     };
-    let u0 = c.scale.up(&start.y0, copts.from);
+    let u0 = c.scale.up(&start.y0, v0);
     let (_, jx0) = c.lin_at(&u0, start.discrete)?;
     let mut e_v = DVector::zeros(n + 1);
     e_v[n] = 1.0;
-    let tau0 = tangent(&jx0, &e_v)?;
+    let nd0 = neutral_of(&jx0);
+    let tau0 = tangent(&jx0, &nd0, &e_v)?;
+    let mut start = start;
+    start.floquet = floquet_with(&start.monodromy, nd0.len());
     let mut points = vec![CurvePoint {
         orbit: start,
         tangent: tau0.as_slice().to_vec(),
         s: 0.0,
     }];
-    let mut cur = (u0, jx0, tau0);
+    let mut cur = (u0, jx0, nd0, tau0);
     let mut step = copts.initial_step;
     let mut bifs = Vec::new();
     let stop;
@@ -837,16 +1036,16 @@ pub fn continue_curve<M: PeriodicModel>(
             stop = format!("reached max_points ({})", copts.max_points);
             break;
         }
-        let (u, jx, tau) = &cur;
+        let (u, jx, nd, tau) = &cur;
         let d = points[points.len() - 1].orbit.discrete;
         let pred = u + tau * step;
-        let got = c.point(pred, tau, jx, d, copts.max_corrector)?;
+        let got = c.point(pred, tau, jx, nd, d, copts.max_corrector)?;
         let accepted = match got {
             Some((p, iters)) => {
-                let tau_new = tangent(&p.jx, tau)?;
+                let tau_new = tangent(&p.jx, &p.nd, tau)?;
                 // Turning by more than ~25° in one step: too long a step near a fold or a
                 // kink of the curve.
-                if tau_new.dot(tau) < 0.9 && step > copts.min_step {
+                if tau_new.dot(tau) < 0.5 && step > 4.0 * copts.min_step {
                     None
                 } else {
                     Some((p, iters, tau_new))
@@ -870,7 +1069,12 @@ pub fn continue_curve<M: PeriodicModel>(
         // Bifurcations between the previous point and this one.
         let prev_fl = points[points.len() - 1].orbit.floquet.clone();
         let mut fold_here = false;
-        for test in [Test::Fold, Test::RealPositive, Test::RealNegative, Test::Complex] {
+        for test in [
+            Test::Fold,
+            Test::RealPositive,
+            Test::RealNegative,
+            Test::Complex,
+        ] {
             let a = test_value(test, tau, &prev_fl);
             let b = test_value(test, &tau_new, &p.orbit.floquet);
             // At a fold a real multiplier passes +1 too: one event.
@@ -880,19 +1084,20 @@ pub fn continue_curve<M: PeriodicModel>(
             if a * b < 0.0 {
                 fold_here |= test == Test::Fold;
                 let prev = points.len() - 1;
-                if let Some(bif) = locate(&mut c, test, (u, jx, tau, d, a), (&p, b), copts)? {
+                if let Some(bif) = locate(&mut c, test, (u, jx, nd, tau, d, a), (&p, b), copts)? {
                     bifs.push(Bifurcation { after: prev, ..bif });
                 }
             }
         }
         let v = p.orbit.speed_mph;
+        let locked_here = !p.nd.is_empty();
         points.push(CurvePoint {
             orbit: p.orbit,
             tangent: tau_new.as_slice().to_vec(),
             s: s_prev + ds,
         });
         progress(points.len());
-        cur = (p.u, p.jx, tau_new);
+        cur = (p.u, p.jx, p.nd, tau_new);
         step = (step
             * match iters {
                 0..=2 => 1.5,
@@ -904,12 +1109,39 @@ pub fn continue_curve<M: PeriodicModel>(
             stop = format!("passed to ({} mph)", copts.to);
             break;
         }
+        if locked_here {
+            stop = format!("reached friction-locked responses at {v:.3} mph");
+            break;
+        }
         if v < copts.from {
             stop = format!("came back below from ({} mph)", copts.from);
             break;
         }
     }
+    // Two folds a few points apart within the location tolerance are a zigzag of the
+    // tangent across a kink of the piecewise-smooth curve (a change of the event
+    // sequence), not a turning point: both are dropped.
+    let tol = copts.locate_tol_mph.max(0.01);
+    let mut keep = vec![true; bifs.len()];
+    for i in 0..bifs.len() {
+        for j in i + 1..bifs.len() {
+            let (a, b) = (&bifs[i], &bifs[j]);
+            if keep[i]
+                && keep[j]
+                && a.kind == "fold"
+                && b.kind == "fold"
+                && b.after <= a.after + 3
+                && (a.speed_mph - b.speed_mph).abs() < tol
+            {
+                keep[i] = false;
+                keep[j] = false;
+            }
+        }
+    }
+    let mut k = keep.iter();
+    bifs.retain(|_| *k.next().unwrap_or(&true));
     Ok(Curve {
+        locked,
         points,
         bifurcations: bifs,
         stop,
@@ -926,6 +1158,7 @@ fn locate<M: PeriodicModel>(
     a: (
         &DVector<f64>,
         &DMatrix<f64>,
+        &[DVector<f64>],
         &DVector<f64>,
         M::Discrete,
         f64,
@@ -933,13 +1166,13 @@ fn locate<M: PeriodicModel>(
     b: (&Corrected<M::Discrete>, f64),
     copts: &ContinuationOptions,
 ) -> Result<Option<Bifurcation>, StudyError> {
-    let (ua, jxa, taua, d, ga) = a;
+    let (ua, jxa, nda, taua, d, ga) = a;
     let (pb, gb) = b;
     let va = ua[ua.len() - 1];
     let sb = taua.dot(&(&pb.u - ua));
     // Brackets: (σ, g, speed, dv/dσ, measures).
     let dvds = |t: &DVector<f64>| t[t.len() - 1] / t.dot(taua).max(1e-12);
-    let tau_b = tangent(&pb.jx, taua)?;
+    let tau_b = tangent(&pb.jx, &pb.nd, taua)?;
     let mut lo = (0.0, ga, va, dvds(taua), None::<OrbitMeasures>);
     let mut hi = (
         sb,
@@ -979,12 +1212,18 @@ fn locate<M: PeriodicModel>(
         sigma = sigma.clamp(lo.0 + 0.05 * span, hi.0 - 0.05 * span);
         let pred = ua + taua * sigma;
         // The hyperplane through the prediction, orthogonal to τ_A.
-        let Some((p, _)) = c.point(pred, taua, jxa, d, copts.max_corrector + 2)? else {
+        let Some((p, _)) = c.point(pred, taua, jxa, nda, d, copts.max_corrector + 2)? else {
             break;
         };
-        let tau_p = tangent(&p.jx, taua)?;
+        let tau_p = tangent(&p.jx, &p.nd, taua)?;
         let g = test_value(test, &tau_p, &p.orbit.floquet);
-        let entry = (sigma, g, p.orbit.speed_mph, dvds(&tau_p), Some(p.orbit.measures));
+        let entry = (
+            sigma,
+            g,
+            p.orbit.speed_mph,
+            dvds(&tau_p),
+            Some(p.orbit.measures),
+        );
         if g * lo.1 > 0.0 {
             lo = entry;
             w_hi = if side == -1 { w_hi * 0.5 } else { 1.0 };

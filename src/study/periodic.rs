@@ -8,9 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{StudyError, Validator};
 use crate::params::VehicleParams;
-use crate::periodic::{
-    self, Bifurcation, ContinuationOptions, CurvePoint, ScmAt, ShootingOptions,
-};
+use crate::periodic::{self, Bifurcation, ContinuationOptions, Orbit, ScmAt, ShootingOptions};
 use crate::spec::ModelKind;
 use crate::study::RunContext;
 use crate::track::TrackSpec;
@@ -26,7 +24,10 @@ pub struct CurveSpeeds {
 
 impl Default for CurveSpeeds {
     fn default() -> Self {
-        Self { from: 8.0, to: 25.0 }
+        Self {
+            from: 8.0,
+            to: 25.0,
+        }
     }
 }
 
@@ -233,6 +234,9 @@ pub struct ResponsePoint {
 #[derive(Debug, Clone, Serialize)]
 pub struct ResponseBranch {
     pub stable: bool,
+    /// Friction-locked orbits (every friction element stuck through the period: one of a
+    /// family, found by shooting at speeds in 0.5-mph steps, not continued).
+    pub friction_locked: bool,
     pub points: Vec<ResponsePoint>,
 }
 
@@ -260,8 +264,7 @@ pub struct PeriodicResult {
     pub flow_runs: u64,
 }
 
-fn point_of(p: &CurvePoint<impl Copy>, track: &TrackSpec) -> ResponsePoint {
-    let o = &p.orbit;
+fn point_of(o: &Orbit<impl Copy>, s: f64, track: &TrackSpec) -> ResponsePoint {
     let m = &o.measures;
     let configuration_time_s = m
         .configuration_time
@@ -282,7 +285,7 @@ fn point_of(p: &CurvePoint<impl Copy>, track: &TrackSpec) -> ResponsePoint {
         multipliers: o.floquet.multipliers.iter().take(4).copied().collect(),
         constrained_directions: o.floquet.constrained_directions,
         configuration_time_s,
-        arclength: p.s,
+        arclength: s,
         residual_in: o.residual_in,
     }
 }
@@ -304,12 +307,26 @@ pub fn run(spec: &PeriodicSpec, ctx: &RunContext) -> Result<PeriodicResult, Stud
         ctx.cancel,
     )?;
     let mut branches: Vec<ResponseBranch> = Vec::new();
+    if !curve.locked.is_empty() {
+        branches.push(ResponseBranch {
+            stable: true,
+            friction_locked: true,
+            points: curve
+                .locked
+                .iter()
+                .map(|o| point_of(o, 0.0, &spec.track))
+                .collect(),
+        });
+    }
+    let first_curve = branches.len();
     for p in &curve.points {
-        let rp = point_of(p, &spec.track);
+        let rp = point_of(&p.orbit, p.s, &spec.track);
+        let open = branches.len() > first_curve;
         match branches.last_mut() {
-            Some(b) if b.stable == rp.stable => b.points.push(rp),
+            Some(b) if open && b.stable == rp.stable => b.points.push(rp),
             _ => branches.push(ResponseBranch {
                 stable: rp.stable,
+                friction_locked: false,
                 points: vec![rp],
             }),
         }
@@ -320,7 +337,10 @@ pub fn run(spec: &PeriodicSpec, ctx: &RunContext) -> Result<PeriodicResult, Stud
         .filter(|b| b.stable)
         .flat_map(|b| b.points.iter())
         .filter(|p| p.speed_mph >= from - 1e-9 && p.speed_mph <= to + 1e-9)
-        .max_by(|a, b| a.max_abs_rock_angle_deg.total_cmp(&b.max_abs_rock_angle_deg))
+        .max_by(|a, b| {
+            a.max_abs_rock_angle_deg
+                .total_cmp(&b.max_abs_rock_angle_deg)
+        })
         .map(|p| WorstStable {
             speed_mph: p.speed_mph,
             amplitude_deg: p.amplitude_deg,
