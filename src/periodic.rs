@@ -146,6 +146,12 @@ pub struct OrbitMeasures {
     pub configuration_time: [f64; 8],
 }
 
+/// φ(y₀), the discrete state at the end, and the orbit's measures if asked for.
+pub type Image<D> = (Vec<f64>, D, Option<OrbitMeasures>);
+
+/// A corrected state, its discrete state and the iterations it took.
+type Solved<D> = Option<(DVector<f64>, D, u32)>;
+
 /// The map y₀ ↦ φ_kT(y₀) of one model at one speed.
 #[derive(Debug, Clone)]
 pub struct PoincareMap<M: PeriodicModel> {
@@ -184,7 +190,7 @@ impl<M: PeriodicModel> PoincareMap<M> {
         d: M::Discrete,
         measure: bool,
         cancel: &AtomicBool,
-    ) -> Result<(Vec<f64>, M::Discrete, Option<OrbitMeasures>), StudyError> {
+    ) -> Result<Image<M::Discrete>, StudyError> {
         let mut m = self.model.clone();
         m.set_discrete(d);
         let static_load = m.static_wheel_load();
@@ -833,7 +839,7 @@ impl<M: PeriodicModel> Continuer<'_, M> {
         nd: &[DVector<f64>],
         mut d: M::Discrete,
         max_iter: u32,
-    ) -> Result<Option<(DVector<f64>, M::Discrete, u32)>, StudyError> {
+    ) -> Result<Solved<M::Discrete>, StudyError> {
         let mut u = u_pred.clone();
         self.on_section(&mut u, d)?;
         let mut jac = jx.clone();
@@ -887,7 +893,7 @@ impl<M: PeriodicModel> Continuer<'_, M> {
         nd: &[DVector<f64>],
         d: M::Discrete,
         max_iter: u32,
-    ) -> Result<Option<(Corrected<M::Discrete>, u32)>, StudyError> {
+    ) -> Result<Option<Corrected<M::Discrete>>, StudyError> {
         let Some((u, d, iters)) = self.correct(u_pred, tau, jx, nd, d, max_iter)? else {
             return Ok(None);
         };
@@ -905,24 +911,21 @@ impl<M: PeriodicModel> Continuer<'_, M> {
             .collect();
         let nd = neutral_of(&jx);
         let floquet = floquet_with(&lin.monodromy, nd.len());
-        Ok(Some((
-            Corrected {
-                orbit: Orbit {
-                    speed_mph: v,
-                    y0: y,
-                    discrete: d,
-                    measures: lin.measures,
-                    monodromy: lin.monodromy,
-                    floquet,
-                    residual_in: res.iter().map(|x| x * x).sum::<f64>().sqrt(),
-                    iterations: iters,
-                },
-                jx,
-                nd,
-                u,
+        Ok(Some(Corrected {
+            orbit: Orbit {
+                speed_mph: v,
+                y0: y,
+                discrete: d,
+                measures: lin.measures,
+                monodromy: lin.monodromy,
+                floquet,
+                residual_in: res.iter().map(|x| x * x).sum::<f64>().sqrt(),
+                iterations: iters,
             },
-            iters,
-        )))
+            jx,
+            nd,
+            u,
+        }))
     }
 }
 
@@ -1041,7 +1044,8 @@ pub fn continue_curve<M: PeriodicModel>(
         let pred = u + tau * step;
         let got = c.point(pred, tau, jx, nd, d, copts.max_corrector)?;
         let accepted = match got {
-            Some((p, iters)) => {
+            Some(p) => {
+                let iters = p.orbit.iterations;
                 let tau_new = tangent(&p.jx, &p.nd, tau)?;
                 // Turning by more than ~25° in one step: too long a step near a fold or a
                 // kink of the curve.
@@ -1212,7 +1216,7 @@ fn locate<M: PeriodicModel>(
         sigma = sigma.clamp(lo.0 + 0.05 * span, hi.0 - 0.05 * span);
         let pred = ua + taua * sigma;
         // The hyperplane through the prediction, orthogonal to τ_A.
-        let Some((p, _)) = c.point(pred, taua, jxa, nda, d, copts.max_corrector + 2)? else {
+        let Some(p) = c.point(pred, taua, jxa, nda, d, copts.max_corrector + 2)? else {
             break;
         };
         let tau_p = tangent(&p.jx, &p.nd, taua)?;

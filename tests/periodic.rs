@@ -308,3 +308,47 @@ fn a_bad_periodic_spec_names_the_field() {
     let ok = StudySpec::from_json_str(include_str!("../examples/periodic-response-scm.json"));
     assert!(ok.is_ok(), "{ok:?}");
 }
+
+/// The study kind end to end through `study::run`: a short piece of the curve from a
+/// speed whose response slips, with the result's shape.
+#[test]
+fn a_periodic_response_study_runs_end_to_end() {
+    let spec = StudySpec::from_json_str(
+        r#"{"kind":"periodic_response","speeds_mph":{"from":11.5,"to":25},
+            "continuation":{"max_points":6}}"#,
+    )
+    .unwrap();
+    let cancel = never();
+    let last = std::sync::Mutex::new((0u64, 0u64));
+    let progress = |d: u64, t: u64| *last.lock().unwrap() = (d, t);
+    let ctx = rockstudy::study::RunContext {
+        progress: &progress,
+        cancel: &cancel,
+    };
+    let v = rockstudy::study::run(&spec, &ctx).unwrap();
+    assert_eq!(v["kind"], "periodic_response");
+    assert_eq!(v["points"], 6, "{v}");
+    let branches = v["branches"].as_array().unwrap();
+    assert!(!branches.is_empty());
+    let p = &branches[0]["points"][0];
+    assert!(
+        (p["speed_mph"].as_f64().unwrap() - 11.5).abs() < 1e-9,
+        "{p}"
+    );
+    for key in [
+        "omega_rad_s",
+        "amplitude_deg",
+        "max_abs_rock_angle_deg",
+        "max_abs_multiplier",
+    ] {
+        assert!(p[key].as_f64().is_some_and(f64::is_finite), "{key}: {p}");
+    }
+    assert!(p["stable"].is_boolean() && p["configuration_time_s"].is_object());
+    let ws = &v["worst_stable"];
+    assert!(
+        ws["max_abs_rock_angle_deg"].as_f64().unwrap() >= 1.0,
+        "{ws}"
+    );
+    let (d, t) = *last.lock().unwrap();
+    assert_eq!(d, t);
+}
