@@ -682,6 +682,8 @@ pub struct Bifurcation {
 /// The continued curve.
 #[derive(Debug, Clone)]
 pub struct Curve<D> {
+    /// Sign changes of multiplier tests set aside as kinks of the map (see [`KINK_TOL`]).
+    pub kinks: usize,
     /// Friction-locked orbits below the curve's start, by shooting alone (see
     /// [`continue_curve`]).
     pub locked: Vec<Orbit<D>>,
@@ -795,6 +797,23 @@ impl<M: PeriodicModel> Continuer<'_, M> {
         m.project(d, &mut y);
         *u = self.scale.up(&y, v);
         Ok(())
+    }
+
+    /// Whether the extended Jacobian `jx` at u is the map's derivative and not a slope
+    /// across a kink: the same differences with a 10× increment agree within
+    /// [`KINK_TOL`] (n + 2 runs).
+    fn smooth_at(
+        &mut self,
+        u: &DVector<f64>,
+        d: M::Discrete,
+        jx: &DMatrix<f64>,
+    ) -> Result<bool, StudyError> {
+        let fd = self.opts.fd_step_in;
+        self.opts.fd_step_in = 10.0 * fd;
+        let other = self.lin_at(u, d);
+        self.opts.fd_step_in = fd;
+        let (_, j2) = other?;
+        Ok((&j2 - jx).norm() <= KINK_TOL * jx.norm())
     }
 
     /// Linearize at u with discrete state d (n + 2 runs).
@@ -959,6 +978,11 @@ fn test_value(t: Test, tau: &DVector<f64>, fl: &Floquet) -> f64 {
     }
 }
 
+/// Relative difference of the Jacobians from increments ε and 10ε above which a point is
+/// taken to straddle a kink of the map (a change of the event sequence within 10ε), and a
+/// sign change of a test function there is not a bifurcation.
+pub const KINK_TOL: f64 = 0.05;
+
 /// Corrector tolerance on the curve, in units of the shooting tolerance.
 pub const CORRECTOR_TOL_FACTOR: f64 = 100.0;
 
@@ -993,6 +1017,7 @@ pub fn continue_curve<M: PeriodicModel>(
         v0 += LOCKED_STEP_MPH;
         if v0 > copts.to {
             return Ok(Curve {
+                kinks: 0,
                 locked,
                 points: vec![],
                 bifurcations: vec![],
@@ -1030,6 +1055,7 @@ pub fn continue_curve<M: PeriodicModel>(
     let mut cur = (u0, jx0, nd0, tau0);
     let mut step = copts.initial_step;
     let mut bifs = Vec::new();
+    let mut kinks = 0usize;
     let stop;
     loop {
         if cancel.load(std::sync::atomic::Ordering::Relaxed) {
@@ -1088,6 +1114,14 @@ pub fn continue_curve<M: PeriodicModel>(
             if a * b < 0.0 {
                 fold_here |= test == Test::Fold;
                 let prev = points.len() - 1;
+                // A multiplier jump at a kink of the map is not a bifurcation: both ends'
+                // Jacobians must be derivatives (the fold test needs only the tangent).
+                if test != Test::Fold
+                    && !(c.smooth_at(u, d, jx)? && c.smooth_at(&p.u, p.orbit.discrete, &p.jx)?)
+                {
+                    kinks += 1;
+                    continue;
+                }
                 if let Some(bif) = locate(&mut c, test, (u, jx, nd, tau, d, a), (&p, b), copts)? {
                     bifs.push(Bifurcation { after: prev, ..bif });
                 }
@@ -1145,6 +1179,7 @@ pub fn continue_curve<M: PeriodicModel>(
     let mut k = keep.iter();
     bifs.retain(|_| *k.next().unwrap_or(&true));
     Ok(Curve {
+        kinks,
         locked,
         points,
         bifurcations: bifs,

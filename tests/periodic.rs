@@ -211,9 +211,9 @@ fn a_shooting_orbit_is_the_settled_long_run_and_its_jacobian_matches_central_dif
 /// the unstable branch to the down fold inside the down-jump interval (9–9.5 mph), and
 /// both are located to 0.05 mph.
 #[test]
-#[ignore = "issue 15, open: on the baseline the curve is piecewise smooth with a kink at every \
-            change of the stick–slip sequence; the continuation crawls (400 points reach only \
-            ~12.4 mph). Run with --ignored to measure."]
+#[ignore = "issue 15, open: the baseline's curve is piecewise smooth with a kink at every \
+            change of the stick–slip sequence; the continuation crawls (326 points, 23 s, reach \
+            only 12.39 mph before the step falls below min_step). Run with --ignored."]
 fn the_continuation_finds_the_folds_the_steady_sweep_brackets() {
     let at = baseline();
     let copts = ContinuationOptions::default();
@@ -351,4 +351,46 @@ fn a_periodic_response_study_runs_end_to_end() {
     );
     let (d, t) = *last.lock().unwrap();
     assert_eq!(d, t);
+}
+
+/// Floquet verdicts against the flow, both ways: at 11.716 mph (where a kink once faked an
+/// unstable point) the settled run converges onto the period-1 orbit and shooting calls it
+/// stable; at 12.33 mph, inside the Neimark–Sacker interval the continuation located
+/// (12.32–12.34 mph), the period-1 orbit has a complex pair outside the unit circle and the
+/// run does not settle onto it (it drifts on a torus around it).
+#[test]
+fn floquet_stability_agrees_with_long_runs_either_side_of_the_neimark_sacker_interval() {
+    let at = baseline();
+    let opts = ShootingOptions::default();
+    for (v, want_stable) in [(11.716, true), (12.33, false)] {
+        let (model, omega) = at.at(v).unwrap();
+        let w = model.weights(18, omega);
+        let map = PoincareMap::new(model.clone(), omega, &opts);
+        let (mut y, mut d) = (model.initial_state(), model.discrete());
+        let mut res = f64::INFINITY;
+        for _ in 0..80 {
+            let (y1, d1, _) = map.apply(&y, d, false, &never()).unwrap();
+            res = y1
+                .iter()
+                .zip(&y)
+                .zip(&w)
+                .map(|((a, b), w)| ((a - b) * w).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            (y, d) = (y1, d1);
+        }
+        let orbit = periodic::shoot(&map, v, y, d, &opts, &never()).unwrap();
+        eprintln!(
+            "{v} mph: section residual after 80 periods {res:.2e} in, orbit max|μ| {:.4}",
+            orbit.floquet.max_abs_multiplier
+        );
+        assert_eq!(orbit.floquet.stable, want_stable, "{:?}", orbit.floquet);
+        if want_stable {
+            assert!(res < 1e-9, "{res}");
+        } else {
+            assert!(res > 1e-2, "{res}");
+            let z = orbit.floquet.multipliers[0];
+            assert!(z[1].abs() > 0.1 && z[0].hypot(z[1]) > 1.1, "{z:?}");
+        }
+    }
 }

@@ -262,6 +262,9 @@ pub struct PeriodicResult {
     pub stop: String,
     /// One-period runs made (finite-difference columns included).
     pub flow_runs: u64,
+    /// Multiplier sign changes set aside as kinks of the map (a change of the stick–slip
+    /// sequence between the finite-difference increments), not reported as bifurcations.
+    pub kinks_skipped: usize,
 }
 
 fn point_of(o: &Orbit<impl Copy>, s: f64, track: &TrackSpec) -> ResponsePoint {
@@ -356,5 +359,6 @@ pub fn run(spec: &PeriodicSpec, ctx: &RunContext) -> Result<PeriodicResult, Stud
         worst_stable,
         stop: curve.stop,
         flow_runs: curve.flow_runs,
+        kinks_skipped: curve.kinks,
     })
 }
