@@ -659,6 +659,9 @@ pub struct CurvePoint<D> {
     pub tangent: Vec<f64>,
     /// Arclength from the start.
     pub s: f64,
+    /// The point's Jacobian straddles a kink of the map (see [`KINK_TOL`]): its own
+    /// multipliers are not trusted and `stable` is its predecessor's.
+    pub at_kink: bool,
 }
 
 /// A bifurcation located between two points of the curve.
@@ -1051,6 +1054,7 @@ pub fn continue_curve<M: PeriodicModel>(
         orbit: start,
         tangent: tau0.as_slice().to_vec(),
         s: 0.0,
+        at_kink: false,
     }];
     let mut cur = (u0, jx0, nd0, tau0);
     let mut step = copts.initial_step;
@@ -1083,7 +1087,7 @@ pub fn continue_curve<M: PeriodicModel>(
             }
             None => None,
         };
-        let Some((p, iters, tau_new)) = accepted else {
+        let Some((mut p, iters, tau_new)) = accepted else {
             step *= 0.5;
             if step < copts.min_step {
                 stop = format!(
@@ -1099,6 +1103,7 @@ pub fn continue_curve<M: PeriodicModel>(
         // Bifurcations between the previous point and this one.
         let prev_fl = points[points.len() - 1].orbit.floquet.clone();
         let mut fold_here = false;
+        let mut at_kink = false;
         for test in [
             Test::Fold,
             Test::RealPositive,
@@ -1116,16 +1121,22 @@ pub fn continue_curve<M: PeriodicModel>(
                 let prev = points.len() - 1;
                 // A multiplier jump at a kink of the map is not a bifurcation: both ends'
                 // Jacobians must be derivatives (the fold test needs only the tangent).
-                if test != Test::Fold
-                    && !(c.smooth_at(u, d, jx)? && c.smooth_at(&p.u, p.orbit.discrete, &p.jx)?)
-                {
-                    kinks += 1;
-                    continue;
+                if test != Test::Fold {
+                    let smooth_a = c.smooth_at(u, d, jx)?;
+                    let smooth_b = c.smooth_at(&p.u, p.orbit.discrete, &p.jx)?;
+                    at_kink |= !smooth_b;
+                    if !(smooth_a && smooth_b) {
+                        kinks += 1;
+                        continue;
+                    }
                 }
                 if let Some(bif) = locate(&mut c, test, (u, jx, nd, tau, d, a), (&p, b), copts)? {
                     bifs.push(Bifurcation { after: prev, ..bif });
                 }
             }
+        }
+        if at_kink {
+            p.orbit.floquet.stable = points[points.len() - 1].orbit.floquet.stable;
         }
         let v = p.orbit.speed_mph;
         let locked_here = !p.nd.is_empty();
@@ -1133,6 +1144,7 @@ pub fn continue_curve<M: PeriodicModel>(
             orbit: p.orbit,
             tangent: tau_new.as_slice().to_vec(),
             s: s_prev + ds,
+            at_kink,
         });
         progress(points.len());
         cur = (p.u, p.jx, p.nd, tau_new);

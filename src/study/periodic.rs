@@ -228,6 +228,10 @@ pub struct ResponsePoint {
     pub arclength: f64,
     /// Weighted shooting residual [in].
     pub residual_in: f64,
+    /// The Jacobian here straddles a kink of the map (a change of the stick–slip sequence
+    /// within the finite-difference increments): `stable` is the previous point's, the
+    /// multipliers are not trusted.
+    pub at_kink: bool,
 }
 
 /// A run of points of equal stability.
@@ -258,8 +262,10 @@ pub struct PeriodicResult {
     /// Largest max |θ_c| over the stable orbits with from ≤ v ≤ to (null: none stable).
     pub worst_stable: Option<WorstStable>,
     pub points: usize,
-    /// Why the continuation ended.
+    /// Why the continuation ended, and whether the curve got past `speeds_mph.to` (if not,
+    /// `worst_stable` and `bifurcations` cover only the speeds it reached).
     pub stop: String,
+    pub reached_to: bool,
     /// One-period runs made (finite-difference columns included).
     pub flow_runs: u64,
     /// Multiplier sign changes set aside as kinks of the map (a change of the stick–slip
@@ -267,7 +273,7 @@ pub struct PeriodicResult {
     pub kinks_skipped: usize,
 }
 
-fn point_of(o: &Orbit<impl Copy>, s: f64, track: &TrackSpec) -> ResponsePoint {
+fn point_of(o: &Orbit<impl Copy>, s: f64, at_kink: bool, track: &TrackSpec) -> ResponsePoint {
     let m = &o.measures;
     let configuration_time_s = m
         .configuration_time
@@ -290,6 +296,7 @@ fn point_of(o: &Orbit<impl Copy>, s: f64, track: &TrackSpec) -> ResponsePoint {
         configuration_time_s,
         arclength: s,
         residual_in: o.residual_in,
+        at_kink,
     }
 }
 
@@ -317,13 +324,13 @@ pub fn run(spec: &PeriodicSpec, ctx: &RunContext) -> Result<PeriodicResult, Stud
             points: curve
                 .locked
                 .iter()
-                .map(|o| point_of(o, 0.0, &spec.track))
+                .map(|o| point_of(o, 0.0, false, &spec.track))
                 .collect(),
         });
     }
     let first_curve = branches.len();
     for p in &curve.points {
-        let rp = point_of(&p.orbit, p.s, &spec.track);
+        let rp = point_of(&p.orbit, p.s, p.at_kink, &spec.track);
         let open = branches.len() > first_curve;
         match branches.last_mut() {
             Some(b) if open && b.stable == rp.stable => b.points.push(rp),
@@ -357,6 +364,7 @@ pub fn run(spec: &PeriodicSpec, ctx: &RunContext) -> Result<PeriodicResult, Stud
         branches,
         bifurcations: curve.bifurcations,
         worst_stable,
+        reached_to: curve.stop.starts_with("passed to"),
         stop: curve.stop,
         flow_runs: curve.flow_runs,
         kinks_skipped: curve.kinks,
