@@ -581,7 +581,7 @@ components:
       enum: [queued, running, succeeded, failed, cancelled]
     Kind:
       type: string
-      enum: [simulate, sweep, sensitivity, optimize, stochastic, stochastic_optimize, monte_carlo]
+      enum: [simulate, sweep, sensitivity, optimize, stochastic, stochastic_optimize, monte_carlo, periodic_response]
     Progress:
       type: object
       required: [done, total]
@@ -720,6 +720,7 @@ components:
         - $ref: "#/components/schemas/StochasticSpec"
         - $ref: "#/components/schemas/StochasticOptimizeSpec"
         - $ref: "#/components/schemas/MonteCarloSpec"
+        - $ref: "#/components/schemas/PeriodicResponseSpec"
       discriminator:
         propertyName: kind
         mapping:
@@ -730,6 +731,7 @@ components:
           stochastic: "#/components/schemas/StochasticSpec"
           stochastic_optimize: "#/components/schemas/StochasticOptimizeSpec"
           monte_carlo: "#/components/schemas/MonteCarloSpec"
+          periodic_response: "#/components/schemas/PeriodicResponseSpec"
     ModelKind:
       type: string
       enum: [mcm, scm]
@@ -957,6 +959,44 @@ components:
         segment_s: { type: number, minimum: 1, maximum: 3600, default: 20 }
         max_omega_rad_s: { type: number, minimum: 0.1, default: 25 }
         linearization: { $ref: "#/components/schemas/LinearizeOptions" }
+    PeriodicResponseSpec:
+      type: object
+      additionalProperties: false
+      required: [kind]
+      description: Periodic response curve over speed by shooting and pseudo-arclength continuation, with Floquet stability and located bifurcations (docs/MODEL.md §13; SCM only so far).
+      properties:
+        kind: { type: string, const: periodic_response }
+        model: { type: string, enum: [scm], default: scm }
+        vehicle: { $ref: "#/components/schemas/VehicleParams" }
+        vehicle_preset: { $ref: "#/components/schemas/VehiclePreset" }
+        track: { $ref: "#/components/schemas/TrackSpec" }
+        speeds_mph:
+          type: object
+          additionalProperties: false
+          required: [from, to]
+          properties:
+            from: { type: number, minimum: 0.5, maximum: 150, default: 8 }
+            to: { type: number, minimum: 0.5, maximum: 150, default: 25 }
+        shooting:
+          type: object
+          additionalProperties: false
+          properties:
+            step_s: { type: [number, "null"], minimum: 0.00001, maximum: 0.005 }
+            period_multiple: { type: integer, minimum: 1, maximum: 8, default: 1 }
+            tolerance_in: { type: number, minimum: 0.00000000001, maximum: 0.001, default: 0.0000001 }
+            max_iterations: { type: integer, minimum: 1, maximum: 100, default: 20 }
+            fd_step_in: { type: number, minimum: 0.0000000001, maximum: 0.0001, default: 0.0000001 }
+        continuation:
+          type: object
+          additionalProperties: false
+          properties:
+            initial_step: { type: number, minimum: 0.0001, maximum: 5, default: 0.25 }
+            min_step: { type: number, minimum: 0.000001, maximum: 1, default: 0.001 }
+            max_step: { type: number, minimum: 0.001, maximum: 5, default: 1 }
+            max_points: { type: integer, minimum: 2, maximum: 5000, default: 400 }
+            max_corrector_iterations: { type: integer, minimum: 2, maximum: 50, default: 10 }
+            locate_tolerance_mph: { type: number, minimum: 0.0001, maximum: 1, default: 0.02 }
+            start_periods: { type: integer, minimum: 0, maximum: 1000, default: 40 }
     Constraint:
       type: object
       additionalProperties: false
