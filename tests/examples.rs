@@ -77,6 +77,7 @@ examples! {
     fig_9_x_stochastic_rms_vs_speed => "fig-9.x-stochastic-rms-vs-speed",
     monte_carlo_17mph => "monte-carlo-17mph",
     morris_screening => "morris-screening",
+    periodic_response_scm => "periodic-response-scm",
     sec_8_3_stochastic_minimax => "sec-8.3-stochastic-minimax",
     simulate_mcm_15mph => "simulate-mcm-15mph",
     simulate_scm_15mph => "simulate-scm-15mph",

@@ -17,6 +17,7 @@ pub mod mcm;
 pub mod minimax;
 pub mod model;
 pub mod params;
+pub mod periodic;
 pub mod rng;
 pub mod scm;
 pub mod simulate;

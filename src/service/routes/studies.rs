@@ -194,6 +194,7 @@ fn size_field(spec: &StudySpec) -> &'static str {
         StudySpec::Stochastic(_) => "speeds_mph",
         StudySpec::StochasticOptimize(_) => "max_evaluations",
         StudySpec::MonteCarlo(_) => "realizations",
+        StudySpec::PeriodicResponse(_) => "continuation.max_points",
     }
 }
 
