@@ -1,8 +1,6 @@
 //! Looking a study and its stored result up for a handler, outside `routes` so that
 //! handlers living elsewhere (`plots`) need not import from `routes`, which imports them.
-//!
-//! The same lookups are still defined in `routes::studies` (`parse_id`, `find`) and
-//! `routes::results` (`succeeded_result`); those can become re-exports of these.
+//! `routes::studies` and `routes::results` re-export them.
 
 use uuid::Uuid;
 

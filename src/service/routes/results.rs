@@ -12,7 +12,7 @@ use axum::response::{IntoResponse, Response};
 use crate::service::problem::ApiError;
 use crate::service::reads::{pieces, Artifact, Table};
 use crate::service::routes::studies::find;
-use crate::service::store::{Status, StudyRow};
+use crate::service::store::Status;
 use crate::service::AppState;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -90,18 +90,7 @@ fn negotiate(accept: &str) -> Option<Format> {
     }
 }
 
-/// The stored result of a study that has succeeded; 409 naming the status otherwise.
-pub async fn succeeded_result(state: &AppState, row: &StudyRow) -> Result<String, ApiError> {
-    let status = row.status()?;
-    if status != Status::Succeeded {
-        return Err(ApiError::NoResult { status });
-    }
-    state
-        .store
-        .result(&row.id)
-        .await?
-        .ok_or_else(|| ApiError::Internal(format!("study {} has no stored result", row.id)))
-}
+pub use crate::service::lookup::succeeded_result;
 
 /// GET /v1/studies/{id}/result — the stored JSON (sent in pieces under a heavy-read
 /// permit), or its table as CSV (decoded once, cached when it fits, streamed row by

@@ -11,7 +11,6 @@ use axum::Json;
 use futures::StreamExt;
 use serde::Serialize;
 use serde_json::Value;
-use uuid::Uuid;
 
 use crate::error::FieldError;
 use crate::service::bus::Change;
@@ -126,22 +125,7 @@ pub struct Accepted {
     pub links: Links,
 }
 
-/// Ids are UUIDs; anything else cannot name a study.
-pub fn parse_id(id: &str) -> Result<String, ApiError> {
-    Uuid::parse_str(id)
-        .map(|u| u.to_string())
-        .map_err(|_| ApiError::StudyNotFound(id.to_string()))
-}
-
-/// Look a study up or 404.
-pub async fn find(state: &AppState, id: &str) -> Result<StudyRow, ApiError> {
-    let id = parse_id(id)?;
-    state
-        .store
-        .get(&id)
-        .await?
-        .ok_or(ApiError::StudyNotFound(id))
-}
+pub use crate::service::lookup::{find, parse_id};
 
 fn is_json_content_type(headers: &HeaderMap) -> Result<(), ApiError> {
     let value = headers

@@ -96,12 +96,33 @@ pub enum StochasticError {
     Track(String),
     #[error("{0}")]
     Mean(String),
+    /// A matrix of the wrong shape reached the Lyapunov solver: a defect of ours, not a
+    /// property of the design.
+    #[error("internal error: {0}")]
+    Internal(String),
+}
+
+impl StochasticError {
+    /// The study error, with `context` in front: `Internal` stays internal (it ends a
+    /// study), the rest are numerical failures of the design (an optimizer scores them +∞).
+    pub fn into_study(self, context: &str) -> crate::StudyError {
+        let sep = if context.is_empty() { "" } else { ": " };
+        match self {
+            StochasticError::Internal(m) => {
+                crate::StudyError::Internal(format!("{context}{sep}{m}"))
+            }
+            e => crate::StudyError::Numerical(format!("{context}{sep}{e}")),
+        }
+    }
 }
 
 impl From<LyapunovError> for StochasticError {
     fn from(e: LyapunovError) -> Self {
         match e {
             LyapunovError::Unstable { max_real_part } => StochasticError::Unstable(max_real_part),
+            e @ (LyapunovError::NotSquare { .. } | LyapunovError::DimensionMismatch { .. }) => {
+                StochasticError::Internal(format!("{e:?}"))
+            }
             other => StochasticError::Lyapunov(format!("{other:?}")),
         }
     }

@@ -90,3 +90,21 @@ fn zero_mean_contacts_reduce_to_the_seed_eq_7_40() {
     let seed = k / 2.0 * (1.0 + libm::erf(-z0 / (std::f64::consts::SQRT_2 * s)));
     assert!((eta - seed).abs() / seed < 1e-12);
 }
+
+#[test]
+fn a_shape_error_of_the_lyapunov_solve_is_internal_and_ends_a_study() {
+    // A wrongly shaped matrix is our defect, not the design's: it must not become the
+    // +∞ score of a numerical failure (issue 14, defect 5).
+    use crate::lyapunov::LyapunovError;
+    use crate::StudyError;
+    let shape = super::StochasticError::from(LyapunovError::NotSquare {
+        what: "A",
+        rows: 2,
+        cols: 3,
+    });
+    assert!(
+        matches!(shape.into_study("at 17 mph"), StudyError::Internal(m) if m.starts_with("at 17 mph: "))
+    );
+    let unstable = super::StochasticError::from(LyapunovError::Unstable { max_real_part: 0.0 });
+    assert!(matches!(unstable.into_study(""), StudyError::Numerical(_)));
+}

@@ -139,12 +139,11 @@ pub fn rocking_peak(
     hi: f64,
     extra: &[f64],
 ) -> Result<(f64, f64), StudyError> {
-    let num = |e: crate::linearize::StochasticError| StudyError::Numerical(e.to_string());
-    let rp = sol.response(&[2]).map_err(num)?;
+    let rp = sol.response(&[2]).map_err(|e| e.into_study(""))?;
     let mut f = |w: f64| -> Result<f64, StudyError> {
         rp.auto_psd(w)
             .map(|v| v[0])
-            .map_err(|e| StudyError::Numerical(e.to_string()))
+            .map_err(|e| crate::linearize::StochasticError::from(e).into_study(""))
     };
     let n = PEAK_SEARCH_POINTS;
     let mut ws: Vec<f64> = (0..n)

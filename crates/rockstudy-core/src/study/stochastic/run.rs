@@ -91,7 +91,7 @@ pub(super) fn solve_at(
     lin: &LinearizeOptions,
 ) -> Result<Solution, StudyError> {
     linearize::solve(vehicle, &track.at_speed(speed), lin)
-        .map_err(|e| StudyError::Numerical(format!("at {speed} mph: {e}")))
+        .map_err(|e| e.into_study(&format!("at {speed} mph")))
 }
 
 pub(super) fn psd_of(
@@ -100,9 +100,7 @@ pub(super) fn psd_of(
     convention: PsdConvention,
 ) -> Result<Psd, StudyError> {
     let omegas = grid.omegas();
-    let s = sol
-        .psd(&[2, 1], &omegas)
-        .map_err(|e| StudyError::Numerical(e.to_string()))?;
+    let s = sol.psd(&[2, 1], &omegas).map_err(|e| e.into_study(""))?;
     // Seed convention → the requested one. For per-Hz, S is evaluated at ω = 2πf: same grid.
     let scale = convention.scale_from_seed();
     Ok(Psd {
