@@ -331,8 +331,8 @@ impl Collector for Scrape {
 mod tests {
     use super::*;
 
-    #[test]
-    fn the_histogram_is_cumulative() {
+    /// Metrics after one succeeded and one failed study and a retention pass, and a cluster.
+    fn recorded() -> (Metrics, Cluster) {
         let m = Metrics::new();
         m.record_finished(Status::Succeeded, 0.02);
         m.record_finished(Status::Failed, 2.0);
@@ -347,6 +347,12 @@ mod tests {
             slots: 6,
             chunks: vec![("done".into(), 4)],
         };
+        (m, cluster)
+    }
+
+    #[test]
+    fn the_histogram_is_cumulative() {
+        let (m, cluster) = recorded();
         let text = m.render(&HashMap::new(), 2, &cluster);
         assert!(text.contains("rockstudy_nodes{state=\"alive\"} 3"));
         assert!(text.contains("rockstudy_nodes{state=\"lost\"} 0"));
@@ -366,20 +372,7 @@ mod tests {
     /// it over, byte for byte: same names, order, help texts and number formats.
     #[test]
     fn the_exposition_is_unchanged() {
-        let m = Metrics::new();
-        m.record_finished(Status::Succeeded, 0.02);
-        m.record_finished(Status::Failed, 2.0);
-        m.record_retention(&Retained {
-            by_age: 2,
-            by_bytes: 1,
-            bytes_freed: 10,
-            stored_bytes: 99,
-        });
-        let cluster = Cluster {
-            nodes: vec![("alive", 3)],
-            slots: 6,
-            chunks: vec![("done".into(), 4)],
-        };
+        let (m, cluster) = recorded();
         let expected = "\
              # HELP rockstudy_queue_depth Studies waiting to run.\n\
              # TYPE rockstudy_queue_depth gauge\n\
