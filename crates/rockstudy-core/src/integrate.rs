@@ -262,8 +262,8 @@ fn locate(
     (hi, side == 1)
 }
 
-/// Cubic Hermite interpolant of one step from its end values and slopes (third order,
-/// enough to place a switch within the RK4 event tolerance).
+/// Cubic Hermite interpolant of one step from its end values and slopes (local error
+/// O(h⁴), enough to place a switch within the RK4 event tolerance).
 struct Hermite {
     h: f64,
     y0: Vec<f64>,
@@ -359,7 +359,7 @@ pub fn integrate<S: HybridSystem>(
                     let dense = Hermite::new(sys, t, &y_start, &w.k[0], step, &w.y_new);
                     stats.rhs_evaluations += 1;
                     let mut y_tau = y_start.clone();
-                    let (tau, _) = locate(
+                    let (mut tau, _) = locate(
                         |tau, out| {
                             dense.at(tau, &mut y_tau);
                             sys.events(t + tau, &y_tau, out);
@@ -369,7 +369,6 @@ pub fn integrate<S: HybridSystem>(
                         &ev_new,
                         event_tol,
                     );
-                    let mut tau = tau;
                     if tau < step {
                         rk4_step(sys, t, &y_start, tau, &mut w);
                         stats.rhs_evaluations += 4;
