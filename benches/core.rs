@@ -6,14 +6,14 @@ use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use rockstudy::study::{self, RunContext};
-use rockstudy::StudySpec;
+use rockstudy::{StudySpec, ValidSpec};
 use serde_json::json;
 
-fn spec(v: serde_json::Value) -> StudySpec {
+fn spec(v: serde_json::Value) -> ValidSpec {
     StudySpec::from_value(v).expect("valid bench spec")
 }
 
-fn run(s: &StudySpec) {
+fn run(s: &ValidSpec) {
     let cancel = AtomicBool::new(false);
     let progress = |_: u64, _: u64| {};
     study::run(

@@ -131,6 +131,14 @@ fn run(path: &str, csv: bool) -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    if csv && !spec.has_table() {
+        // Said before computing: the kind has no table whatever its result.
+        eprintln!(
+            "error: --csv: a `{}` study has no table; run it without --csv for its JSON",
+            spec.kind()
+        );
+        return ExitCode::from(2);
+    }
     let cancel = AtomicBool::new(false);
     let progress = |_done: u64, _total: u64| {};
     let ctx = rockstudy::study::RunContext {
@@ -143,7 +151,7 @@ fn run(path: &str, csv: bool) -> ExitCode {
                 eprintln!("warning: {w}");
             }
             if csv {
-                match rockstudy::study::csv::to_csv(&result) {
+                match spec.table(&result) {
                     Some(t) => out(&t),
                     None => {
                         eprintln!("error: this result has no table");

@@ -9,9 +9,8 @@ use rockstudy::model::VehicleModel;
 use rockstudy::params::VehicleParams;
 use rockstudy::scm::Scm;
 use rockstudy::simulate;
-use rockstudy::spec::{
-    FrictionModel, InitialCondition, Method, ModelKind, SimulateSpec, SolverSpec,
-};
+use rockstudy::simulate::SimulateSpec;
+use rockstudy::spec::{FrictionModel, InitialCondition, Method, ModelKind, SolverSpec};
 use rockstudy::track::TrackSpec;
 
 fn never() -> AtomicBool {

@@ -10,10 +10,11 @@ use rockstudy::integrate::{integrate, Scheme};
 use rockstudy::model::VehicleModel;
 use rockstudy::params::VehicleParams;
 use rockstudy::scm::Scm;
+use rockstudy::simulate::SimulateSpec;
 use rockstudy::simulate::{self, SimulateResult};
-use rockstudy::spec::{SimulateSpec, StudySpec};
 use rockstudy::stick_slip::{FrictionLaw, Phase};
 use rockstudy::track::TrackSpec;
+use rockstudy::StudySpec;
 use serde_json::{json, Value};
 
 fn never() -> AtomicBool {
@@ -21,7 +22,7 @@ fn never() -> AtomicBool {
 }
 
 fn simulate(v: Value) -> SimulateResult {
-    let spec = match StudySpec::from_value(v).expect("valid spec") {
+    let spec = match StudySpec::from_value(v).expect("valid spec").into_inner() {
         StudySpec::Simulate(s) => s,
         _ => unreachable!(),
     };
@@ -29,7 +30,7 @@ fn simulate(v: Value) -> SimulateResult {
 }
 
 fn simulate_spec(v: Value) -> SimulateSpec {
-    match StudySpec::from_value(v).expect("valid spec") {
+    match StudySpec::from_value(v).expect("valid spec").into_inner() {
         StudySpec::Simulate(s) => s,
         _ => unreachable!(),
     }

@@ -12,7 +12,8 @@ use rockstudy::periodic::{
     self, floquet, linearize, ContinuationOptions, ModelAt, PeriodicModel, PoincareMap, ScmAt,
     ShootingOptions,
 };
-use rockstudy::spec::{ModelKind, SimulateSpec};
+use rockstudy::simulate::SimulateSpec;
+use rockstudy::spec::ModelKind;
 use rockstudy::track::{RailState, TrackSpec};
 use rockstudy::StudySpec;
 

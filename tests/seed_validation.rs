@@ -5,7 +5,8 @@ use std::sync::atomic::AtomicBool;
 
 use rockstudy::params::VehicleParams;
 use rockstudy::simulate;
-use rockstudy::spec::{ModelKind, SimulateSpec};
+use rockstudy::simulate::SimulateSpec;
+use rockstudy::spec::ModelKind;
 use rockstudy::study::sweep::{self, SpeedRange, SweepMode, SweepSpec};
 use rockstudy::study::RunContext;
 
@@ -87,7 +88,7 @@ fn appendix_ii_case(initial: &str, alignment: &str) -> f64 {
         "criteria": {"settle_s": 0},
         "track": {"shape": "fourier", "harmonics": 3, "alignment": alignment}}))
     .unwrap();
-    let rockstudy::StudySpec::Simulate(s) = spec else {
+    let rockstudy::StudySpec::Simulate(s) = spec.into_inner() else {
         unreachable!()
     };
     let r = simulate::run(&s, &AtomicBool::new(false)).unwrap();

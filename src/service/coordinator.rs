@@ -23,9 +23,9 @@ use crate::service::worker::{
     claim_loop, retry_transient, Drive, RunFlags, Step, StopReason, WorkerContext,
     QUICK_STUDY_BUDGET,
 };
-use crate::spec::StudySpec;
 use crate::study::fanout::{self, Executor, Task, TaskOutput};
 use crate::study::{self, RunContext};
+use crate::StudySpec;
 
 /// How often a coordinator looks at a batch it waits for when no chunk-finished
 /// notification arrives (it wakes at once on one, from this or, on PostgreSQL, any node).

@@ -37,3 +37,11 @@ pub async fn succeeded_result(state: &AppState, row: &StudyRow) -> Result<String
         .await?
         .ok_or_else(|| ApiError::Internal(format!("study {} has no stored result", row.id)))
 }
+
+/// The stored spec of a study, decoded (it was validated when it was accepted).
+pub fn stored_spec(row: &StudyRow) -> Result<crate::StudySpec, ApiError> {
+    serde_json::from_str::<serde_json::Value>(&row.spec)
+        .map_err(|e| e.to_string())
+        .and_then(|v| crate::StudySpec::parse(v).map_err(|e| e.to_string()))
+        .map_err(|e| ApiError::Internal(format!("study {}: stored spec: {e}", row.id)))
+}

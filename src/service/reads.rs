@@ -29,6 +29,7 @@ use serde_json::{Map, Number, Value};
 use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 
 use crate::service::problem::ApiError;
+use crate::StudySpec;
 
 /// Bytes of one piece of a streamed body.
 const PIECE: usize = 256 * 1024;
@@ -292,16 +293,19 @@ impl Table {
         }
     }
 
-    /// Decode the table of a stored result (`None`: the result has none). Output is
-    /// byte for byte that of `study::csv::to_csv` on the decoded result.
-    pub fn decode(text: &str) -> Result<Option<Self>, serde_json::Error> {
+    /// Decode the table of a stored result of `spec` (`None`: the result has none).
+    /// Output is byte for byte that of the kind's [`StudySpec::table`] on the decoded
+    /// result.
+    pub fn decode(text: &str, spec: &StudySpec) -> Result<Option<Self>, serde_json::Error> {
         let mut de = serde_json::Deserializer::from_str(text);
         let top = TopLevel { columns_of: true }.deserialize(&mut de)?;
         de.end()?;
         if let Some((names, columns)) = top.columns {
             return Ok(Some(Table::Columns { names, columns }));
         }
-        Ok(crate::study::csv::to_csv(&Value::Object(top.rest)).map(|t| Table::Text(t.into())))
+        Ok(spec
+            .table(&Value::Object(top.rest))
+            .map(|t| Table::Text(t.into())))
     }
 
     /// The CSV as a body, written in pieces as it is sent; `permit` is held until done.
@@ -644,7 +648,10 @@ mod tests {
 
     fn csv_of(v: &Value) -> Option<String> {
         let text = v.to_string();
-        let t = Table::decode(&text).unwrap()?;
+        let spec =
+            crate::StudySpec::parse(serde_json::json!({"kind": "simulate", "speed_mph": 15}))
+                .unwrap();
+        let t = Table::decode(&text, &spec).unwrap()?;
         let rt = tokio::runtime::Builder::new_current_thread()
             .build()
             .unwrap();

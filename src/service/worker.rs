@@ -16,9 +16,9 @@ use crate::service::metrics::Metrics;
 use crate::service::store::{
     now_ms, Backend, ChunkOutcome, ChunkRow, Claim, Lane, Liveness, Store, StoreError,
 };
-use crate::spec::StudySpec;
 use crate::study::fanout::{self, Task, TaskOutput};
 use crate::study::RunContext;
+use crate::StudySpec;
 
 /// How often progress is written back (and cancellation and the time limit checked); the
 /// write renews the lease too.
@@ -387,7 +387,7 @@ async fn load(
             let spec = serde_json::from_str::<serde_json::Value>(&row.spec)
                 .map_err(|e| e.to_string())
                 .and_then(|v| StudySpec::from_value(v).map_err(|e| e.to_string()))
-                .map(Arc::new)
+                .map(|s| Arc::new(s.into_inner()))
                 .map_err(|e| LoadError::Bad(format!("the stored spec is no longer valid: {e}")))?;
             ctx.specs.put(&chunk.study_id, spec.clone());
             spec

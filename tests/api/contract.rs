@@ -193,12 +193,12 @@ fn the_kind_enum_and_vehicle_schema_match_the_library() {
         .iter()
         .filter_map(Value::as_str)
         .collect();
-    assert_eq!(kinds, rockstudy::spec::KINDS);
+    assert_eq!(kinds, rockstudy::study::KINDS);
     let mapping = doc["components"]["schemas"]["StudySpec"]["discriminator"]["mapping"]
         .as_object()
         .unwrap();
     let mut mapped: Vec<&str> = mapping.keys().map(String::as_str).collect();
-    let mut lib = rockstudy::spec::KINDS.to_vec();
+    let mut lib = rockstudy::study::KINDS.to_vec();
     mapped.sort();
     lib.sort();
     assert_eq!(mapped, lib);

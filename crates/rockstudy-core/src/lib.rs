@@ -28,4 +28,4 @@ pub mod track;
 pub mod track_psd;
 
 pub use error::{FieldError, SpecError, StudyError};
-pub use spec::StudySpec;
+pub use study::{StudySpec, ValidSpec};

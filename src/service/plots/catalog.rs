@@ -45,44 +45,12 @@ pub(super) fn title_of(name: &str) -> &'static str {
         .unwrap_or("")
 }
 
-/// The plot names a study of this spec offers.
+/// The plot names a study of this (stored, valid) spec offers: its kind's
+/// [`Study::plots`](crate::study::Study::plots); none for a spec that does not parse.
 pub fn names_for_spec(spec: &Value) -> Vec<&'static str> {
-    let kind = spec.get("kind").and_then(Value::as_str).unwrap_or("");
-    match kind {
-        "simulate" => vec!["rock_angle"],
-        "sweep" => {
-            if spec.get("mode").and_then(Value::as_str) == Some("steady_state") {
-                vec!["sweep", "branches"]
-            } else {
-                vec!["sweep"]
-            }
-        }
-        "sensitivity" => {
-            let mut v = Vec::new();
-            let has_params = spec
-                .get("parameters")
-                .and_then(Value::as_object)
-                .is_some_and(|o| !o.is_empty());
-            if has_params {
-                v.extend(["families", "peak_change"]);
-            }
-            if spec.get("morris").is_some_and(|m| !m.is_null()) {
-                v.push("morris");
-            }
-            v
-        }
-        "optimize" => vec!["history", "before_after"],
-        "stochastic" => {
-            if spec.get("speeds_mph").is_some_and(|s| !s.is_null()) {
-                vec!["rms_vs_speed"]
-            } else {
-                vec!["psd"]
-            }
-        }
-        "stochastic_optimize" => vec!["psd_before_after", "history"],
-        "monte_carlo" => vec!["psd_comparison"],
-        _ => vec![],
-    }
+    crate::StudySpec::parse(spec.clone())
+        .map(|s| s.plots())
+        .unwrap_or_default()
 }
 
 /// The `plots` list of a study.

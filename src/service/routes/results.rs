@@ -126,11 +126,15 @@ pub async fn result(
             Ok(resp)
         }
         Format::Csv => {
+            let spec = crate::service::lookup::stored_spec(&row)?;
+            if !spec.has_table() {
+                return Err(ApiError::NoTable);
+            }
             let (table, permit) = state
                 .reads
                 .get_or_make(&row.id, "csv", || async {
                     let body = succeeded_result(&state, &row).await?;
-                    let table = tokio::task::spawn_blocking(move || Table::decode(&body))
+                    let table = tokio::task::spawn_blocking(move || Table::decode(&body, &spec))
                         .await
                         .map_err(|e| ApiError::Internal(format!("csv task: {e}")))?
                         .map_err(|e| ApiError::Internal(format!("stored result: {e}")))?

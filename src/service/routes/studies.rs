@@ -20,7 +20,7 @@ use crate::service::store::{
 };
 use crate::service::worker::StopReason;
 use crate::service::AppState;
-use crate::spec::StudySpec;
+use crate::StudySpec;
 
 /// Seconds a client is told to wait when the queue is full.
 const RETRY_AFTER_S: u64 = 5;
@@ -167,21 +167,6 @@ fn idempotency_key(headers: &HeaderMap) -> Result<Option<String>, ApiError> {
     Ok(Some(s.to_string()))
 }
 
-/// The field to blame when a study is larger than the service allows.
-fn size_field(spec: &StudySpec) -> &'static str {
-    match spec {
-        StudySpec::Simulate(_) => "duration_s",
-        StudySpec::Sweep(_) => "speeds_mph",
-        StudySpec::Sensitivity(s) if s.morris.is_some() => "morris.trajectories",
-        StudySpec::Sensitivity(_) => "parameters",
-        StudySpec::Optimize(_) => "max_evaluations",
-        StudySpec::Stochastic(_) => "speeds_mph",
-        StudySpec::StochasticOptimize(_) => "max_evaluations",
-        StudySpec::MonteCarlo(_) => "realizations",
-        StudySpec::PeriodicResponse(_) => "continuation.max_points",
-    }
-}
-
 /// Past the limit, a body is still read (and dropped) up to this size, so the client
 /// gets its 413 instead of a connection reset; larger ones are cut off at once.
 fn drain_cap(limit: usize) -> usize {
@@ -259,7 +244,7 @@ pub async fn create(
     let max = state.settings.max_simulations;
     if total > max {
         return Err(ApiError::Validation(vec![FieldError::new(
-            size_field(&spec),
+            spec.size_field(),
             format!(
                 "the study needs {total} simulations; this service runs at most {max} per study"
             ),
@@ -350,13 +335,13 @@ pub async fn list(
         None => None,
     };
     let kind = match q.get("kind") {
-        Some(k) if crate::spec::KINDS.contains(&k.as_str()) => Some(k.clone()),
+        Some(k) if crate::study::KINDS.contains(&k.as_str()) => Some(k.clone()),
         Some(k) => {
             return Err(bad(
                 "kind",
                 format!(
                     "unknown kind `{k}`; one of {}",
-                    crate::spec::KINDS.join(", ")
+                    crate::study::KINDS.join(", ")
                 ),
             ))
         }

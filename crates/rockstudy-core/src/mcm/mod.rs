@@ -16,6 +16,10 @@
 //! velocity constraint on q, solved with the contact constraints by `stick_slip`; the
 //! regularized law F₀ sat(v / w) is kept as the reference.
 
+/// Default fixed RK4 step of the MCM [s]: the largest step whose 15-s runs are
+/// within 1 % of Dopri5 at rtol 1e-9 with the exact friction law (docs/MODEL.md §6).
+pub const DEFAULT_STEP_S: f64 = 0.005;
+
 mod constraint;
 mod equilibrium;
 mod evaluate;

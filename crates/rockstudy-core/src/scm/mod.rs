@@ -7,6 +7,10 @@
 //! stop K_G beyond the gib clearance). Forces are derived from the energy expressions
 //! (eqs. 5.1–5.5), not from the printed accelerations of §5.3.1 (see docs/MODEL.md).
 
+/// Default fixed RK4 step of the SCM [s]: the largest step whose 15-s runs are
+/// within 1 % of Dopri5 at rtol 1e-9 with the exact friction law (docs/MODEL.md §6).
+pub const DEFAULT_STEP_S: f64 = 0.001;
+
 mod compiled;
 mod elements;
 mod equilibrium;

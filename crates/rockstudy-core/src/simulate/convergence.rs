@@ -4,7 +4,8 @@
 use std::sync::atomic::AtomicBool;
 
 use crate::error::StudyError;
-use crate::spec::{Method, ModelKind, SimulateSpec, SolverSpec};
+use crate::simulate::SimulateSpec;
+use crate::spec::{Method, ModelKind, SolverSpec};
 
 use super::{run_once, ConvergenceCheck, ModelState, Numerics, SimulateResult};
 

@@ -1,8 +1,10 @@
 //! One time-domain run: model + vehicle + track + solver → time series and response measures.
 
 mod convergence;
+mod spec;
 
 pub use convergence::verify;
+pub use spec::SimulateSpec;
 
 use std::sync::atomic::AtomicBool;
 
@@ -15,8 +17,7 @@ use crate::mcm::Mcm;
 use crate::model::{Sample, VehicleModel};
 use crate::scm::Scm;
 use crate::spec::{
-    CriteriaSpec, FrictionModel, InitialCondition, Method, ModelKind, SimulateSpec, SolverSpec,
-    StartKind,
+    CriteriaSpec, FrictionModel, InitialCondition, Method, ModelKind, SolverSpec, StartKind,
 };
 use crate::stick_slip::{FrictionLaw, Phases};
 

@@ -49,45 +49,107 @@ where
 /// CSV of the result's main table, or `None` if it has none.
 pub fn to_csv(result: &Value) -> Option<String> {
     if let Some(ts) = result.get("time_series").and_then(Value::as_object) {
-        let cols: Vec<(&String, &Vec<Value>)> = ts
-            .iter()
-            .filter_map(|(k, v)| v.as_array().map(|a| (k, a)))
-            .collect();
-        let n = cols.first().map(|c| c.1.len()).unwrap_or(0);
-        let mut w = writer();
-        record(&mut w, cols.iter().map(|c| c.0.as_str()));
-        for i in 0..n {
-            let row = cols
-                .iter()
-                .map(|c| c.1.get(i).map(cell_text).unwrap_or_default());
-            record(&mut w, row);
-        }
-        return Some(finish(w));
+        return Some(columns_to_csv(ts));
     }
     for key in ["points", "rows", "history"] {
         if let Some(rows) = result.get(key).and_then(Value::as_array) {
-            let mut header: Vec<String> = Vec::new();
-            for r in rows {
-                if let Some(o) = r.as_object() {
-                    for (k, v) in o {
-                        if !v.is_object() && !v.is_array() && !header.contains(k) {
-                            header.push(k.clone());
-                        }
-                    }
-                }
-            }
-            let mut w = writer();
-            record(&mut w, &header);
-            for r in rows {
-                let row = header
-                    .iter()
-                    .map(|k| r.get(k).map(cell_text).unwrap_or_default());
-                record(&mut w, row);
-            }
-            return Some(finish(w));
+            return Some(rows_to_csv(rows));
         }
     }
     None
+}
+
+/// CSV of an object of equally long arrays (a time series, a PSD): one column per
+/// array, in order, as many rows as the first has; scalar members are left out.
+pub fn columns_to_csv(obj: &serde_json::Map<String, Value>) -> String {
+    let cols: Vec<(&String, &Vec<Value>)> = obj
+        .iter()
+        .filter_map(|(k, v)| v.as_array().map(|a| (k, a)))
+        .collect();
+    let n = cols.first().map(|c| c.1.len()).unwrap_or(0);
+    let mut w = writer();
+    record(&mut w, cols.iter().map(|c| c.0.as_str()));
+    for i in 0..n {
+        let row = cols
+            .iter()
+            .map(|c| c.1.get(i).map(cell_text).unwrap_or_default());
+        record(&mut w, row);
+    }
+    finish(w)
+}
+
+/// CSV of an array of objects: one column per scalar field (in order of first
+/// appearance), one row per object; nested objects and arrays are left out.
+pub fn rows_to_csv(rows: &[Value]) -> String {
+    let flat: Vec<Vec<(String, &Value)>> = rows
+        .iter()
+        .map(|r| {
+            let mut cells = Vec::new();
+            flatten("", r, &mut cells);
+            cells
+        })
+        .collect();
+    let mut header: Vec<&str> = Vec::new();
+    for cells in &flat {
+        for (k, _) in cells {
+            if !header.contains(&k.as_str()) {
+                header.push(k);
+            }
+        }
+    }
+    let mut w = writer();
+    record(&mut w, &header);
+    for cells in &flat {
+        let row = header.iter().map(|h| {
+            cells
+                .iter()
+                .find(|(k, _)| k == h)
+                .map(|(_, v)| cell_text(v))
+                .unwrap_or_default()
+        });
+        record(&mut w, row);
+    }
+    finish(w)
+}
+
+/// The scalar leaves of `v` under dotted names (`probability.wheel_lift`); arrays are
+/// left out (a column cannot hold them).
+fn flatten<'a>(prefix: &str, v: &'a Value, out: &mut Vec<(String, &'a Value)>) {
+    match v {
+        Value::Object(o) => {
+            for (k, x) in o {
+                let name = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
+                flatten(&name, x, out);
+            }
+        }
+        Value::Array(_) => {}
+        scalar => out.push((prefix.to_string(), scalar)),
+    }
+}
+
+/// The rows of `result[key]` (an array of objects), each with a first column `label`
+/// set to `value` — e.g. the points of a sweep branch tagged with the branch's name.
+pub fn labelled_rows(result: &Value, pointer: &str, label: &str, value: &str) -> Vec<Value> {
+    result
+        .pointer(pointer)
+        .and_then(Value::as_array)
+        .map(|rows| {
+            rows.iter()
+                .map(|r| {
+                    let mut o = serde_json::Map::new();
+                    o.insert(label.to_string(), Value::String(value.to_string()));
+                    if let Some(src) = r.as_object() {
+                        o.extend(src.iter().map(|(k, v)| (k.clone(), v.clone())));
+                    }
+                    Value::Object(o)
+                })
+                .collect()
+        })
+        .unwrap_or_default()
 }
 
 #[cfg(test)]

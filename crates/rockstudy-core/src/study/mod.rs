@@ -8,10 +8,13 @@
 
 pub mod csv;
 pub mod fanout;
+pub mod kind;
 pub mod monte_carlo;
 pub mod optimize;
 pub mod periodic;
+pub mod registry;
 pub mod sensitivity;
+pub mod simulate;
 pub mod stochastic;
 pub mod sweep;
 mod welch;
@@ -20,12 +23,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
 
 pub use fanout::{run_task, task_simulations, Executor, LocalExecutor, Task, TaskOutput, Variant};
+pub use kind::Study;
 pub use optimize::OptimizeSpec;
+pub use registry::{StudySpec, ValidSpec, KINDS, MAX_SIMULATIONS};
 pub use sensitivity::SensitivitySpec;
 pub use sweep::SweepSpec;
 
 use crate::error::StudyError;
-use crate::spec::StudySpec;
 
 /// Hooks the caller (CLI or service) gives a running study.
 pub struct RunContext<'a> {
@@ -79,14 +83,14 @@ impl<'a> Counter<'a> {
 }
 
 /// Run a validated study in process and return its result document.
-pub fn run(spec: &StudySpec, ctx: &RunContext) -> Result<serde_json::Value, StudyError> {
+pub fn run(spec: &ValidSpec, ctx: &RunContext) -> Result<serde_json::Value, StudyError> {
     run_with(spec, ctx, &LocalExecutor { spec })
 }
 
 /// Run a validated study with its tasks executed by `exec`; the result is bit-for-bit the
 /// one [`run`] returns, whatever executor runs the tasks.
 pub fn run_with(
-    spec: &StudySpec,
+    spec: &ValidSpec,
     ctx: &RunContext,
     exec: &dyn Executor,
 ) -> Result<serde_json::Value, StudyError> {

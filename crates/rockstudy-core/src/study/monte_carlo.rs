@@ -15,15 +15,16 @@ use crate::linearize::{self, LinearizeOptions};
 use crate::lyapunov::{solve_continuous_lyapunov, PsdConvention};
 use crate::model::VehicleModel;
 use crate::params::VehicleParams;
+use crate::params::VehiclePreset;
 use crate::rng::Rng;
 use crate::scm::{Law, Scm};
 use crate::simulate::scheme_for;
-use crate::spec::{FrictionModel, Method, ModelKind, SolverSpec, StudySpec};
+use crate::spec::{FrictionModel, Method, ModelKind, SolverSpec};
 use crate::stick_slip::FrictionLaw;
 use crate::study::fanout::{self, Batches, Task, TaskOutput};
 use crate::study::stochastic::{default_speed, scm, TrackPsdSpec};
 use crate::study::welch::welch;
-use crate::study::RunContext;
+use crate::study::{RunContext, Study};
 use crate::track::{RailInput, TimeSamples};
 
 /// `kind: "monte_carlo"`.
@@ -551,7 +552,7 @@ fn realization_with(
 
 /// Run a Monte Carlo study in process.
 pub fn run(spec: &MonteCarloSpec, ctx: &RunContext) -> Result<MonteCarloResult, StudyError> {
-    fanout::locally(StudySpec::MonteCarlo(spec.clone()), ctx, |b| drive(spec, b))
+    fanout::in_one_piece(spec, ctx, drive)
 }
 
 /// Driver of a Monte Carlo study: the linearization, one batch of realization tasks, and
@@ -676,6 +677,65 @@ pub(crate) fn drive(spec: &MonteCarloSpec, b: &Batches) -> Result<MonteCarloResu
         wheel_lift_fraction: realizations.iter().filter(|r| r.wheel_lift).count() as f64 / n,
         numerics,
     })
+}
+
+impl Study for MonteCarloSpec {
+    const KIND: &'static str = "monte_carlo";
+    const PRESET: VehiclePreset = VehiclePreset::AppendixViii;
+    type Output = MonteCarloResult;
+
+    fn validate(&self, v: &mut Validator) {
+        MonteCarloSpec::validate(self, v)
+    }
+
+    fn total_simulations(&self) -> u64 {
+        MonteCarloSpec::total_simulations(self)
+    }
+
+    fn size_field(&self) -> &'static str {
+        "realizations"
+    }
+
+    fn vehicle(&self) -> &VehicleParams {
+        &self.vehicle
+    }
+
+    fn whole(&self, ctx: &RunContext) -> Result<MonteCarloResult, StudyError> {
+        run(self, ctx)
+    }
+
+    fn fans_out(&self) -> bool {
+        true
+    }
+
+    fn drive(&self, b: &Batches) -> Result<MonteCarloResult, StudyError> {
+        drive(self, b)
+    }
+
+    fn task(&self, task: &Task, ctx: &RunContext) -> Option<Result<TaskOutput, StudyError>> {
+        let Task::Realization { index } = task else {
+            return None;
+        };
+        Some(if *index < self.realizations {
+            ctx.check()
+                .and_then(|()| realization(self, *index, ctx.cancel))
+                .and_then(fanout::realization_output)
+        } else {
+            Err(fanout::foreign(format!(
+                "realization {index} is out of range: the study has {}",
+                self.realizations
+            )))
+        })
+    }
+
+    /// Statistics and two PSDs, no table of rows.
+    fn has_table(&self) -> bool {
+        false
+    }
+
+    fn plots(&self) -> Vec<&'static str> {
+        vec!["psd_comparison"]
+    }
 }
 
 #[cfg(test)]

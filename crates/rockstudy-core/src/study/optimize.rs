@@ -9,11 +9,11 @@ use serde::{Deserialize, Serialize};
 use crate::error::{StudyError, Validator};
 use crate::minimax::{self, OptMethod, OptOptions};
 use crate::params::VehicleParams;
-use crate::spec::{default_duration, CriteriaSpec, ModelKind, SolverSpec, StudySpec};
-use crate::study::fanout::{self, Batches, Variant};
+use crate::spec::{default_duration, CriteriaSpec, ModelKind, SolverSpec};
+use crate::study::fanout::{self, Batches, Task, TaskOutput, Variant};
 use crate::study::sensitivity::{apply_param, check_param_name, param_value};
 use crate::study::sweep::{NumericsSummary, SpeedRange, SweepMode, SweepPoint, SweepSpec};
-use crate::study::RunContext;
+use crate::study::{RunContext, Study};
 use crate::track::TrackSpec;
 
 /// What is minimized (the max over the speed range of a measure).
@@ -375,7 +375,7 @@ pub struct OptimizeResult {
 
 /// Run an optimization in process.
 pub fn run(spec: &OptimizeSpec, ctx: &RunContext) -> Result<OptimizeResult, StudyError> {
-    fanout::locally(StudySpec::Optimize(spec.clone()), ctx, |b| drive(spec, b))
+    fanout::in_one_piece(spec, ctx, drive)
 }
 
 /// Driver of an optimization: a batch per objective call holding the sweeps of its
@@ -518,4 +518,65 @@ pub(crate) fn drive(spec: &OptimizeSpec, b: &Batches) -> Result<OptimizeResult, 
         numerics: reported,
         search_numerics: numerics,
     })
+}
+
+impl Study for OptimizeSpec {
+    const KIND: &'static str = "optimize";
+    type Output = OptimizeResult;
+
+    fn validate(&self, v: &mut Validator) {
+        OptimizeSpec::validate(self, v)
+    }
+
+    fn total_simulations(&self) -> u64 {
+        OptimizeSpec::total_simulations(self)
+    }
+
+    fn size_field(&self) -> &'static str {
+        "max_evaluations"
+    }
+
+    fn vehicle(&self) -> &VehicleParams {
+        &self.vehicle
+    }
+
+    fn whole(&self, ctx: &RunContext) -> Result<OptimizeResult, StudyError> {
+        run(self, ctx)
+    }
+
+    fn fans_out(&self) -> bool {
+        true
+    }
+
+    fn drive(&self, b: &Batches) -> Result<OptimizeResult, StudyError> {
+        drive(self, b)
+    }
+
+    fn task(&self, task: &Task, ctx: &RunContext) -> Option<Result<TaskOutput, StudyError>> {
+        let Task::Point { variant, speed } = task else {
+            return None;
+        };
+        let sweep = match variant {
+            Variant::Base => Some(self.sweep(self.vehicle.clone(), self.track.clone())),
+            Variant::Design { x } => {
+                let vars = self.design_vars();
+                (x.len() == vars.len() && x.iter().all(|v| v.is_finite())).then(|| {
+                    let (veh, tr) = self.with_design(&vars, x);
+                    self.sweep(veh, tr)
+                })
+            }
+            _ => None,
+        };
+        Some(fanout::point_output(
+            Self::KIND,
+            sweep,
+            variant,
+            *speed,
+            ctx,
+        ))
+    }
+
+    fn plots(&self) -> Vec<&'static str> {
+        vec!["history", "before_after"]
+    }
 }

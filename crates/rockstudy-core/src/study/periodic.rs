@@ -10,7 +10,7 @@ use crate::error::{StudyError, Validator};
 use crate::params::VehicleParams;
 use crate::periodic::{self, Bifurcation, ContinuationOptions, Orbit, ScmAt, ShootingOptions};
 use crate::spec::ModelKind;
-use crate::study::RunContext;
+use crate::study::{RunContext, Study};
 use crate::track::TrackSpec;
 
 /// Speeds of the curve [mph]: it starts from the settled response at `from` and ends once
@@ -369,4 +369,51 @@ pub fn run(spec: &PeriodicSpec, ctx: &RunContext) -> Result<PeriodicResult, Stud
         flow_runs: curve.flow_runs,
         kinks_skipped: curve.kinks,
     })
+}
+
+impl Study for PeriodicSpec {
+    const KIND: &'static str = "periodic_response";
+    type Output = PeriodicResult;
+
+    fn validate(&self, v: &mut Validator) {
+        PeriodicSpec::validate(self, v)
+    }
+
+    fn total_simulations(&self) -> u64 {
+        PeriodicSpec::total_simulations(self)
+    }
+
+    fn size_field(&self) -> &'static str {
+        "continuation.max_points"
+    }
+
+    fn vehicle(&self) -> &VehicleParams {
+        &self.vehicle
+    }
+
+    fn whole(&self, ctx: &RunContext) -> Result<PeriodicResult, StudyError> {
+        run(self, ctx)
+    }
+
+    /// One row per orbit of every branch, the branch's index and stability first.
+    fn table(&self, result: &serde_json::Value) -> Option<String> {
+        let branches = result.get("branches")?.as_array()?;
+        let mut rows = Vec::new();
+        for (i, b) in branches.iter().enumerate() {
+            let stable = b.get("stable").and_then(serde_json::Value::as_bool);
+            let label = match stable {
+                Some(true) => format!("{i}-stable"),
+                Some(false) => format!("{i}-unstable"),
+                None => i.to_string(),
+            };
+            rows.extend(crate::study::csv::labelled_rows(
+                b, "/points", "branch", &label,
+            ));
+        }
+        Some(crate::study::csv::rows_to_csv(&rows))
+    }
+
+    fn plots(&self) -> Vec<&'static str> {
+        vec![]
+    }
 }

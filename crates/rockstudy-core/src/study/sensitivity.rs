@@ -7,12 +7,12 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{StudyError, Validator};
 use crate::params::{VehicleParams, PARAM_NAMES};
-use crate::spec::{default_duration, CriteriaSpec, ModelKind, SolverSpec, StudySpec};
-use crate::study::fanout::{self, Batches, Variant};
+use crate::spec::{default_duration, CriteriaSpec, ModelKind, SolverSpec};
+use crate::study::fanout::{self, Batches, Task, TaskOutput, Variant};
 use crate::study::sweep::{
     self, NumericsSummary, Peak, SpeedRange, SweepMode, SweepPoint, SweepSpec,
 };
-use crate::study::RunContext;
+use crate::study::{RunContext, Study};
 use crate::track::TrackSpec;
 
 /// Track parameters a study may vary besides the vehicle's.
@@ -288,9 +288,7 @@ pub struct Baseline {
 
 /// Run a sensitivity study in process.
 pub fn run(spec: &SensitivitySpec, ctx: &RunContext) -> Result<SensitivityResult, StudyError> {
-    fanout::locally(StudySpec::Sensitivity(spec.clone()), ctx, |b| {
-        drive(spec, b)
-    })
+    fanout::in_one_piece(spec, ctx, drive)
 }
 
 /// Driver of a sensitivity study: one batch holding the baseline sweep, every (parameter,
@@ -457,5 +455,98 @@ fn morris_effects(m: &MorrisSpec, d: &MorrisDesign, peaks: &[f64]) -> MorrisResu
         levels: m.levels,
         seed: m.seed,
         effects: out,
+    }
+}
+
+impl Study for SensitivitySpec {
+    const KIND: &'static str = "sensitivity";
+    type Output = SensitivityResult;
+
+    fn validate(&self, v: &mut Validator) {
+        SensitivitySpec::validate(self, v)
+    }
+
+    fn total_simulations(&self) -> u64 {
+        SensitivitySpec::total_simulations(self)
+    }
+
+    fn size_field(&self) -> &'static str {
+        if self.morris.is_some() {
+            "morris.trajectories"
+        } else {
+            "parameters"
+        }
+    }
+
+    fn vehicle(&self) -> &VehicleParams {
+        &self.vehicle
+    }
+
+    fn whole(&self, ctx: &RunContext) -> Result<SensitivityResult, StudyError> {
+        run(self, ctx)
+    }
+
+    fn fans_out(&self) -> bool {
+        true
+    }
+
+    fn drive(&self, b: &Batches) -> Result<SensitivityResult, StudyError> {
+        drive(self, b)
+    }
+
+    fn task(&self, task: &Task, ctx: &RunContext) -> Option<Result<TaskOutput, StudyError>> {
+        let Task::Point { variant, speed } = task else {
+            return None;
+        };
+        let sweep = match variant {
+            Variant::Base => Some(self.sweep(self.vehicle.clone(), self.track.clone())),
+            Variant::Param { name, value }
+                if self
+                    .parameters
+                    .get(name)
+                    .is_some_and(|vs| vs.contains(value)) =>
+            {
+                let (mut veh, mut tr) = (self.vehicle.clone(), self.track.clone());
+                apply_param(&mut veh, &mut tr, name, *value);
+                Some(self.sweep(veh, tr))
+            }
+            Variant::Morris { u } => match &self.morris {
+                Some(m) if u.len() == m.ranges.len() && u.iter().all(|x| x.is_finite()) => {
+                    let (veh, tr) = self.morris_point(m, u);
+                    Some(self.sweep(veh, tr))
+                }
+                _ => None,
+            },
+            _ => None,
+        };
+        Some(fanout::point_output(
+            Self::KIND,
+            sweep,
+            variant,
+            *speed,
+            ctx,
+        ))
+    }
+
+    /// One-at-a-time rows (parameter, value, peak, change); a Morris-only study gives its
+    /// elementary effects (parameter, μ, μ*, σ) instead.
+    fn table(&self, result: &serde_json::Value) -> Option<String> {
+        if self.parameters.is_empty() {
+            let effects = result.pointer("/morris/effects")?.as_array()?;
+            Some(crate::study::csv::rows_to_csv(effects))
+        } else {
+            crate::study::csv::to_csv(result)
+        }
+    }
+
+    fn plots(&self) -> Vec<&'static str> {
+        let mut v = Vec::new();
+        if !self.parameters.is_empty() {
+            v.extend(["families", "peak_change"]);
+        }
+        if self.morris.is_some() {
+            v.push("morris");
+        }
+        v
     }
 }

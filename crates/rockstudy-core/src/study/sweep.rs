@@ -7,10 +7,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{StudyError, Validator};
 use crate::params::VehicleParams;
+use crate::simulate::SimulateSpec;
 use crate::simulate::{self, ModelState, SimulateResult};
-use crate::spec::{default_duration, CriteriaSpec, ModelKind, SimulateSpec, SolverSpec, StudySpec};
-use crate::study::fanout::{self, Batches, Variant};
-use crate::study::{Counter, RunContext};
+use crate::spec::{default_duration, CriteriaSpec, ModelKind, SolverSpec};
+use crate::study::fanout::{self, Batches, Task, TaskOutput, Variant};
+use crate::study::{Counter, RunContext, Study};
 use crate::track::TrackSpec;
 
 /// An inclusive range of speeds [mph].
@@ -433,9 +434,7 @@ pub(crate) fn point(
 /// Run a sweep in process.
 pub fn run(spec: &SweepSpec, ctx: &RunContext) -> Result<SweepResult, StudyError> {
     match spec.mode {
-        SweepMode::Transient => {
-            fanout::locally(StudySpec::Sweep(spec.clone()), ctx, |b| transient(spec, b))
-        }
+        SweepMode::Transient => fanout::in_one_piece(spec, ctx, transient),
         SweepMode::SteadyState => steady_state(spec, ctx),
     }
 }
@@ -599,6 +598,80 @@ fn hysteresis(up: &[SweepPoint], down: &[SweepPoint], opts: &SteadyOptions) -> O
     match (differing.first(), differing.last()) {
         (Some(a), Some(b)) => Some([*a, *b]),
         _ => None,
+    }
+}
+
+impl Study for SweepSpec {
+    const KIND: &'static str = "sweep";
+    type Output = SweepResult;
+
+    fn validate(&self, v: &mut Validator) {
+        SweepSpec::validate(self, v)
+    }
+
+    fn total_simulations(&self) -> u64 {
+        SweepSpec::total_simulations(self)
+    }
+
+    fn size_field(&self) -> &'static str {
+        "speeds_mph"
+    }
+
+    fn vehicle(&self) -> &VehicleParams {
+        &self.vehicle
+    }
+
+    fn whole(&self, ctx: &RunContext) -> Result<SweepResult, StudyError> {
+        run(self, ctx)
+    }
+
+    /// A transient sweep's speeds are independent runs; a steady-state sweep is one
+    /// continuation (each speed starts from the last).
+    fn fans_out(&self) -> bool {
+        self.mode == SweepMode::Transient
+    }
+
+    fn drive(&self, b: &Batches) -> Result<SweepResult, StudyError> {
+        transient(self, b)
+    }
+
+    fn task(&self, task: &Task, ctx: &RunContext) -> Option<Result<TaskOutput, StudyError>> {
+        let Task::Point { variant, speed } = task else {
+            return None;
+        };
+        let sweep =
+            (self.mode == SweepMode::Transient && *variant == Variant::Base).then(|| self.clone());
+        Some(fanout::point_output(
+            Self::KIND,
+            sweep,
+            variant,
+            *speed,
+            ctx,
+        ))
+    }
+
+    /// One row per speed; a steady-state sweep gives both branches, told apart by the
+    /// first column `branch` (the worst case is often on the down branch).
+    fn table(&self, result: &serde_json::Value) -> Option<String> {
+        if result.get("branches").is_some_and(|b| b.is_object()) {
+            let mut rows = crate::study::csv::labelled_rows(result, "/branches/up", "branch", "up");
+            rows.extend(crate::study::csv::labelled_rows(
+                result,
+                "/branches/down",
+                "branch",
+                "down",
+            ));
+            Some(crate::study::csv::rows_to_csv(&rows))
+        } else {
+            crate::study::csv::to_csv(result)
+        }
+    }
+
+    fn plots(&self) -> Vec<&'static str> {
+        match self.mode {
+            SweepMode::SteadyState => vec!["sweep", "branches"],
+            SweepMode::Transient => vec!["sweep"],
+        }
     }
 }
 

@@ -18,10 +18,9 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{FieldError, SpecError, StudyError};
-use crate::spec::StudySpec;
-use crate::study::monte_carlo::{self, Realization};
-use crate::study::sweep::{self, SweepMode, SweepPoint, SweepSpec};
-use crate::study::{optimize, sensitivity, stochastic, Counter, RunContext};
+use crate::study::monte_carlo::Realization;
+use crate::study::sweep::{self, SweepPoint, SweepSpec};
+use crate::study::{RunContext, StudySpec};
 
 /// Which vehicle and track a [`Task::Point`] simulates, relative to the study spec.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -106,39 +105,49 @@ pub fn task_simulations(spec: &StudySpec, task: &Task) -> u64 {
 /// `task`) for a task that does not belong to `spec`.
 pub fn run_task(spec: &StudySpec, task: &Task, ctx: &RunContext) -> Result<TaskOutput, StudyError> {
     match task {
-        Task::Point { variant, speed } => {
-            ctx.check()?;
-            let sweep = point_sweep(spec, variant)?;
-            let speeds = sweep.speeds_mph.speeds();
-            let v = *speeds.get(*speed).ok_or_else(|| {
-                foreign(format!(
-                    "speed index {speed} is out of range: the study has {} speeds",
-                    speeds.len()
-                ))
-            })?;
-            let p = sweep::point(&sweep, v, ctx.cancel)?;
-            finite(&point_floats(&p), "point")?;
-            Ok(TaskOutput::Point(p))
-        }
-        Task::Realization { index } => match spec {
-            StudySpec::MonteCarlo(s) if *index < s.realizations => {
-                ctx.check()?;
-                let r = monte_carlo::realization(s, *index, ctx.cancel)?;
-                finite(&r.theta_c_rad, "realization")?;
-                finite(&[r.max_abs_rock_angle_rad], "realization")?;
-                Ok(TaskOutput::Realization(r))
-            }
-            StudySpec::MonteCarlo(s) => Err(foreign(format!(
-                "realization {index} is out of range: the study has {}",
-                s.realizations
-            ))),
-            _ => Err(foreign(format!(
-                "a realization task does not belong to a `{}` study",
+        Task::Whole => Ok(TaskOutput::Whole(spec.as_study().whole_value(ctx)?)),
+        _ => spec.as_study().task(task, ctx).unwrap_or_else(|| {
+            Err(foreign(format!(
+                "task {task:?} does not belong to a `{}` study",
                 spec.kind()
-            ))),
-        },
-        Task::Whole => Ok(TaskOutput::Whole(whole(spec, ctx)?)),
+            )))
+        }),
     }
+}
+
+/// Output of the point task at `speed` of the transient sweep `sweep` (what a kind's
+/// [`Study::task`](super::Study::task) answers for a [`Task::Point`] of its variants;
+/// `None`: the variant is not one of the study's).
+pub(crate) fn point_output(
+    kind: &str,
+    sweep: Option<SweepSpec>,
+    variant: &Variant,
+    speed: usize,
+    ctx: &RunContext,
+) -> Result<TaskOutput, StudyError> {
+    let sweep = sweep.ok_or_else(|| {
+        foreign(format!(
+            "a point task of variant {variant:?} does not belong to this `{kind}` study"
+        ))
+    })?;
+    ctx.check()?;
+    let speeds = sweep.speeds_mph.speeds();
+    let v = *speeds.get(speed).ok_or_else(|| {
+        foreign(format!(
+            "speed index {speed} is out of range: the study has {} speeds",
+            speeds.len()
+        ))
+    })?;
+    let p = sweep::point(&sweep, v, ctx.cancel)?;
+    finite(&point_floats(&p), "point")?;
+    Ok(TaskOutput::Point(p))
+}
+
+/// Output of a Monte Carlo realization task, its floats checked finite.
+pub(crate) fn realization_output(r: Realization) -> Result<TaskOutput, StudyError> {
+    finite(&r.theta_c_rad, "realization")?;
+    finite(&[r.max_abs_rock_angle_rad], "realization")?;
+    Ok(TaskOutput::Realization(r))
 }
 
 /// In-process executor: the tasks of a batch run in parallel on the rayon pool; progress
@@ -182,7 +191,7 @@ impl Executor for LocalExecutor<'_> {
 
 /// The batches of one running driver and the study's progress over them, which stays exact
 /// and monotone across batches, skipped work and the executor's own reports.
-pub(crate) struct Batches<'a> {
+pub struct Batches<'a> {
     spec: &'a StudySpec,
     exec: &'a dyn Executor,
     ctx: &'a RunContext<'a>,
@@ -267,22 +276,7 @@ pub(crate) fn drive(
     exec: &dyn Executor,
 ) -> Result<serde_json::Value, StudyError> {
     let b = Batches::start(spec, exec, ctx);
-    let value = match spec {
-        StudySpec::Sweep(s) if s.mode == SweepMode::Transient => encode(sweep::transient(s, &b)?)?,
-        StudySpec::Sensitivity(s) => encode(sensitivity::drive(s, &b)?)?,
-        StudySpec::Optimize(s) => encode(optimize::drive(s, &b)?)?,
-        StudySpec::MonteCarlo(s) => encode(monte_carlo::drive(s, &b)?)?,
-        // Sequential (steady-state continuation, minimization over cheap evaluations) or a
-        // single run: one task. `whole` must not come back here for these kinds.
-        StudySpec::Simulate(_)
-        | StudySpec::Sweep(_)
-        | StudySpec::Stochastic(_)
-        | StudySpec::StochasticOptimize(_)
-        | StudySpec::PeriodicResponse(_) => match b.run(vec![Task::Whole])?.pop() {
-            Some(TaskOutput::Whole(v)) => v,
-            _ => return Err(unexpected("whole")),
-        },
-    };
+    let value = spec.as_study().drive_value(&b)?;
     b.finish();
     Ok(value)
 }
@@ -300,68 +294,18 @@ pub(crate) fn locally<T>(
     Ok(out)
 }
 
-/// The result document of a [`Task::Whole`].
-fn whole(spec: &StudySpec, ctx: &RunContext) -> Result<serde_json::Value, StudyError> {
-    match spec {
-        StudySpec::Simulate(s) => {
-            let counter = Counter::new(ctx, 1);
-            let r = crate::simulate::run(s, ctx.cancel)?;
-            counter.finish();
-            encode(r)
-        }
-        StudySpec::Sweep(s) if s.mode == SweepMode::SteadyState => {
-            encode(sweep::steady_state(s, ctx)?)
-        }
-        StudySpec::Stochastic(s) => encode(stochastic::run(s, ctx)?),
-        StudySpec::StochasticOptimize(s) => encode(stochastic::optimize(s, ctx)?),
-        StudySpec::PeriodicResponse(s) => encode(super::periodic::run(s, ctx)?),
-        // The kinds that fan out, run here in one piece (their drivers send no Whole task).
-        StudySpec::Sweep(_)
-        | StudySpec::Sensitivity(_)
-        | StudySpec::Optimize(_)
-        | StudySpec::MonteCarlo(_) => drive(spec, ctx, &LocalExecutor { spec }),
-    }
-}
-
-/// The transient sweep a point task of `variant` belongs to.
-fn point_sweep(spec: &StudySpec, variant: &Variant) -> Result<SweepSpec, StudyError> {
-    let wrong = || {
-        foreign(format!(
-            "a point task of variant {variant:?} does not belong to this `{}` study",
-            spec.kind()
-        ))
-    };
-    match (spec, variant) {
-        (StudySpec::Sweep(s), Variant::Base) if s.mode == SweepMode::Transient => Ok(s.clone()),
-        (StudySpec::Sensitivity(s), Variant::Base) => {
-            Ok(s.sweep(s.vehicle.clone(), s.track.clone()))
-        }
-        (StudySpec::Sensitivity(s), Variant::Param { name, value }) => {
-            if !s.parameters.get(name).is_some_and(|vs| vs.contains(value)) {
-                return Err(wrong());
-            }
-            let (mut veh, mut tr) = (s.vehicle.clone(), s.track.clone());
-            sensitivity::apply_param(&mut veh, &mut tr, name, *value);
-            Ok(s.sweep(veh, tr))
-        }
-        (StudySpec::Sensitivity(s), Variant::Morris { u }) => match &s.morris {
-            Some(m) if u.len() == m.ranges.len() && u.iter().all(|x| x.is_finite()) => {
-                let (veh, tr) = s.morris_point(m, u);
-                Ok(s.sweep(veh, tr))
-            }
-            _ => Err(wrong()),
-        },
-        (StudySpec::Optimize(s), Variant::Base) => Ok(s.sweep(s.vehicle.clone(), s.track.clone())),
-        (StudySpec::Optimize(s), Variant::Design { x }) => {
-            let vars = s.design_vars();
-            if x.len() != vars.len() || !x.iter().all(|v| v.is_finite()) {
-                return Err(wrong());
-            }
-            let (veh, tr) = s.with_design(&vars, x);
-            Ok(s.sweep(veh, tr))
-        }
-        _ => Err(wrong()),
-    }
+/// A study that fans out, run in one piece in this process (its [`Study::whole`]).
+///
+/// [`Study::whole`]: super::Study::whole
+pub(crate) fn in_one_piece<S, T>(
+    spec: &S,
+    ctx: &RunContext,
+    driver: impl FnOnce(&S, &Batches) -> Result<T, StudyError>,
+) -> Result<T, StudyError>
+where
+    S: Clone + Into<StudySpec>,
+{
+    locally(spec.clone().into(), ctx, |b| driver(spec, b))
 }
 
 /// Point tasks of one transient sweep of `variant`: one per speed, in speed order.
@@ -412,7 +356,7 @@ pub(crate) fn unexpected(expected: &str) -> StudyError {
 }
 
 /// A task that does not belong to the spec it was run with.
-fn foreign(message: String) -> StudyError {
+pub(crate) fn foreign(message: String) -> StudyError {
     StudyError::Spec(SpecError::Invalid(vec![FieldError::new("task", message)]))
 }
 
@@ -437,10 +381,6 @@ fn point_floats(p: &SweepPoint) -> [f64; 8] {
         p.max_centre_plate_force_lbf,
         p.min_wheel_load_fraction,
     ]
-}
-
-fn encode<T: Serialize>(result: T) -> Result<serde_json::Value, StudyError> {
-    serde_json::to_value(result).map_err(|e| StudyError::Internal(format!("result encoding: {e}")))
 }
 
 /// A lock that survives a panicking progress callback (the count stays meaningful).

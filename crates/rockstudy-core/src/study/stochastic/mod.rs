@@ -6,6 +6,7 @@
 //! `spec` holds the inputs, `peak` the exact peak of the rocking PSD, `run` the
 //! `stochastic` study and `optimize` the `stochastic_optimize` one.
 
+mod kind;
 mod optimize;
 mod peak;
 mod run;

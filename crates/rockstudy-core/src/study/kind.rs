@@ -1,0 +1,95 @@
+//! The [`Study`] trait: what every study kind is, one module per kind (as mini-redis's
+//! `Command` delegates to one module per command). [`StudySpec`](super::StudySpec) only
+//! dispatches to it; adding a kind is its module plus one line of the `studies!`
+//! registration in [`registry`](super::registry).
+
+use serde::de::DeserializeOwned;
+use serde::Serialize;
+
+use crate::error::{StudyError, Validator};
+use crate::params::{VehicleParams, VehiclePreset};
+use crate::study::fanout::{self, Batches, Task, TaskOutput};
+use crate::study::RunContext;
+
+/// One study kind: its spec type implements this.
+pub trait Study: Clone + std::fmt::Debug + PartialEq + Serialize + DeserializeOwned {
+    /// The `kind` tag of the spec document.
+    const KIND: &'static str;
+    /// The vehicle preset the spec starts from when it names none (docs/MODEL.md §2.1).
+    const PRESET: VehiclePreset = VehiclePreset::AppendixIv;
+    /// The result document (serialized as the stored result, without `kind`).
+    type Output: Serialize;
+
+    /// Check every value (paths relative to the spec); all violations at once.
+    fn validate(&self, v: &mut Validator);
+
+    /// Simulations the study runs: the `total` of its progress.
+    fn total_simulations(&self) -> u64;
+
+    /// The spec field that sets the study's size, named when it is too large for a queue.
+    fn size_field(&self) -> &'static str;
+
+    /// The study's vehicle (after its preset).
+    fn vehicle(&self) -> &VehicleParams;
+
+    /// The study in one piece, in this process: what a [`Task::Whole`] runs.
+    fn whole(&self, ctx: &RunContext) -> Result<Self::Output, StudyError>;
+
+    /// Whether [`Study::drive`] fans out into independent tasks (a cluster shares those);
+    /// otherwise the study is one [`Task::Whole`].
+    fn fans_out(&self) -> bool {
+        false
+    }
+
+    /// The driver of a study that fans out: batches of tasks through `b`. Only called
+    /// when [`Study::fans_out`].
+    fn drive(&self, b: &Batches) -> Result<Self::Output, StudyError> {
+        let _ = b;
+        Err(StudyError::Internal(format!(
+            "a `{}` study does not fan out",
+            Self::KIND
+        )))
+    }
+
+    /// Run one task other than [`Task::Whole`] (a speed point of a variant, a
+    /// realization). `None`: the task does not belong to this kind.
+    fn task(&self, task: &Task, ctx: &RunContext) -> Option<Result<TaskOutput, StudyError>> {
+        let _ = (task, ctx);
+        None
+    }
+
+    /// Whether a result of this spec has a CSV table: decided from the spec, so a client
+    /// (or the CLI's `--csv`) is told before anything is computed.
+    fn has_table(&self) -> bool {
+        true
+    }
+
+    /// The CSV table of a result document of this spec (`None` when it has none).
+    fn table(&self, result: &serde_json::Value) -> Option<String> {
+        if self.has_table() {
+            super::csv::to_csv(result)
+        } else {
+            None
+        }
+    }
+
+    /// Names of the plots a result of this spec offers (the service renders them).
+    fn plots(&self) -> Vec<&'static str>;
+}
+
+/// Encode a typed result as the stored document.
+pub(crate) fn encode<T: Serialize>(result: &T) -> Result<serde_json::Value, StudyError> {
+    serde_json::to_value(result).map_err(|e| StudyError::Internal(format!("result encoding: {e}")))
+}
+
+/// Run the kind `S`: its driver when it fans out, else one [`Task::Whole`].
+pub(crate) fn drive_value<S: Study>(s: &S, b: &Batches) -> Result<serde_json::Value, StudyError> {
+    if s.fans_out() {
+        encode(&s.drive(b)?)
+    } else {
+        match b.run(vec![Task::Whole])?.pop() {
+            Some(TaskOutput::Whole(v)) => Ok(v),
+            _ => Err(fanout::unexpected("whole")),
+        }
+    }
+}
