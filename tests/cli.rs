@@ -69,6 +69,37 @@ fn an_invalid_spec_exits_2_naming_the_field() {
 }
 
 #[test]
+fn csv_of_a_kind_without_a_table_exits_2_before_computing() {
+    // Issue 16 bug 7: this computed for 14 s, then exited 1.
+    let (code, out, _) = rockstudy(&["examples", "monte-carlo-17mph"], "");
+    assert_eq!(code, 0);
+    let t = std::time::Instant::now();
+    let (code, stdout, err) = rockstudy(&["run", "-", "--csv"], &out);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("no table"), "{err}");
+    assert!(stdout.is_empty());
+    // Nothing was computed: the study alone takes seconds.
+    assert!(
+        t.elapsed() < std::time::Duration::from_secs(2),
+        "{:?}",
+        t.elapsed()
+    );
+}
+
+#[test]
+fn a_wrongly_typed_field_does_not_hide_the_other_errors() {
+    // Issue 16 bug 6.
+    let (code, _, err) = rockstudy(
+        &["run", "-"],
+        r#"{"kind":"sweep","vehicle":{"m_c":-1,"k":"x"},"speeds_mph":{"from":20,"to":5,"step":1}}"#,
+    );
+    assert_eq!(code, 2);
+    for f in ["vehicle.k", "vehicle.m_c", "speeds_mph.to"] {
+        assert!(err.contains(f), "{f} missing: {err}");
+    }
+}
+
+#[test]
 fn every_example_runs_from_the_cli_listing() {
     let (code, out, _) = rockstudy(&["examples"], "");
     assert_eq!(code, 0);

@@ -102,7 +102,51 @@ async fn an_optimize_study_runs_to_completion() {
 
 #[tokio::test]
 async fn a_stochastic_study_runs_to_completion() {
-    lifecycle(json!({"kind":"stochastic","speed_mph":17}), None).await;
+    // One speed: the response PSD, one row per frequency.
+    lifecycle(
+        json!({"kind":"stochastic","speed_mph":17}),
+        Some("frequency_hz"),
+    )
+    .await;
+}
+
+#[tokio::test]
+async fn a_steady_state_sweep_csv_has_both_branches() {
+    // Issue 16: the worst case is often on the down branch, so the table has both.
+    let s = TestServer::spawn().await;
+    let id = s
+        .submit_ok(&json!({"kind":"sweep","model":"scm","mode":"steady_state",
+                       "speeds_mph":{"from":14,"to":15,"step":1},"duration_s":2}))
+        .await;
+    let done = s.wait_terminal(&id, Duration::from_secs(120)).await;
+    assert_eq!(done["status"], "succeeded", "{done}");
+    let text = s
+        .get(&format!("/v1/studies/{id}/result?format=csv"))
+        .await
+        .text()
+        .await
+        .unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap();
+    assert!(header.starts_with("branch,speed_mph,"), "{header}");
+    assert!(
+        header.contains("numerics.converged"),
+        "nested fields as dotted columns: {header}"
+    );
+    let branches: Vec<&str> = lines.map(|l| l.split(',').next().unwrap()).collect();
+    assert_eq!(branches, ["up", "up", "down", "down"], "{text}");
+}
+
+#[tokio::test]
+async fn a_morris_only_sensitivity_csv_lists_its_effects() {
+    // Issue 16 bug 3: this was a 1-byte body.
+    lifecycle(
+        json!({"kind":"sensitivity","model":"mcm","speeds_mph":{"from":14,"to":15,"step":1},
+               "duration_s":1,"morris":{"ranges":{"k":[30000,60000],"f_t":[6000,13000]},
+               "trajectories":2,"levels":4,"seed":1}}),
+        Some("mu_star"),
+    )
+    .await;
 }
 
 #[tokio::test]
