@@ -212,3 +212,49 @@ fn a_study_run_by_a_json_executor_equals_the_in_process_run_bit_for_bit() {
         serde_json::to_string(&remote).unwrap()
     );
 }
+
+#[test]
+fn a_multi_start_history_counts_evaluations_over_the_study_with_a_global_best() {
+    // Issue 16 bug 5: each start restarted the count, so the best-so-far line wrapped
+    // back; `max_evaluations` caps each start (documented), and stays the cap.
+    let r = run(json!({
+        "kind": "stochastic_optimize", "speed_mph": 17, "starts": 3,
+        "max_evaluations": 5, "design": {"k": [20000, 60000], "c_t": [0, 800]}
+    }));
+    let h = r["history"].as_array().unwrap();
+    assert!(h.len() > 5, "several starts ran: {}", h.len());
+    assert!(
+        h.len() <= 15,
+        "at most max_evaluations per start: {}",
+        h.len()
+    );
+    let mut best = f64::INFINITY;
+    for (i, e) in h.iter().enumerate() {
+        assert_eq!(e["evaluation"].as_u64(), Some(i as u64 + 1), "{e}");
+        let k = e["evaluation_in_start"].as_u64().unwrap();
+        assert!((1..=5).contains(&k), "{e}");
+        let b = e["best_so_far"].as_f64().unwrap();
+        assert!(b <= best, "best so far rose at {i}: {b} > {best}");
+        best = b;
+    }
+    assert_eq!(r["evaluations"].as_u64(), Some(h.len() as u64));
+}
+
+#[test]
+fn a_result_echoes_its_effective_inputs_which_run_again_to_the_same_result() {
+    let spec = json!({"kind": "simulate", "model": "mcm", "speed_mph": 15, "duration_s": 2,
+                      "vehicle": {"k": 40000}});
+    let r = run(spec);
+    let inputs = r["inputs"].clone();
+    assert_eq!(inputs["kind"], "simulate");
+    assert_eq!(inputs["vehicle"]["k"], 40000.0);
+    // Every default filled in: the preset's other parameters, the solver and criteria.
+    assert!(inputs["vehicle"]["m_c"].is_number(), "{inputs}");
+    assert!(
+        inputs["criteria"]["max_roll_peak_to_peak_deg"].is_number(),
+        "{inputs}"
+    );
+    let again = run(inputs.clone());
+    assert_eq!(again["max_abs_rock_angle_deg"], r["max_abs_rock_angle_deg"]);
+    assert_eq!(again["inputs"], inputs);
+}

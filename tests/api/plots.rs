@@ -44,21 +44,50 @@ fn cases() -> Vec<Case> {
         Case {
             name: "sweep",
             spec: json!({"kind":"sweep","model":"mcm","speeds_mph":{"from":10,"to":20,"step":2},"duration_s":3}),
-            plots: vec![(
-                "sweep",
-                1,
-                vec!["max |θc|", "speed [mph]", "rad/s", "peak "],
-            )],
+            plots: vec![
+                (
+                    "sweep",
+                    2,
+                    vec![
+                        "max |θc|",
+                        "θc peak to peak",
+                        "criterion: 6 ° peak to peak",
+                        "speed [mph]",
+                        "rad/s",
+                        "peak ",
+                    ],
+                ),
+                (
+                    "wheel_load",
+                    1,
+                    vec!["min wheel load", "criterion: 10 % of static", "% of static"],
+                ),
+            ],
         },
         Case {
             name: "steady_state",
             spec: json!({"kind":"sweep","model":"scm","mode":"steady_state","speeds_mph":{"from":10,"to":16,"step":3}}),
             plots: vec![
-                ("sweep", 1, vec!["max |θc|"]),
+                // Issue 16: both branches, the criterion, the peak of either branch.
+                (
+                    "sweep",
+                    4,
+                    vec![
+                        "max |θc| (up)",
+                        "max |θc| (down)",
+                        "θc peak to peak (down)",
+                        "criterion: ",
+                    ],
+                ),
                 (
                     "branches",
                     2,
                     vec!["up (increasing speed)", "down (decreasing speed)", "rad/s"],
+                ),
+                (
+                    "wheel_load",
+                    2,
+                    vec!["min wheel load (up)", "min wheel load (down)"],
                 ),
             ],
         },
@@ -163,6 +192,15 @@ async fn every_plot_of_every_kind_is_a_valid_svg_with_its_series() {
             assert_eq!(r.status(), 200, "{} {plot}", c.name);
             assert_eq!(r.headers()["content-type"], "image/svg+xml");
             let svg = r.text().await.unwrap();
+            // The SVG says which study it shows (a saved file keeps it).
+            assert!(
+                svg.contains(&format!(
+                    "<title>{} study {id}: ",
+                    st["kind"].as_str().unwrap()
+                )),
+                "{} {plot}: no title",
+                c.name
+            );
             std::fs::write(artifacts().join(format!("{}-{plot}.svg", c.name)), &svg).unwrap();
             let doc = parse_svg(&svg).unwrap_or_else(|e| panic!("{} {plot}: {e}", c.name));
             let lines = doc

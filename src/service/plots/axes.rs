@@ -139,6 +139,38 @@ pub(super) fn speed_chart<'a, 'b>(
     Ok(chart)
 }
 
+/// A criterion's limit as a dashed red horizontal line across `x`, labelled.
+pub(super) fn criterion_line<DB: DrawingBackend>(
+    chart: &mut ChartContext<'_, DB, Xy>,
+    x: (f64, f64),
+    y: f64,
+    label: String,
+) -> Res
+where
+    DB::ErrorType: 'static,
+{
+    let c = RGBColor(200, 0, 0);
+    chart
+        .draw_series(DashedLineSeries::new(
+            vec![(x.0, y), (x.1, y)],
+            10,
+            5,
+            c.stroke_width(2),
+        ))?
+        .label(label)
+        .legend(move |(x0, y0)| PathElement::new(vec![(x0, y0), (x0 + 20, y0)], c.stroke_width(1)));
+    Ok(())
+}
+
+/// `n` colours as far apart as hues allow (for families larger than the palette).
+pub(super) fn distinct(i: usize, n: usize) -> RGBColor {
+    if n <= 10 {
+        return color(i);
+    }
+    let (r, g, b) = HSLColor(i as f64 / n as f64, 0.7, 0.42).rgb();
+    RGBColor(r, g, b)
+}
+
 /// Draw the legend of a chart (plain or dual-axis) at `pos`.
 macro_rules! legend {
     ($chart:expr, $pos:expr) => {{

@@ -15,8 +15,12 @@ pub struct PlotLink {
 /// Every plot name with its title.
 pub const PLOTS: &[(&str, &str)] = &[
     ("rock_angle", "Rock angle θc and cross-level input vs time"),
-    ("sweep", "Peak rock angle vs speed"),
+    ("sweep", "Roll vs speed, with the roll criterion"),
     ("branches", "Steady-state branches (up / down) with jumps"),
+    (
+        "wheel_load",
+        "Minimum wheel load vs speed, with the wheel-load criterion",
+    ),
     ("families", "Sensitivity families: peak rock angle vs speed"),
     (
         "peak_change",
@@ -32,12 +36,16 @@ pub const PLOTS: &[(&str, &str)] = &[
         "Rock-angle PSD before / after optimization",
     ),
     (
+        "response_curve",
+        "Periodic response vs speed: stable solid, unstable dashed, bifurcations",
+    ),
+    (
         "psd_comparison",
         "Monte Carlo PSD vs statistical linearization",
     ),
 ];
 
-pub(super) fn title_of(name: &str) -> &'static str {
+pub fn title_of(name: &str) -> &'static str {
     PLOTS
         .iter()
         .find(|(n, _)| *n == name)

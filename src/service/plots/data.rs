@@ -30,6 +30,34 @@ pub(super) fn sweep_xy(points: &[Value]) -> Vec<(f64, f64)> {
         .collect()
 }
 
+/// (speed_mph, `key`) of a list of points.
+pub(super) fn xy_of(points: &[Value], key: &str) -> Vec<(f64, f64)> {
+    points
+        .iter()
+        .filter_map(|p| Some((num(p, "speed_mph")?, num(p, key)?)))
+        .collect()
+}
+
+/// The criteria a result was judged by (its echoed `inputs.criteria`; the defaults for a
+/// result stored before results echoed their inputs).
+pub(super) struct Limits {
+    pub roll_p2p_deg: f64,
+    pub wheel_load_fraction: f64,
+}
+
+pub(super) fn criteria(r: &Value) -> Limits {
+    let d = crate::spec::CriteriaSpec::default();
+    let c = r.pointer("/inputs/criteria");
+    Limits {
+        roll_p2p_deg: c
+            .and_then(|c| num(c, "max_roll_peak_to_peak_deg"))
+            .unwrap_or(d.max_roll_peak_to_peak_deg),
+        wheel_load_fraction: c
+            .and_then(|c| num(c, "min_wheel_load_fraction"))
+            .unwrap_or(d.min_wheel_load_fraction),
+    }
+}
+
 pub(super) fn missing(what: &str) -> Box<dyn Error> {
     format!("the result has no {what}").into()
 }

@@ -37,11 +37,19 @@ pub async fn plot(
         .get_or_make(&row.id, &format!("plot:{name}"), || async {
             let body = succeeded_result(&state, &row).await?;
             let name = name.to_string();
+            let label = format!("{} study {}", row.kind, row.id);
             let svg = tokio::task::spawn_blocking(move || {
                 let value = decode_for_plot(&name, &body)
                     .map_err(|e| ApiError::Internal(format!("stored result: {e}")))?;
                 drop(body);
-                render(&name, &value).map_err(|e| ApiError::Internal(e.to_string()))
+                render(&name, &value)
+                    .map(|svg| {
+                        titled(
+                            svg,
+                            &format!("{label}: {}", super::catalog::title_of(&name)),
+                        )
+                    })
+                    .map_err(|e| ApiError::Internal(e.to_string()))
             })
             .await
             .map_err(|e| ApiError::Internal(format!("plot task: {e}")))??;
@@ -64,6 +72,23 @@ pub async fn plot(
     );
     h.insert(header::CONTENT_LENGTH, HeaderValue::from(len));
     Ok(resp)
+}
+
+/// The SVG with a `<title>` naming the study, so a saved or embedded file says what it
+/// shows.
+pub fn titled(svg: String, title: &str) -> String {
+    let Some(open) = svg.find("<svg") else {
+        return svg;
+    };
+    let Some(end) = svg[open..].find('>') else {
+        return svg;
+    };
+    let at = open + end + 1;
+    let esc = title
+        .replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;");
+    format!("{}\n<title>{esc}</title>{}", &svg[..at], &svg[at..])
 }
 
 /// 404 problem+json naming the plots the study does have.

@@ -13,6 +13,7 @@ mod data;
 mod handler;
 mod monte_carlo;
 mod optimize;
+mod periodic;
 mod render;
 mod sensitivity;
 mod simulate;
@@ -21,7 +22,7 @@ mod stochastic_optimize;
 mod sweep;
 
 pub use catalog::{links_for, names_for_spec, PlotLink, PLOTS};
-pub use handler::plot;
+pub use handler::{plot, titled};
 pub use render::{render, PlotError};
 
 #[cfg(test)]
@@ -32,7 +33,7 @@ mod tests {
     #[test]
     fn names_follow_the_spec() {
         let s = serde_json::json!({"kind":"sweep","mode":"steady_state"});
-        assert_eq!(names_for_spec(&s), vec!["sweep", "branches"]);
+        assert_eq!(names_for_spec(&s), vec!["sweep", "branches", "wheel_load"]);
         let s = serde_json::json!({"kind":"stochastic","speeds_mph":{"from":5,"to":6,"step":1}});
         assert_eq!(names_for_spec(&s), vec!["rms_vs_speed"]);
         assert!(matches!(
@@ -51,5 +52,32 @@ mod tests {
         assert!(svg.starts_with("<svg"), "{svg}");
         assert!(svg.contains("<polyline"));
         assert!(svg.contains("rad/s"));
+    }
+
+    #[test]
+    fn a_response_curve_draws_stable_solid_unstable_dashed_and_its_folds() {
+        let p = |s: f64, a: f64, stable: bool| serde_json::json!({"speed_mph": s, "max_abs_rock_angle_deg": a, "stable": stable});
+        let r = serde_json::json!({
+            "branches": [{"stable": false, "friction_locked": false, "points": [
+                p(12.0, 1.0, true), p(13.0, 1.5, true), p(14.0, 2.0, true),
+                p(13.5, 3.0, false), p(13.0, 4.0, false), p(14.0, 5.0, true), p(15.0, 5.5, true)
+            ]}],
+            "bifurcations": [
+                {"type": "fold", "speed_mph": 14.05, "max_abs_rock_angle_deg": 2.2},
+                {"type": "fold", "speed_mph": 12.95, "max_abs_rock_angle_deg": 4.2}
+            ],
+            "worst_stable": {"speed_mph": 15.0, "max_abs_rock_angle_deg": 5.5}
+        });
+        let svg = render("response_curve", &r).unwrap();
+        for t in [
+            "stable orbits",
+            "unstable orbits (dashed)",
+            "fold at 14.05 mph",
+            "fold at 12.95 mph",
+            "worst stable 5.50°",
+        ] {
+            assert!(svg.contains(t), "{t}");
+        }
+        assert!(svg.contains("stroke-dasharray") || svg.matches("<polyline").count() > 3);
     }
 }

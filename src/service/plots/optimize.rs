@@ -10,25 +10,26 @@ use super::data::{arr, missing, num, omega_per_mph, sweep_xy};
 
 pub(super) fn history(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
     let h = arr(r, "history");
+    // Angles in degrees, as every other plot (the result keeps the seed's radians).
+    let (scale, y_desc) = match r.get("objective_measure").and_then(Value::as_str) {
+        Some(m) if m.ends_with("angle") => (180.0 / std::f64::consts::PI, format!("{m} [deg]")),
+        Some(m) => (1.0, m.to_string()),
+        // stochastic_optimize minimizes the peak of the rock-angle PSD.
+        None => (1.0, "objective: peak PSD of θc [rad²/(rad/s)]".to_string()),
+    };
     let obj: Vec<(f64, f64)> = h
         .iter()
-        .filter_map(|e| Some((num(e, "evaluation")?, num(e, "objective")?)))
+        .filter_map(|e| Some((num(e, "evaluation")?, scale * num(e, "objective")?)))
         .collect();
     let best: Vec<(f64, f64)> = h
         .iter()
-        .filter_map(|e| Some((num(e, "evaluation")?, num(e, "best_so_far")?)))
+        .filter_map(|e| Some((num(e, "evaluation")?, scale * num(e, "best_so_far")?)))
         .collect();
     if obj.is_empty() {
         return Err(missing("history"));
     }
     let x = range(obj.iter().map(|p| p.0), false);
     let y = range(obj.iter().chain(best.iter()).map(|p| p.1), false);
-    let y_desc = match r.get("objective_measure").and_then(Value::as_str) {
-        Some(m) if m.ends_with("angle") => format!("{m} [rad]"),
-        Some(m) => m.to_string(),
-        // stochastic_optimize minimizes the peak of the rock-angle PSD.
-        None => "objective: peak PSD of θc [rad²/(rad/s)]".to_string(),
-    };
     let (title, font) = caption("history");
     let mut chart = ChartBuilder::on(root)
         .caption(title, font)
@@ -48,7 +49,7 @@ pub(super) fn history(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
         .draw_series(
             h.iter()
                 .filter(|e| feasible(e))
-                .filter_map(|e| Some((num(e, "evaluation")?, num(e, "objective")?)))
+                .filter_map(|e| Some((num(e, "evaluation")?, scale * num(e, "objective")?)))
                 .map(|p| Circle::new(p, 3, color(7).filled())),
         )?
         .label("objective of each evaluation")
@@ -56,7 +57,7 @@ pub(super) fn history(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
     let infeasible: Vec<(f64, f64)> = h
         .iter()
         .filter(|e| !feasible(e))
-        .filter_map(|e| Some((num(e, "evaluation")?, num(e, "objective")?)))
+        .filter_map(|e| Some((num(e, "evaluation")?, scale * num(e, "objective")?)))
         .collect();
     if !infeasible.is_empty() {
         chart

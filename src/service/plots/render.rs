@@ -5,7 +5,9 @@ use plotters::prelude::*;
 use serde_json::Value;
 
 use super::axes::{Res, H, W};
-use super::{monte_carlo, optimize, sensitivity, simulate, stochastic, stochastic_optimize, sweep};
+use super::{
+    monte_carlo, optimize, periodic, sensitivity, simulate, stochastic, stochastic_optimize, sweep,
+};
 
 /// Why a plot cannot be drawn.
 #[derive(Debug, thiserror::Error)]
@@ -22,6 +24,7 @@ pub fn render(name: &str, result: &Value) -> Result<String, PlotError> {
         "rock_angle" => simulate::rock_angle,
         "sweep" => sweep::sweep,
         "branches" => sweep::branches,
+        "wheel_load" => sweep::wheel_load,
         "families" => sensitivity::families,
         "peak_change" => sensitivity::peak_change,
         "morris" => sensitivity::morris,
@@ -31,6 +34,7 @@ pub fn render(name: &str, result: &Value) -> Result<String, PlotError> {
         "rms_vs_speed" => stochastic::rms_vs_speed,
         "psd_before_after" => stochastic_optimize::psd_before_after,
         "psd_comparison" => monte_carlo::psd_comparison,
+        "response_curve" => periodic::response_curve,
         _ => return Err(PlotError::Unknown(name.to_string())),
     };
     let mut buf = String::new();

@@ -5,7 +5,9 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use serde_json::Value;
 
-use super::axes::{caption, color, legend, legend_box, legend_line, range, speed_chart, Res, FONT};
+use super::axes::{
+    caption, color, distinct, legend, legend_box, legend_line, range, speed_chart, Res, FONT,
+};
 use super::data::{arr, missing, num, sweep_xy};
 
 pub(super) fn families(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
@@ -36,8 +38,10 @@ pub(super) fn families(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res 
             .label("baseline")
             .legend(legend_line(RGBColor(0, 0, 0)));
     }
+    let n = curves.len();
     for (i, (label, xy)) in curves.into_iter().enumerate() {
-        let c = color(i);
+        // One colour per curve, never repeated (the palette's 10 cycle).
+        let c = distinct(i, n);
         chart
             .draw_series(LineSeries::new(xy, c.stroke_width(2)))?
             .label(label)
@@ -60,12 +64,14 @@ pub(super) fn peak_change(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> R
     }
     let n = rows.len();
     let (y0, y1) = range(rows.iter().map(|r| r.1), true);
+    // Headroom above the bars for the legend, so it covers none of them.
+    let y1 = y1 + 0.3 * (y1 - y0);
     let labels: Vec<String> = rows.iter().map(|r| r.0.clone()).collect();
     let (title, font) = caption("peak_change");
     let mut chart = ChartBuilder::on(root)
         .caption(title, font)
         .margin(12)
-        .x_label_area_size(70)
+        .x_label_area_size(120)
         .y_label_area_size(65)
         .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), y0..y1)?;
     let fmt = move |x: &f64| {
@@ -84,6 +90,8 @@ pub(super) fn peak_change(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> R
         .x_desc("parameter value")
         .y_desc("change of peak max |θc| vs baseline [%]")
         .label_style((FONT, 15))
+        // Upright labels overlap once there are more than a few values.
+        .x_label_style((FONT, 14).into_font().transform(FontTransform::Rotate90))
         .draw()?;
     chart
         .draw_series(rows.iter().enumerate().map(|(i, (_, v))| {
@@ -133,8 +141,9 @@ pub(super) fn morris(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
         .y_desc("σ (std. dev. of effects) [deg]")
         .label_style((FONT, 16))
         .draw()?;
+    let n = effects.len();
     for (i, (name, mu, sigma)) in effects.iter().enumerate() {
-        let c = color(i);
+        let c = distinct(i, n);
         chart
             .draw_series(std::iter::once(Circle::new((*mu, *sigma), 6, c.filled())))?
             .label(name.clone())

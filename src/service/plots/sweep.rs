@@ -1,27 +1,118 @@
-//! The plots of a `sweep` study: peak rock angle vs speed, and the up/down branches of a
-//! steady-state sweep with their jumps.
+//! The plots of a `sweep` study: roll vs speed with the roll criterion (both branches of a
+//! steady-state sweep, its hysteresis band shaded), the up/down branches with their jumps,
+//! and the minimum wheel load vs speed with the wheel-load criterion.
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use serde_json::Value;
 
-use super::axes::{color, legend, legend_line, range, speed_chart, Res, FONT};
-use super::data::{arr, missing, num, omega_per_mph, sweep_xy};
+use super::axes::{
+    color, criterion_line, legend, legend_box, legend_line, range, speed_chart, Res, FONT,
+};
+use super::data::{arr, criteria, missing, num, omega_per_mph, sweep_xy, xy_of};
+
+/// A branch's label with its max |θc| and peak-to-peak curves.
+type Curves<'a> = (&'a str, Vec<(f64, f64)>, Vec<(f64, f64)>);
+
+/// The branches of a sweep result: (label, points); one unlabelled for a transient one.
+fn branches_of(r: &Value) -> Vec<(&'static str, &[Value])> {
+    match r.get("branches") {
+        Some(b) if b.is_object() => vec![("up", arr(b, "up")), ("down", arr(b, "down"))],
+        _ => vec![("", arr(r, "points"))],
+    }
+}
+
+/// Shade the hysteresis band of a steady-state sweep.
+fn hysteresis<DB: DrawingBackend>(
+    chart: &mut ChartContext<'_, DB, super::axes::Xy>,
+    r: &Value,
+    y: (f64, f64),
+) -> Res
+where
+    DB::ErrorType: 'static,
+{
+    if let Some([a, b]) = r
+        .get("hysteresis_mph")
+        .and_then(Value::as_array)
+        .and_then(|h| Some([h.first()?.as_f64()?, h.get(1)?.as_f64()?]))
+    {
+        let c = RGBColor(255, 200, 0).mix(0.18);
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(a, y.0), (b, y.1)],
+                c.filled(),
+            )))?
+            .label(format!("hysteresis {a:.1}–{b:.1} mph (two responses)"))
+            .legend(legend_box(c));
+    }
+    Ok(())
+}
 
 pub(super) fn sweep(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
-    let points = arr(r, "points");
-    let xy = sweep_xy(points);
-    if xy.is_empty() {
+    let limits = criteria(r);
+    let branches = branches_of(r);
+    let series: Vec<Curves> = branches
+        .iter()
+        .map(|(label, pts)| {
+            (
+                *label,
+                sweep_xy(pts),
+                xy_of(pts, "peak_to_peak_rock_angle_deg"),
+            )
+        })
+        .collect();
+    if series.iter().all(|s| s.1.is_empty()) {
         return Err(missing("sweep points"));
     }
-    let x = range(xy.iter().map(|p| p.0), false);
-    let y = range(xy.iter().map(|p| p.1), true);
-    let mut chart = speed_chart(root, "sweep", x, y, "max |θc| [deg]", omega_per_mph(points))?;
-    chart
-        .draw_series(LineSeries::new(xy.clone(), color(0).stroke_width(2)))?
-        .label("max |θc|")
-        .legend(legend_line(color(0)));
-    chart.draw_series(xy.iter().map(|&p| Circle::new(p, 3, color(0).filled())))?;
+    let all = series
+        .iter()
+        .flat_map(|s| s.1.iter().chain(s.2.iter()))
+        .copied();
+    let x = range(all.clone().map(|p| p.0), false);
+    let y = range(
+        all.map(|p| p.1).chain(std::iter::once(limits.roll_p2p_deg)),
+        true,
+    );
+    let mut chart = speed_chart(
+        root,
+        "sweep",
+        x,
+        y,
+        "roll θc [deg]",
+        omega_per_mph(branches[0].1),
+    )?;
+    hysteresis(&mut chart, r, y)?;
+    criterion_line(
+        &mut chart,
+        x,
+        limits.roll_p2p_deg,
+        format!("criterion: {} ° peak to peak", limits.roll_p2p_deg),
+    )?;
+    for (i, (label, amp, p2p)) in series.iter().enumerate() {
+        let c = color(i);
+        let name = if label.is_empty() {
+            String::new()
+        } else {
+            format!(" ({label})")
+        };
+        chart
+            .draw_series(LineSeries::new(amp.clone(), c.stroke_width(2)))?
+            .label(format!("max |θc|{name}"))
+            .legend(legend_line(c));
+        chart.draw_series(amp.iter().map(|&p| Circle::new(p, 3, c.filled())))?;
+        chart
+            .draw_series(DashedLineSeries::new(p2p.clone(), 6, 4, c.stroke_width(2)))?
+            .label(format!("θc peak to peak{name}"))
+            .legend(move |(x0, y0)| {
+                PathElement::new(vec![(x0, y0), (x0 + 8, y0)], c.stroke_width(2))
+            });
+        // Points that fail the roll criterion, where they fail.
+        chart.draw_series(
+            p2p.iter()
+                .filter(|p| p.1 > limits.roll_p2p_deg)
+                .map(|&p| Cross::new(p, 6, RED.stroke_width(2))),
+        )?;
+    }
     if let Some(peak) = r.get("peak") {
         if let (Some(s), Some(d)) = (num(peak, "speed_mph"), num(peak, "max_abs_rock_angle_deg")) {
             chart
@@ -31,6 +122,64 @@ pub(super) fn sweep(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
         }
     }
     legend!(chart, SeriesLabelPosition::UpperLeft)
+}
+
+pub(super) fn wheel_load(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
+    let limits = criteria(r);
+    let branches = branches_of(r);
+    let series: Vec<(&str, Vec<(f64, f64)>)> = branches
+        .iter()
+        .map(|(label, pts)| {
+            (
+                *label,
+                xy_of(pts, "min_wheel_load_fraction")
+                    .into_iter()
+                    .map(|(s, f)| (s, 100.0 * f))
+                    .collect(),
+            )
+        })
+        .collect();
+    if series.iter().all(|s| s.1.is_empty()) {
+        return Err(missing("sweep points"));
+    }
+    let all = series.iter().flat_map(|s| s.1.iter()).copied();
+    let x = range(all.clone().map(|p| p.0), false);
+    let limit_pct = 100.0 * limits.wheel_load_fraction;
+    let y = range(all.map(|p| p.1).chain([limit_pct, 100.0, 0.0]), true);
+    let mut chart = speed_chart(
+        root,
+        "wheel_load",
+        x,
+        y,
+        "minimum wheel load [% of static]",
+        omega_per_mph(branches[0].1),
+    )?;
+    hysteresis(&mut chart, r, y)?;
+    criterion_line(
+        &mut chart,
+        x,
+        limit_pct,
+        format!("criterion: {limit_pct} % of static"),
+    )?;
+    for (i, (label, xy)) in series.iter().enumerate() {
+        let c = color(i);
+        let name = if label.is_empty() {
+            "min wheel load".to_string()
+        } else {
+            format!("min wheel load ({label})")
+        };
+        chart
+            .draw_series(LineSeries::new(xy.clone(), c.stroke_width(2)))?
+            .label(name)
+            .legend(legend_line(c));
+        chart.draw_series(xy.iter().map(|&p| Circle::new(p, 3, c.filled())))?;
+        chart.draw_series(
+            xy.iter()
+                .filter(|p| p.1 < limit_pct)
+                .map(|&p| Cross::new(p, 6, RED.stroke_width(2))),
+        )?;
+    }
+    legend!(chart, SeriesLabelPosition::LowerLeft)
 }
 
 pub(super) fn branches(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
@@ -49,6 +198,7 @@ pub(super) fn branches(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res 
         "steady-state max |θc| [deg]",
         omega_per_mph(arr(b, "up")),
     )?;
+    hysteresis(&mut chart, r, y)?;
     chart
         .draw_series(LineSeries::new(up.clone(), color(0).stroke_width(2)))?
         .label("up (increasing speed)")

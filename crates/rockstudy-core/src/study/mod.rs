@@ -97,6 +97,11 @@ pub fn run_with(
     let mut value = fanout::drive(spec, ctx, exec)?;
     if let Some(obj) = value.as_object_mut() {
         obj.insert("kind".into(), spec.kind().into());
+        // The effective inputs (preset merged, every default filled), so a result read
+        // on its own says what was computed and can be run again as it stands.
+        let inputs = serde_json::to_value(&**spec)
+            .map_err(|e| StudyError::Internal(format!("inputs encoding: {e}")))?;
+        obj.insert("inputs".into(), inputs);
     }
     Ok(value)
 }

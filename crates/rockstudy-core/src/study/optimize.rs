@@ -336,8 +336,11 @@ pub(crate) fn validate_search(
 /// One objective evaluation of the history.
 #[derive(Debug, Clone, Serialize)]
 pub struct HistoryRow {
+    /// Evaluation number over the whole study (every start), from 1.
     pub evaluation: usize,
     pub start: usize,
+    /// Evaluation number within its start, from 1 (`max_evaluations` caps it per start).
+    pub evaluation_in_start: usize,
     pub objective: f64,
     pub best_so_far: f64,
     pub feasible: bool,
@@ -476,15 +479,22 @@ pub(crate) fn drive(spec: &OptimizeSpec, b: &Batches) -> Result<OptimizeResult, 
             .map(|(n, v)| ((*n).clone(), *v))
             .collect()
     };
+    let mut best = f64::INFINITY;
     let history = result
         .history
         .iter()
         .enumerate()
         .map(|(i, e)| HistoryRow {
-            evaluation: e.evaluation,
+            evaluation: i + 1,
             start: e.start,
+            evaluation_in_start: e.evaluation + 1,
             objective: e.objective,
-            best_so_far: e.best_so_far,
+            // The best over every start so far: each start's own restarts at its first
+            // evaluation, which made the line wrap back across the plot.
+            best_so_far: {
+                best = best.min(e.best_so_far);
+                best
+            },
             feasible: feasible_log.get(i).copied().unwrap_or(true),
             params: to_map(&e.x),
         })

@@ -414,6 +414,6 @@ impl Study for PeriodicSpec {
     }
 
     fn plots(&self) -> Vec<&'static str> {
-        vec![]
+        vec!["response_curve"]
     }
 }

@@ -395,6 +395,54 @@ pub struct SweepResult {
     pub hysteresis_mph: Option<[f64; 2]>,
     /// Convergence verdicts of every point (both branches of a steady-state sweep).
     pub numerics: NumericsSummary,
+    /// Where the criteria fail: one entry per failing criterion and point, in speed
+    /// order per branch (empty when every point passes).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub violations: Vec<Violation>,
+}
+
+/// A criterion that fails at one speed of a sweep.
+#[derive(Debug, Clone, Serialize)]
+pub struct Violation {
+    /// `roll_peak_to_peak` (settled p-p roll above its maximum) or `wheel_load` (settled
+    /// minimum wheel load below its fraction of static).
+    pub criterion: &'static str,
+    /// `up` / `down` of a steady-state sweep; absent for a transient one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub branch: Option<&'static str>,
+    pub speed_mph: f64,
+    pub value: f64,
+    pub limit: f64,
+}
+
+/// The criteria failures of one branch's points.
+pub fn violations(
+    points: &[SweepPoint],
+    criteria: &CriteriaSpec,
+    branch: Option<&'static str>,
+) -> Vec<Violation> {
+    let mut out = Vec::new();
+    for p in points {
+        if p.peak_to_peak_rock_angle_deg > criteria.max_roll_peak_to_peak_deg {
+            out.push(Violation {
+                criterion: "roll_peak_to_peak",
+                branch,
+                speed_mph: p.speed_mph,
+                value: p.peak_to_peak_rock_angle_deg,
+                limit: criteria.max_roll_peak_to_peak_deg,
+            });
+        }
+        if p.min_wheel_load_fraction < criteria.min_wheel_load_fraction {
+            out.push(Violation {
+                criterion: "wheel_load",
+                branch,
+                speed_mph: p.speed_mph,
+                value: p.min_wheel_load_fraction,
+                limit: criteria.min_wheel_load_fraction,
+            });
+        }
+    }
+    out
 }
 
 /// Peak of a curve (the first maximum).
@@ -448,6 +496,7 @@ pub(crate) fn transient(spec: &SweepSpec, b: &Batches) -> Result<SweepResult, St
         mode: spec.mode,
         peak: peak(&points),
         numerics: NumericsSummary::of(&points),
+        violations: violations(&points, &spec.criteria, None),
         points,
         branches: None,
         jumps: vec![],
@@ -484,6 +533,11 @@ pub(crate) fn steady_state(spec: &SweepSpec, ctx: &RunContext) -> Result<SweepRe
                 .as_slice(),
         ),
         numerics: NumericsSummary::of(up.iter().chain(down.iter())),
+        violations: {
+            let mut v = violations(&up, &spec.criteria, Some("up"));
+            v.extend(violations(&down, &spec.criteria, Some("down")));
+            v
+        },
         points: up.clone(),
         branches: Some(Branches { up, down }),
         jumps,
@@ -669,8 +723,8 @@ impl Study for SweepSpec {
 
     fn plots(&self) -> Vec<&'static str> {
         match self.mode {
-            SweepMode::SteadyState => vec!["sweep", "branches"],
-            SweepMode::Transient => vec!["sweep"],
+            SweepMode::SteadyState => vec!["sweep", "branches", "wheel_load"],
+            SweepMode::Transient => vec!["sweep", "wheel_load"],
         }
     }
 }

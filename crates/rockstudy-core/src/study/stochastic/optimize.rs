@@ -145,8 +145,11 @@ impl StochasticOptimizeSpec {
 /// One evaluation of the stochastic optimization.
 #[derive(Debug, Clone, Serialize)]
 pub struct StochasticHistoryRow {
+    /// Evaluation number over the whole study (every start), from 1.
     pub evaluation: usize,
     pub start: usize,
+    /// Evaluation number within its start, from 1 (`max_evaluations` caps it per start).
+    pub evaluation_in_start: usize,
     pub objective: f64,
     pub best_so_far: f64,
     #[serde(flatten)]
@@ -252,14 +255,22 @@ pub fn optimize(
             .map(|(n, v)| ((*n).clone(), *v))
             .collect()
     };
+    let mut best = f64::INFINITY;
     let history = result
         .history
         .iter()
-        .map(|e| StochasticHistoryRow {
-            evaluation: e.evaluation,
+        .enumerate()
+        .map(|(i, e)| StochasticHistoryRow {
+            evaluation: i + 1,
             start: e.start,
+            evaluation_in_start: e.evaluation + 1,
             objective: e.objective,
-            best_so_far: e.best_so_far,
+            // The best over every start so far: each start's own restarts at its first
+            // evaluation, which made the line wrap back across the plot.
+            best_so_far: {
+                best = best.min(e.best_so_far);
+                best
+            },
             params: to_map(&e.x),
         })
         .collect();
