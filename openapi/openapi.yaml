@@ -275,10 +275,12 @@ paths:
         required: true
         description: |
           A plot of the study, as listed in its `plots` field: `rock_angle` (simulate);
-          `sweep`, `branches` (steady-state sweep); `families`, `peak_change`, `morris`
-          (sensitivity); `history`, `before_after` (optimize); `psd` or `rms_vs_speed`
-          (stochastic); `psd_before_after`, `history` (stochastic_optimize);
-          `psd_comparison` (monte_carlo).
+          `sweep`, `wheel_load` (+ `branches` for a steady-state sweep); `families`,
+          `peak_change`, `morris` (sensitivity); `history`, `before_after` (optimize);
+          `psd` or `rms_vs_speed` (stochastic); `psd_before_after`, `history`
+          (stochastic_optimize); `psd_comparison` (monte_carlo); `response_curve`
+          (periodic_response); `exceedance`, `fleet_quantiles` (fleet). Every SVG has a
+          `<title>` naming the kind and study id.
         schema: { type: string }
     get:
       tags: [studies]
@@ -581,7 +583,7 @@ components:
       enum: [queued, running, succeeded, failed, cancelled]
     Kind:
       type: string
-      enum: [simulate, sweep, sensitivity, optimize, stochastic, stochastic_optimize, monte_carlo, periodic_response]
+      enum: [simulate, sweep, sensitivity, optimize, stochastic, stochastic_optimize, monte_carlo, periodic_response, fleet]
     Progress:
       type: object
       required: [done, total]
@@ -721,6 +723,7 @@ components:
         - $ref: "#/components/schemas/StochasticOptimizeSpec"
         - $ref: "#/components/schemas/MonteCarloSpec"
         - $ref: "#/components/schemas/PeriodicResponseSpec"
+        - $ref: "#/components/schemas/FleetSpec"
       discriminator:
         propertyName: kind
         mapping:
@@ -732,6 +735,7 @@ components:
           stochastic_optimize: "#/components/schemas/StochasticOptimizeSpec"
           monte_carlo: "#/components/schemas/MonteCarloSpec"
           periodic_response: "#/components/schemas/PeriodicResponseSpec"
+          fleet: "#/components/schemas/FleetSpec"
     ModelKind:
       type: string
       enum: [mcm, scm]
@@ -997,6 +1001,73 @@ components:
             max_corrector_iterations: { type: integer, minimum: 2, maximum: 50, default: 10 }
             locate_tolerance_mph: { type: number, minimum: 0.0001, maximum: 1, default: 0.02 }
             start_periods: { type: integer, minimum: 0, maximum: 1000, default: 40 }
+    Distribution:
+      description: A parameter's distribution over the fleet; mean / mode default to the nominal value (the spec's vehicle or track). Normal deviates below the parameter's physical bound are set to it (counted in the result's `floored`).
+      oneOf:
+        - type: object
+          additionalProperties: false
+          required: [dist, sd]
+          properties:
+            dist: { const: normal }
+            mean: { type: number }
+            sd: { type: number, exclusiveMinimum: 0 }
+        - type: object
+          additionalProperties: false
+          required: [dist, low, high]
+          properties:
+            dist: { const: uniform }
+            low: { type: number }
+            high: { type: number }
+        - type: object
+          additionalProperties: false
+          required: [dist, sd]
+          properties:
+            dist: { const: lognormal }
+            mean: { type: number, exclusiveMinimum: 0 }
+            sd: { type: number, exclusiveMinimum: 0 }
+        - type: object
+          additionalProperties: false
+          required: [dist, low, high]
+          properties:
+            dist: { const: triangular }
+            low: { type: number }
+            mode: { type: number }
+            high: { type: number }
+    FleetSpec:
+      type: object
+      additionalProperties: false
+      required: [kind, uncertain]
+      description: Probability that a car of a varied fleet exceeds the criteria, per speed (docs/MODEL.md §14). Every (car, speed) run is an independent task.
+      properties:
+        kind: { type: string, const: fleet }
+        model: { $ref: "#/components/schemas/ModelKind" }
+        speeds_mph: { $ref: "#/components/schemas/SpeedRange" }
+        duration_s: { type: number, minimum: 0.01, maximum: 600, default: 15 }
+        vehicle: { $ref: "#/components/schemas/VehicleParams" }
+        vehicle_preset: { $ref: "#/components/schemas/VehiclePreset" }
+        track: { $ref: "#/components/schemas/TrackSpec" }
+        solver: { $ref: "#/components/schemas/SolverSpec" }
+        criteria: { $ref: "#/components/schemas/CriteriaSpec" }
+        initial: { $ref: "#/components/schemas/InitialCondition" }
+        uncertain:
+          type: object
+          minProperties: 1
+          maxProperties: 40
+          description: Parameter (a vehicle parameter, cross_level_in or alignment_in) → its distribution.
+          additionalProperties: { $ref: "#/components/schemas/Distribution" }
+        correlations:
+          type: array
+          description: Correlations of the normal scores (Gaussian copula); the matrix must be positive definite.
+          items:
+            type: object
+            additionalProperties: false
+            required: [between, rho]
+            properties:
+              between: { type: array, items: { type: string }, minItems: 2, maxItems: 2 }
+              rho: { type: number, exclusiveMinimum: -1, exclusiveMaximum: 1 }
+        samples: { type: integer, minimum: 2, maximum: 5000, default: 100 }
+        sampling: { type: string, enum: [latin_hypercube, random], default: latin_hypercube }
+        seed: { type: integer, minimum: 0, default: 1 }
     Constraint:
       type: object
       additionalProperties: false

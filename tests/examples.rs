@@ -78,6 +78,7 @@ examples! {
     monte_carlo_17mph => "monte-carlo-17mph",
     morris_screening => "morris-screening",
     periodic_response_scm => "periodic-response-scm",
+    fleet_wedge_wear => "fleet-wedge-wear",
     sec_8_3_stochastic_minimax => "sec-8.3-stochastic-minimax",
     simulate_mcm_15mph => "simulate-mcm-15mph",
     simulate_scm_15mph => "simulate-scm-15mph",

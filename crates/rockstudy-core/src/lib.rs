@@ -26,6 +26,7 @@ pub mod stick_slip;
 pub mod study;
 pub mod track;
 pub mod track_psd;
+pub mod uq;
 
 pub use error::{FieldError, SpecError, StudyError};
 pub use study::{StudySpec, ValidSpec};

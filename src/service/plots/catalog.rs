@@ -36,6 +36,14 @@ pub const PLOTS: &[(&str, &str)] = &[
         "Rock-angle PSD before / after optimization",
     ),
     (
+        "exceedance",
+        "Fleet: cars exceeding each criterion vs speed, with 95 % intervals",
+    ),
+    (
+        "fleet_quantiles",
+        "Fleet: roll peak to peak quantiles vs speed",
+    ),
+    (
         "response_curve",
         "Periodic response vs speed: stable solid, unstable dashed, bifurcations",
     ),

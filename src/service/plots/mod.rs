@@ -10,6 +10,7 @@
 mod axes;
 mod catalog;
 mod data;
+mod fleet;
 mod handler;
 mod monte_carlo;
 mod optimize;

@@ -6,7 +6,7 @@ use serde_json::Value;
 
 use super::axes::{Res, H, W};
 use super::{
-    monte_carlo, optimize, periodic, sensitivity, simulate, stochastic, stochastic_optimize, sweep,
+    fleet, monte_carlo, optimize, periodic, sensitivity, simulate, stochastic, stochastic_optimize, sweep,
 };
 
 /// Why a plot cannot be drawn.
@@ -35,6 +35,8 @@ pub fn render(name: &str, result: &Value) -> Result<String, PlotError> {
         "psd_before_after" => stochastic_optimize::psd_before_after,
         "psd_comparison" => monte_carlo::psd_comparison,
         "response_curve" => periodic::response_curve,
+        "exceedance" => fleet::exceedance,
+        "fleet_quantiles" => fleet::fleet_quantiles,
         _ => return Err(PlotError::Unknown(name.to_string())),
     };
     let mut buf = String::new();

@@ -8,6 +8,7 @@
 
 pub mod csv;
 pub mod fanout;
+pub mod fleet;
 pub mod kind;
 pub mod monte_carlo;
 pub mod optimize;
@@ -190,6 +191,7 @@ const EXAMPLES: &[(&str, &str)] = example_files![
     "sec-8.3-stochastic-minimax",
     "monte-carlo-17mph",
     "periodic-response-scm",
+    "fleet-wedge-wear",
 ];
 
 #[cfg(test)]

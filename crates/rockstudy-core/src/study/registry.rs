@@ -14,6 +14,7 @@ use crate::error::{FieldError, SpecError, StudyError, Validator};
 use crate::params::{VehicleParams, VehiclePreset};
 use crate::simulate::SimulateSpec;
 use crate::study::fanout::{Batches, Task, TaskOutput};
+use crate::study::fleet::FleetSpec;
 use crate::study::kind::{self, Study};
 use crate::study::monte_carlo::MonteCarloSpec;
 use crate::study::periodic::PeriodicSpec;
@@ -136,6 +137,7 @@ studies! {
     StochasticOptimize(StochasticOptimizeSpec),
     MonteCarlo(MonteCarloSpec),
     PeriodicResponse(PeriodicSpec),
+    Fleet(FleetSpec),
 }
 
 /// Upper bound of simulations in one study (each at most

@@ -41,7 +41,8 @@ fn kinds_are_the_registered_ones_in_order() {
             "stochastic",
             "stochastic_optimize",
             "monte_carlo",
-            "periodic_response"
+            "periodic_response",
+            "fleet"
         ]
     );
 }

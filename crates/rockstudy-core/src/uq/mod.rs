@@ -1,0 +1,9 @@
+//! Uncertainty quantification for fleets of cars: parameter distributions and their copula
+//! ([`dist`]), space-filling designs in the unit cube ([`design`]) and the estimators the
+//! `fleet` and `sobol` studies report ([`stats`]). Pure and seeded.
+
+pub mod design;
+pub mod dist;
+pub mod stats;
+
+pub use dist::{Correlation, Distribution, Marginal};
