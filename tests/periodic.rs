@@ -15,6 +15,7 @@ use rockstudy::periodic::{
 use rockstudy::spec::{ModelKind, SimulateSpec};
 use rockstudy::track::{RailState, TrackSpec};
 use rockstudy::StudySpec;
+use serde_json::Value;
 
 fn never() -> AtomicBool {
     AtomicBool::new(false)
@@ -211,9 +212,11 @@ fn a_shooting_orbit_is_the_settled_long_run_and_its_jacobian_matches_central_dif
 /// the unstable branch to the down fold inside the down-jump interval (9–9.5 mph), and
 /// both are located to 0.05 mph.
 #[test]
-#[ignore = "issue 15, open: the baseline's curve is piecewise smooth with a kink at every \
-            change of the stick–slip sequence; the continuation crawls (326 points, 23 s, reach \
-            only 12.39 mph before the step falls below min_step). Run with --ignored."]
+#[ignore = "issue 15, open: the baseline's Poincaré map is rough at the scale of an \
+            arclength step (its 1e-7 linearization is off by 0.6–2.4 ε at ε = 2.5e-4 in, \
+            docs/MODEL.md §13); the arclength curve still stops near 11.5–12.3 mph. The \
+            stable branches and their ends are tested by \
+            the_stable_branches_end_inside_the_steady_sweeps_jump_intervals. Run with --ignored."]
 fn the_continuation_finds_the_folds_the_steady_sweep_brackets() {
     let at = baseline();
     let copts = ContinuationOptions::default();
@@ -393,4 +396,166 @@ fn floquet_stability_agrees_with_long_runs_either_side_of_the_neimark_sacker_int
             assert!(z[1].abs() > 0.1 && z[0].hypot(z[1]) > 1.1, "{z:?}");
         }
     }
+}
+
+fn run_json(spec: &str) -> Value {
+    let spec = StudySpec::from_json_str(spec).unwrap();
+    let cancel = never();
+    let progress = |_: u64, _: u64| {};
+    let ctx = rockstudy::study::RunContext {
+        progress: &progress,
+        cancel: &cancel,
+    };
+    rockstudy::study::run(&spec, &ctx).unwrap()
+}
+
+/// (speed, max |θ_c|, fundamental amplitude [deg]) of a steady sweep branch.
+fn sweep_branch(sweep: &Value, which: &str) -> Vec<(f64, f64, f64)> {
+    sweep["branches"][which]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| {
+            (
+                p["speed_mph"].as_f64().unwrap(),
+                p["max_abs_rock_angle_deg"].as_f64().unwrap(),
+                p["amplitude_rad"].as_f64().unwrap().to_degrees(),
+            )
+        })
+        .collect()
+}
+
+/// The baseline's stable branches by natural-parameter steps (`method:
+/// "stable_branches"`) against the 0.5-mph steady-state sweep (examples/fig-5.11-…): the
+/// up branch ends (its response jumps) inside the sweep's up-jump interval, located to a
+/// bracket of 0.05 mph; every stable orbit off a kink and not friction-locked lies within
+/// 5 % of the sweep's settled fundamental amplitude at the same speed on the same branch
+/// (up from 8 mph, down from 25).
+#[test]
+fn the_stable_branches_end_inside_the_steady_sweeps_jump_intervals() {
+    let sweep = run_json(include_str!(
+        "../examples/fig-5.11-scm-steady-state-sweep.json"
+    ));
+    let t0 = Instant::now();
+    let r = run_json(
+        r#"{"kind":"periodic_response","speeds_mph":{"from":8,"to":25},
+            "track":{"cross_level_in":0.75},
+            "continuation":{"method":"stable_branches","step_mph":0.5,
+                            "locate_tolerance_mph":0.05}}"#,
+    );
+    eprintln!(
+        "stable branches: {:.1} s, {} runs, stop: {}",
+        t0.elapsed().as_secs_f64(),
+        r["flow_runs"],
+        r["stop"]
+    );
+    let jumps = sweep["jumps"].as_array().unwrap();
+    let up_jump = jumps
+        .iter()
+        .find(|j| j["branch"] == "up" && j["to_deg"].as_f64() > j["from_deg"].as_f64())
+        .expect("the sweep's up jump");
+    let (j0, j1) = (
+        up_jump["from_speed_mph"].as_f64().unwrap(),
+        up_jump["to_speed_mph"].as_f64().unwrap(),
+    );
+    let folds = r["bifurcations"].as_array().unwrap();
+    for f in folds {
+        eprintln!("  {f}");
+    }
+    let up_end = folds
+        .iter()
+        .find(|f| {
+            let v = f["speed_mph"].as_f64().unwrap();
+            (j0..=j1).contains(&v)
+        })
+        .unwrap_or_else(|| panic!("no branch end in the sweep's up jump {j0}–{j1}: {folds:?}"));
+    let b = up_end["bracket_mph"].as_array().unwrap();
+    let (b0, b1) = (b[0].as_f64().unwrap(), b[1].as_f64().unwrap());
+    assert!(b1 - b0 <= 0.05 + 1e-9 && (j0..=j1).contains(&b0) && (j0..=j1).contains(&b1));
+    // Stable orbits against the sweep, branch by branch, at the sweep's speeds.
+    let mut compared = 0;
+    for branch in r["branches"].as_array().unwrap() {
+        // A friction-locked orbit is one of a family (any constant deflection within the
+        // stick range): which member a run ends on depends on its history, not a value to
+        // compare (the sweep's differ by up to 5 % from ours at 8–11 mph).
+        if branch["friction_locked"] == true {
+            continue;
+        }
+        let dir = branch["direction"].as_str().unwrap();
+        let reference = sweep_branch(&sweep, dir);
+        for p in branch["points"].as_array().unwrap() {
+            let (v, max, amp) = (
+                p["speed_mph"].as_f64().unwrap(),
+                p["max_abs_rock_angle_deg"].as_f64().unwrap(),
+                p["amplitude_deg"].as_f64().unwrap(),
+            );
+            if !(p["stable"] == true && p["at_kink"] == false) {
+                continue;
+            }
+            let Some(&(_, s_max, want)) = reference.iter().find(|(s, _, _)| (s - v).abs() < 1e-9)
+            else {
+                continue;
+            };
+            eprintln!(
+                "  {dir} {v:5.2} mph: orbit {amp:.3}° (max {max:.3}°), sweep {want:.3}° \
+                 (max {s_max:.3}°)"
+            );
+            // The fundamental: the sweep's max |θ_c| is over its last blocks and keeps
+            // what is left of the transient near the jump (2.55° against the orbit's 2.41°
+            // at 14 mph, where the fundamentals are 2.43° and 2.37°).
+            assert!(
+                (amp - want).abs() <= 0.05 * want,
+                "{dir} branch at {v} mph: orbit {amp}° vs sweep {want}°"
+            );
+            compared += 1;
+        }
+    }
+    assert!(compared >= 10, "only {compared} speeds compared");
+    assert!(
+        r["worst_stable"]["max_abs_rock_angle_deg"]
+            .as_f64()
+            .unwrap()
+            > 3.0
+    );
+}
+
+/// The Floquet multipliers of a converged orbit do not depend on how tightly it was
+/// converged: shooting to 1e-7 in and on to 1e-10 in moves none of them by more than 1e-6
+/// (light rocking at 12 mph, sticking and slipping).
+#[test]
+fn floquet_multipliers_are_invariant_to_the_shooting_tolerance() {
+    let at = baseline();
+    let v = 12.0;
+    let loose = ShootingOptions::default();
+    let a = periodic::steady_orbit(&at, v, 40, &loose, &never()).unwrap();
+    let tight = ShootingOptions {
+        tol_in: 1e-10,
+        ..loose
+    };
+    let (model, omega) = at.at(v).unwrap();
+    let map = PoincareMap::new(model, omega, &tight);
+    let b = periodic::shoot(&map, v, a.y0.clone(), a.discrete, &tight, &never()).unwrap();
+    eprintln!(
+        "residuals {:.1e} / {:.1e} in, max|μ| {:.9} / {:.9}",
+        a.residual_in, b.residual_in, a.floquet.max_abs_multiplier, b.floquet.max_abs_multiplier
+    );
+    assert!(b.residual_in < 1e-10);
+    // Each multiplier of modulus above 0.05 against its nearest in the other set (the
+    // smaller ones are the forward differences' noise, ~1e-5, and sort arbitrarily).
+    let worst = a
+        .floquet
+        .multipliers
+        .iter()
+        .filter(|x| x[0].hypot(x[1]) > 0.05)
+        .map(|x| {
+            b.floquet
+                .multipliers
+                .iter()
+                .map(|y| (x[0] - y[0]).hypot(x[1] - y[1]))
+                .fold(f64::INFINITY, f64::min)
+        })
+        .fold(0.0, f64::max);
+    eprintln!("largest change of a multiplier above 0.05: {worst:e}");
+    assert!(worst <= 1e-6, "multipliers moved by {worst:e}");
+    assert!((a.floquet.max_abs_multiplier - b.floquet.max_abs_multiplier).abs() <= 1e-6);
 }

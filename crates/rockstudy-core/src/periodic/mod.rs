@@ -19,19 +19,24 @@
 
 mod bifurcation;
 mod continuation;
+mod corrector;
 mod map;
 mod monodromy;
+mod natural;
 mod shooting;
 
 pub use continuation::{
-    continue_curve, Bifurcation, ContinuationOptions, Curve, CurvePoint, CORRECTOR_TOL_FACTOR,
-    KINK_TOL, LOCKED_STEP_MPH,
+    continue_curve, Bifurcation, ContinuationOptions, Curve, CurvePoint, LOCKED_STEP_MPH,
 };
+pub use corrector::{CORRECTOR_TOL_FACTOR, KINK_TOL};
 pub use map::PoincareMap;
 pub use monodromy::{
     floquet, floquet_with, linearize, Floquet, Linearization, NEUTRAL_TOL, STABILITY_MARGIN,
 };
-pub use shooting::{shoot, steady_orbit, ModelAt, Orbit, ScmAt};
+pub use natural::{
+    stable_branches, StableBranch, StableCurves, JUMP_MIN_DEG, JUMP_RATIO, SETTLE_PERIODS,
+};
+pub use shooting::{settle_from, shoot, steady_orbit, ModelAt, Orbit, ScmAt};
 
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
@@ -161,6 +166,3 @@ pub struct OrbitMeasures {
 
 /// φ(y₀), the discrete state at the end, and the orbit's measures if asked for.
 pub type Image<D> = (Vec<f64>, D, Option<OrbitMeasures>);
-
-/// A corrected state, its discrete state and the iterations it took.
-pub(super) type Solved<D> = Option<(DVector<f64>, D, u32)>;

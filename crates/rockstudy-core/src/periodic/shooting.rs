@@ -135,9 +135,24 @@ pub fn steady_orbit<M: PeriodicModel>(
     opts: &ShootingOptions,
     cancel: &AtomicBool,
 ) -> Result<Orbit<M::Discrete>, StudyError> {
+    let (model, _) = at.at(speed_mph)?;
+    let y = model.initial_state();
+    let d = model.discrete();
+    settle_from(at, speed_mph, y, d, periods, opts, cancel)
+}
+
+/// The response at `speed_mph` settled from (y, d) — a neighbouring speed's orbit, or the
+/// start state — over at most `periods` forcing periods, then shooting.
+pub fn settle_from<M: PeriodicModel>(
+    at: &dyn ModelAt<M>,
+    speed_mph: f64,
+    mut y: Vec<f64>,
+    mut d: M::Discrete,
+    periods: u32,
+    opts: &ShootingOptions,
+    cancel: &AtomicBool,
+) -> Result<Orbit<M::Discrete>, StudyError> {
     let (model, omega) = at.at(speed_mph)?;
-    let mut y = model.initial_state();
-    let mut d = model.discrete();
     let map = PoincareMap::new(model, omega, opts);
     let w = map.model.weights(y.len(), omega);
     for _ in 0..periods {

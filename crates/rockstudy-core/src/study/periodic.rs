@@ -75,6 +75,21 @@ pub struct ContinuationSpec {
     pub locate_tolerance_mph: f64,
     /// Forcing periods of the settling run at `speeds_mph.from`.
     pub start_periods: u32,
+    /// "arclength" (pseudo-arclength through the folds) or "stable_branches" (the stable
+    /// responses up from `from` and down from `to` by natural-parameter steps of
+    /// `step_mph`, each branch's end bisected to `locate_tolerance_mph`; docs/MODEL.md §13).
+    pub method: CurveMethod,
+    /// Speed step of "stable_branches" [mph].
+    pub step_mph: f64,
+}
+
+/// How the curve is traced (`continuation.method`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CurveMethod {
+    #[default]
+    Arclength,
+    StableBranches,
 }
 
 impl Default for ContinuationSpec {
@@ -88,6 +103,8 @@ impl Default for ContinuationSpec {
             max_corrector_iterations: d.max_corrector,
             locate_tolerance_mph: d.locate_tol_mph,
             start_periods: d.start_periods,
+            method: CurveMethod::default(),
+            step_mph: 0.5,
         }
     }
 }
@@ -172,6 +189,7 @@ impl PeriodicSpec {
             );
             v.range("locate_tolerance_mph", c.locate_tolerance_mph, 1e-4, 1.0);
             count(v, "start_periods", c.start_periods, 0, 1000);
+            v.range("step_mph", c.step_mph, 0.01, 5.0);
         });
     }
 
@@ -202,6 +220,7 @@ impl PeriodicSpec {
             max_corrector: c.max_corrector_iterations,
             locate_tol_mph: c.locate_tolerance_mph,
             start_periods: c.start_periods,
+            ..ContinuationOptions::default()
         }
     }
 }
@@ -241,6 +260,8 @@ pub struct ResponseBranch {
     /// Friction-locked orbits (every friction element stuck through the period: one of a
     /// family, found by shooting at speeds in 0.5-mph steps, not continued).
     pub friction_locked: bool,
+    /// "curve" (arclength), or "up" / "down" (`method: "stable_branches"`).
+    pub direction: &'static str,
     pub points: Vec<ResponsePoint>,
 }
 
@@ -300,6 +321,24 @@ fn point_of(o: &Orbit<impl Copy>, s: f64, at_kink: bool, track: &TrackSpec) -> R
     }
 }
 
+/// The largest stable response with from ≤ v ≤ to.
+fn worst_of(branches: &[ResponseBranch], from: f64, to: f64) -> Option<WorstStable> {
+    branches
+        .iter()
+        .filter(|b| b.stable)
+        .flat_map(|b| b.points.iter())
+        .filter(|p| p.speed_mph >= from - 1e-9 && p.speed_mph <= to + 1e-9)
+        .max_by(|a, b| {
+            a.max_abs_rock_angle_deg
+                .total_cmp(&b.max_abs_rock_angle_deg)
+        })
+        .map(|p| WorstStable {
+            speed_mph: p.speed_mph,
+            amplitude_deg: p.amplitude_deg,
+            max_abs_rock_angle_deg: p.max_abs_rock_angle_deg,
+        })
+}
+
 /// Run the study in process.
 pub fn run(spec: &PeriodicSpec, ctx: &RunContext) -> Result<PeriodicResult, StudyError> {
     let total = spec.total_simulations();
@@ -309,6 +348,9 @@ pub fn run(spec: &PeriodicSpec, ctx: &RunContext) -> Result<PeriodicResult, Stud
         track: spec.track.clone(),
     };
     let progress = |n: usize| (ctx.progress)((n as u64).min(total), total);
+    if spec.continuation.method == CurveMethod::StableBranches {
+        return run_stable(spec, &at, ctx);
+    }
     let curve = periodic::continue_curve(
         &at,
         &spec.shooting_options(),
@@ -321,6 +363,7 @@ pub fn run(spec: &PeriodicSpec, ctx: &RunContext) -> Result<PeriodicResult, Stud
         branches.push(ResponseBranch {
             stable: true,
             friction_locked: true,
+            direction: "curve",
             points: curve
                 .locked
                 .iter()
@@ -337,25 +380,13 @@ pub fn run(spec: &PeriodicSpec, ctx: &RunContext) -> Result<PeriodicResult, Stud
             _ => branches.push(ResponseBranch {
                 stable: rp.stable,
                 friction_locked: false,
+                direction: "curve",
                 points: vec![rp],
             }),
         }
     }
     let (from, to) = (spec.speeds_mph.from, spec.speeds_mph.to);
-    let worst_stable = branches
-        .iter()
-        .filter(|b| b.stable)
-        .flat_map(|b| b.points.iter())
-        .filter(|p| p.speed_mph >= from - 1e-9 && p.speed_mph <= to + 1e-9)
-        .max_by(|a, b| {
-            a.max_abs_rock_angle_deg
-                .total_cmp(&b.max_abs_rock_angle_deg)
-        })
-        .map(|p| WorstStable {
-            speed_mph: p.speed_mph,
-            amplitude_deg: p.amplitude_deg,
-            max_abs_rock_angle_deg: p.max_abs_rock_angle_deg,
-        });
+    let worst_stable = worst_of(&branches, from, to);
     (ctx.progress)(total, total);
     Ok(PeriodicResult {
         model: spec.model,
@@ -368,5 +399,78 @@ pub fn run(spec: &PeriodicSpec, ctx: &RunContext) -> Result<PeriodicResult, Stud
         stop: curve.stop,
         flow_runs: curve.flow_runs,
         kinks_skipped: curve.kinks,
+    })
+}
+
+/// `method: "stable_branches"`: the up and down stable branches and the jumps that end
+/// them (docs/MODEL.md §13).
+fn run_stable(
+    spec: &PeriodicSpec,
+    at: &ScmAt,
+    ctx: &RunContext,
+) -> Result<PeriodicResult, StudyError> {
+    let total = spec.total_simulations();
+    let c = periodic::stable_branches(
+        at,
+        &spec.shooting_options(),
+        &spec.continuation_options(),
+        spec.continuation.step_mph,
+        ctx.cancel,
+    )?;
+    let mut branches = Vec::new();
+    for b in [&c.up, &c.down] {
+        // Runs of equal stability, each a branch; friction-locked orbits apart.
+        for (o, &kink) in b.orbits.iter().zip(&b.at_kink) {
+            let rp = point_of(o, 0.0, kink, &spec.track);
+            let locked = o.floquet.neutral_directions > 0;
+            match branches.last_mut() {
+                Some(ResponseBranch {
+                    stable,
+                    friction_locked,
+                    points,
+                    direction,
+                }) if *stable == rp.stable
+                    && *friction_locked == locked
+                    && *direction == b.direction =>
+                {
+                    points.push(rp)
+                }
+                _ => branches.push(ResponseBranch {
+                    stable: rp.stable,
+                    friction_locked: locked,
+                    points: vec![rp],
+                    direction: b.direction,
+                }),
+            }
+        }
+    }
+    let (from, to) = (spec.speeds_mph.from, spec.speeds_mph.to);
+    let worst_stable = worst_of(&branches, from, to);
+    let points = c.up.orbits.len() + c.down.orbits.len();
+    // The up branch reaches `to` or ends in a jump; the down branch likewise `from`.
+    let up_end = c.up.orbits.last().map_or(from, |o| o.speed_mph);
+    let down_end = c.down.orbits.last().map_or(to, |o| o.speed_mph);
+    let stop = format!(
+        "stable branches: up from {from} to {up_end:.3} mph, down from {to} to \
+         {down_end:.3} mph"
+    );
+    (ctx.progress)(total, total);
+    Ok(PeriodicResult {
+        model: spec.model,
+        period_multiple: spec.shooting.period_multiple,
+        points,
+        branches,
+        bifurcations: c.folds,
+        worst_stable,
+        reached_to: true,
+        stop,
+        flow_runs: c.flow_runs,
+        kinks_skipped: c
+            .up
+            .at_kink
+            .iter()
+            .chain(&c.down.at_kink)
+            .filter(|k| **k)
+            .count(),
     })
 }
