@@ -5,7 +5,9 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use serde_json::Value;
 
-use super::axes::{color, criterion_line, legend, legend_box, legend_line, range, speed_chart, Res, FONT};
+use super::axes::{
+    color, criterion_line, legend, legend_box, legend_line, range, speed_chart, Res, FONT,
+};
 use super::data::{arr, criteria, missing, num};
 
 /// (speed, value) of `points[*].key` and of `points[*].key_ci[i]`.
@@ -57,7 +59,10 @@ pub(super) fn exceedance(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Re
         ),
         (
             "p_wheel_load_exceed",
-            format!("wheel load < {} % of static", 100.0 * limits.wheel_load_fraction),
+            format!(
+                "wheel load < {} % of static",
+                100.0 * limits.wheel_load_fraction
+            ),
         ),
     ]
     .into_iter()
@@ -66,8 +71,14 @@ pub(super) fn exceedance(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Re
         let c = color(i);
         let (mid, lo, hi) = series(points, key);
         chart
-            .draw_series(std::iter::once(Polygon::new(band(&lo, &hi), c.mix(0.18).filled())))?
-            .label(format!("95 % interval ({})", if i == 0 { "roll" } else { "wheel load" }))
+            .draw_series(std::iter::once(Polygon::new(
+                band(&lo, &hi),
+                c.mix(0.18).filled(),
+            )))?
+            .label(format!(
+                "95 % interval ({})",
+                if i == 0 { "roll" } else { "wheel load" }
+            ))
             .legend(legend_box(c.mix(0.18)));
         chart
             .draw_series(LineSeries::new(mid.clone(), c.stroke_width(2)))?
@@ -78,7 +89,11 @@ pub(super) fn exceedance(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Re
     if let Some(h) = r.get("highest_risk") {
         if let (Some(s), Some(p)) = (num(h, "speed_mph"), num(h, "p")) {
             chart
-                .draw_series(std::iter::once(Circle::new((s, 100.0 * p), 7, RED.stroke_width(2))))?
+                .draw_series(std::iter::once(Circle::new(
+                    (s, 100.0 * p),
+                    7,
+                    RED.stroke_width(2),
+                )))?
                 .label(format!("highest risk {:.1} % at {s:.1} mph", 100.0 * p))
                 .legend(|(x0, y0)| Circle::new((x0 + 10, y0), 5, RED.stroke_width(2)));
         }
@@ -108,10 +123,20 @@ pub(super) fn fleet_quantiles(root: &DrawingArea<SVGBackend, Shift>, r: &Value) 
             .chain([limits.roll_p2p_deg]),
         true,
     );
-    let mut chart = speed_chart(root, "fleet_quantiles", x, y, "roll θc peak to peak [deg]", None)?;
+    let mut chart = speed_chart(
+        root,
+        "fleet_quantiles",
+        x,
+        y,
+        "roll θc peak to peak [deg]",
+        None,
+    )?;
     let c = color(0);
     chart
-        .draw_series(std::iter::once(Polygon::new(band(&p05, &p95), c.mix(0.2).filled())))?
+        .draw_series(std::iter::once(Polygon::new(
+            band(&p05, &p95),
+            c.mix(0.2).filled(),
+        )))?
         .label("5–95 % of the fleet")
         .legend(legend_box(c.mix(0.2)));
     chart

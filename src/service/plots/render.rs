@@ -6,7 +6,8 @@ use serde_json::Value;
 
 use super::axes::{Res, H, W};
 use super::{
-    fleet, monte_carlo, optimize, periodic, sensitivity, simulate, stochastic, stochastic_optimize, sweep,
+    fleet, monte_carlo, optimize, periodic, sensitivity, simulate, stochastic, stochastic_optimize,
+    sweep,
 };
 
 /// Why a plot cannot be drawn.

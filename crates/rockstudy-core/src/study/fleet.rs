@@ -103,7 +103,9 @@ impl FleetSpec {
     /// its deviates fell below a physical bound (and were set to it).
     pub fn cars(&self) -> Vec<(Vec<f64>, Vec<bool>)> {
         let m = self.marginals();
-        let l = copula_factor(&self.names(), &self.correlations).ok().flatten();
+        let l = copula_factor(&self.names(), &self.correlations)
+            .ok()
+            .flatten();
         design::points(self.sampling, self.samples, m.len(), self.seed)
             .into_iter()
             .map(|u| {
@@ -249,7 +251,9 @@ pub(crate) fn drive(spec: &FleetSpec, b: &Batches) -> Result<FleetResult, StudyE
     let cars = spec.cars();
     let tasks: Vec<Task> = cars
         .iter()
-        .flat_map(|(x, _)| fanout::sweep_tasks(&Variant::Design { x: x.clone() }, n).collect::<Vec<_>>())
+        .flat_map(|(x, _)| {
+            fanout::sweep_tasks(&Variant::Design { x: x.clone() }, n).collect::<Vec<_>>()
+        })
         .collect();
     let sweeps: Vec<Vec<SweepPoint>> = fanout::sweeps(b.run(tasks)?, n)?;
     let c = &spec.criteria;
@@ -260,10 +264,22 @@ pub(crate) fn drive(spec: &FleetSpec, b: &Batches) -> Result<FleetResult, StudyE
     }
     let points: Vec<FleetPoint> = (0..n)
         .map(|j| {
-            let p2p: Vec<f64> = sweeps.iter().map(|s| s[j].peak_to_peak_rock_angle_deg).collect();
-            let wl: Vec<f64> = sweeps.iter().map(|s| s[j].min_wheel_load_fraction).collect();
-            let k_roll = p2p.iter().filter(|&&x| x > c.max_roll_peak_to_peak_deg).count();
-            let k_wl = wl.iter().filter(|&&x| x < c.min_wheel_load_fraction).count();
+            let p2p: Vec<f64> = sweeps
+                .iter()
+                .map(|s| s[j].peak_to_peak_rock_angle_deg)
+                .collect();
+            let wl: Vec<f64> = sweeps
+                .iter()
+                .map(|s| s[j].min_wheel_load_fraction)
+                .collect();
+            let k_roll = p2p
+                .iter()
+                .filter(|&&x| x > c.max_roll_peak_to_peak_deg)
+                .count();
+            let k_wl = wl
+                .iter()
+                .filter(|&&x| x < c.min_wheel_load_fraction)
+                .count();
             let m = sweeps.len();
             FleetPoint {
                 speed_mph: speeds[j],
@@ -280,20 +296,33 @@ pub(crate) fn drive(spec: &FleetSpec, b: &Batches) -> Result<FleetResult, StudyE
         .iter()
         .flat_map(|p| {
             [
-                (p.speed_mph, p.p_roll_exceed, p.p_roll_exceed_ci, "roll_peak_to_peak"),
-                (p.speed_mph, p.p_wheel_load_exceed, p.p_wheel_load_exceed_ci, "wheel_load"),
+                (
+                    p.speed_mph,
+                    p.p_roll_exceed,
+                    p.p_roll_exceed_ci,
+                    "roll_peak_to_peak",
+                ),
+                (
+                    p.speed_mph,
+                    p.p_wheel_load_exceed,
+                    p.p_wheel_load_exceed_ci,
+                    "wheel_load",
+                ),
             ]
         })
         // The first speed of the largest probability (ties: the lower speed, roll first).
-        .fold(None::<HighestRisk>, |best, (s, p, ci, criterion)| match best {
-            Some(b) if b.p >= p => Some(b),
-            _ => Some(HighestRisk {
-                speed_mph: s,
-                p,
-                ci,
-                criterion,
-            }),
-        })
+        .fold(
+            None::<HighestRisk>,
+            |best, (s, p, ci, criterion)| match best {
+                Some(b) if b.p >= p => Some(b),
+                _ => Some(HighestRisk {
+                    speed_mph: s,
+                    p,
+                    ci,
+                    criterion,
+                }),
+            },
+        )
         .ok_or_else(|| StudyError::Internal("a fleet study without speeds".into()))?;
     let mut car_values: BTreeMap<String, Vec<f64>> = BTreeMap::new();
     let mut floored: BTreeMap<String, usize> = BTreeMap::new();
@@ -357,7 +386,13 @@ impl Study for FleetSpec {
             }
             _ => None,
         };
-        Some(fanout::point_output(Self::KIND, sweep, variant, *speed, ctx))
+        Some(fanout::point_output(
+            Self::KIND,
+            sweep,
+            variant,
+            *speed,
+            ctx,
+        ))
     }
 
     fn plots(&self) -> Vec<&'static str> {

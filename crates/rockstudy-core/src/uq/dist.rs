@@ -22,7 +22,10 @@ pub enum Distribution {
         mean: Option<f64>,
         sd: f64,
     },
-    Uniform { low: f64, high: f64 },
+    Uniform {
+        low: f64,
+        high: f64,
+    },
     /// Lognormal with the given mean and standard deviation of the parameter itself.
     Lognormal {
         #[serde(default)]

@@ -62,7 +62,12 @@ pub fn quantile(values: &[f64], p: f64) -> f64 {
 /// the responses at the N rows of A and B, `fab[i]` at A with column i taken from B.
 /// First order: Saltelli et al. (2010) eq. (b), S_i = mean(f_B (f_ABi − f_A)) / V; total:
 /// Jansen (1999), S_Ti = mean((f_A − f_ABi)²) / (2V); V the variance of f_A ∪ f_B.
-pub fn sobol_indices(fa: &[f64], fb: &[f64], fab: &[Vec<f64>], rows: &[usize]) -> (Vec<f64>, Vec<f64>) {
+pub fn sobol_indices(
+    fa: &[f64],
+    fb: &[f64],
+    fab: &[Vec<f64>],
+    rows: &[usize],
+) -> (Vec<f64>, Vec<f64>) {
     let n = rows.len() as f64;
     let all: Vec<f64> = rows.iter().flat_map(|&r| [fa[r], fb[r]]).collect();
     let mean = all.iter().sum::<f64>() / all.len() as f64;
@@ -132,7 +137,10 @@ mod tests {
         // Newcombe (1998), table I: 81/263 → Wilson [0.2553, 0.3662]; 0/10 → [0, 0.2775];
         // Clopper–Pearson 0/10 → [0, 0.3085].
         let w = wilson(81, 263);
-        assert!((w[0] - 0.2553).abs() < 5e-4 && (w[1] - 0.3662).abs() < 5e-4, "{w:?}");
+        assert!(
+            (w[0] - 0.2553).abs() < 5e-4 && (w[1] - 0.3662).abs() < 5e-4,
+            "{w:?}"
+        );
         let w = wilson(0, 10);
         assert!(w[0] == 0.0 && (w[1] - 0.2775).abs() < 5e-4, "{w:?}");
         let c = clopper_pearson(0, 10);
@@ -159,8 +167,14 @@ mod tests {
         let (n, d) = (4096, 3);
         let pts = points(Sampling::Random, n, 2 * d, 2024);
         let map = |u: f64| std::f64::consts::PI * (2.0 * u - 1.0);
-        let a: Vec<Vec<f64>> = pts.iter().map(|r| r[..d].iter().map(|&u| map(u)).collect()).collect();
-        let b: Vec<Vec<f64>> = pts.iter().map(|r| r[d..].iter().map(|&u| map(u)).collect()).collect();
+        let a: Vec<Vec<f64>> = pts
+            .iter()
+            .map(|r| r[..d].iter().map(|&u| map(u)).collect())
+            .collect();
+        let b: Vec<Vec<f64>> = pts
+            .iter()
+            .map(|r| r[d..].iter().map(|&u| map(u)).collect())
+            .collect();
         let fa: Vec<f64> = a.iter().map(|x| ishigami(x)).collect();
         let fb: Vec<f64> = b.iter().map(|x| ishigami(x)).collect();
         let fab: Vec<Vec<f64>> = (0..d)
@@ -179,10 +193,18 @@ mod tests {
         let t = [0.5576, 0.4424, 0.2437];
         for i in 0..d {
             let (lo, hi) = (e.first_ci[i][0], e.first_ci[i][1]);
-            assert!(lo <= s[i] && s[i] <= hi, "S{i} {} not in [{lo}, {hi}]", s[i]);
+            assert!(
+                lo <= s[i] && s[i] <= hi,
+                "S{i} {} not in [{lo}, {hi}]",
+                s[i]
+            );
             assert!(hi - lo < 0.15, "S{i} interval too wide: [{lo}, {hi}]");
             let (lo, hi) = (e.total_ci[i][0], e.total_ci[i][1]);
-            assert!(lo <= t[i] && t[i] <= hi, "ST{i} {} not in [{lo}, {hi}]", t[i]);
+            assert!(
+                lo <= t[i] && t[i] <= hi,
+                "ST{i} {} not in [{lo}, {hi}]",
+                t[i]
+            );
             assert!(hi - lo < 0.1, "ST{i} interval too wide: [{lo}, {hi}]");
         }
     }
