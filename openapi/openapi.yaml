@@ -1001,6 +1001,8 @@ components:
             max_corrector_iterations: { type: integer, minimum: 2, maximum: 50, default: 10 }
             locate_tolerance_mph: { type: number, minimum: 0.0001, maximum: 1, default: 0.02 }
             start_periods: { type: integer, minimum: 0, maximum: 1000, default: 40 }
+            method: { type: string, enum: [arclength, stable_branches], default: arclength, description: "arclength = pseudo-arclength through the folds; stable_branches = the stable responses up from `from` and down from `to` in steps of step_mph, each branch end bisected to locate_tolerance_mph (docs/MODEL.md §13)." }
+            step_mph: { type: number, minimum: 0.01, maximum: 5, default: 0.5 }
     Distribution:
       description: A parameter's distribution over the fleet; mean / mode default to the nominal value (the spec's vehicle or track). Normal deviates below the parameter's physical bound are set to it (counted in the result's `floored`).
       oneOf:

@@ -111,6 +111,18 @@ async fn a_stochastic_study_runs_to_completion() {
 }
 
 #[tokio::test]
+async fn a_fleet_study_runs_to_completion() {
+    // Issue 17: a kind added as one module and one registration line runs through the
+    // service like the others (queue, workers, CSV with nested quantiles as columns).
+    lifecycle(
+        json!({"kind":"fleet","model":"mcm","speeds_mph":{"from":14,"to":15,"step":1},
+               "duration_s":2,"uncertain":{"k":{"dist":"normal","sd":4000}},"samples":3}),
+        Some("roll_p2p_quantiles_deg.p50"),
+    )
+    .await;
+}
+
+#[tokio::test]
 async fn a_steady_state_sweep_csv_has_both_branches() {
     // Issue 16: the worst case is often on the down branch, so the table has both.
     let s = TestServer::spawn().await;

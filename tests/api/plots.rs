@@ -143,6 +143,32 @@ fn cases() -> Vec<Case> {
             ],
         },
         Case {
+            name: "fleet",
+            spec: json!({"kind":"fleet","model":"mcm","speeds_mph":{"from":14,"to":18,"step":2},"duration_s":3,
+                         "uncertain":{"f_t":{"dist":"uniform","low":6000,"high":10000}},"samples":4}),
+            plots: vec![
+                (
+                    "exceedance",
+                    2,
+                    vec![
+                        "roll > 6 ° peak to peak",
+                        "wheel load < 10 % of static",
+                        "95 % interval",
+                        "highest risk",
+                    ],
+                ),
+                (
+                    "fleet_quantiles",
+                    1,
+                    vec![
+                        "5–95 % of the fleet",
+                        "median car",
+                        "criterion: 6 ° peak to peak",
+                    ],
+                ),
+            ],
+        },
+        Case {
             name: "monte_carlo",
             spec: json!({"kind":"monte_carlo","model":"scm","speed_mph":17,"realizations":4,"duration_s":40,"seed":1,"track_psd":{"h":1.0}}),
             plots: vec![(

@@ -10,8 +10,10 @@ use super::axes::{
 };
 use super::data::{arr, criteria, missing, num};
 
-/// (speed, value) of `points[*].key` and of `points[*].key_ci[i]`.
-fn series(points: &[Value], key: &str) -> (Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<(f64, f64)>) {
+type Xys = Vec<(f64, f64)>;
+
+/// (speed, %) of `points[*].key` and of the two ends of `points[*].key_ci`.
+fn series(points: &[Value], key: &str) -> (Xys, Xys, Xys) {
     let (mut mid, mut lo, mut hi) = (Vec::new(), Vec::new(), Vec::new());
     for p in points {
         let Some(s) = num(p, "speed_mph") else {
