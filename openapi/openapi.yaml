@@ -583,7 +583,7 @@ components:
       enum: [queued, running, succeeded, failed, cancelled]
     Kind:
       type: string
-      enum: [simulate, sweep, sensitivity, optimize, stochastic, stochastic_optimize, monte_carlo, periodic_response, fleet]
+      enum: [simulate, sweep, sensitivity, optimize, stochastic, stochastic_optimize, monte_carlo, periodic_response, fleet, sobol]
     Progress:
       type: object
       required: [done, total]
@@ -724,6 +724,7 @@ components:
         - $ref: "#/components/schemas/MonteCarloSpec"
         - $ref: "#/components/schemas/PeriodicResponseSpec"
         - $ref: "#/components/schemas/FleetSpec"
+        - $ref: "#/components/schemas/SobolSpec"
       discriminator:
         propertyName: kind
         mapping:
@@ -736,6 +737,7 @@ components:
           monte_carlo: "#/components/schemas/MonteCarloSpec"
           periodic_response: "#/components/schemas/PeriodicResponseSpec"
           fleet: "#/components/schemas/FleetSpec"
+          sobol: "#/components/schemas/SobolSpec"
     ModelKind:
       type: string
       enum: [mcm, scm]
@@ -1069,6 +1071,33 @@ components:
               rho: { type: number, exclusiveMinimum: -1, exclusiveMaximum: 1 }
         samples: { type: integer, minimum: 2, maximum: 5000, default: 100 }
         sampling: { type: string, enum: [latin_hypercube, random], default: latin_hypercube }
+        seed: { type: integer, minimum: 0, default: 1 }
+    SobolSpec:
+      type: object
+      additionalProperties: false
+      required: [kind, uncertain]
+      description: First-order and total Sobol indices of a fleet measure over the speed range (Saltelli design, Saltelli 2010 / Jansen estimators, bootstrap intervals; docs/MODEL.md §14). Runs base_samples × (inputs + 2) cars.
+      properties:
+        kind: { type: string, const: sobol }
+        model: { $ref: "#/components/schemas/ModelKind" }
+        speeds_mph: { $ref: "#/components/schemas/SpeedRange" }
+        duration_s: { type: number, minimum: 0.01, maximum: 600, default: 15 }
+        vehicle: { $ref: "#/components/schemas/VehicleParams" }
+        vehicle_preset: { $ref: "#/components/schemas/VehiclePreset" }
+        track: { $ref: "#/components/schemas/TrackSpec" }
+        solver: { $ref: "#/components/schemas/SolverSpec" }
+        criteria: { $ref: "#/components/schemas/CriteriaSpec" }
+        initial: { $ref: "#/components/schemas/InitialCondition" }
+        uncertain:
+          type: object
+          minProperties: 1
+          maxProperties: 40
+          description: Independent inputs (parameter → distribution).
+          additionalProperties: { $ref: "#/components/schemas/Distribution" }
+        measure: { type: string, enum: [max_roll_peak_to_peak, max_abs_rock_angle, min_wheel_load], default: max_roll_peak_to_peak }
+        base_samples: { type: integer, minimum: 8, maximum: 65536, default: 256 }
+        sampling: { type: string, enum: [latin_hypercube, random], default: latin_hypercube }
+        bootstrap: { type: integer, minimum: 0, maximum: 10000, default: 200 }
         seed: { type: integer, minimum: 0, default: 1 }
     Constraint:
       type: object

@@ -151,3 +151,24 @@ fn bad_distributions_are_rejected_naming_the_field() {
         );
     }
 }
+
+#[test]
+fn sobol_indices_of_a_car_single_out_the_friction_and_zero_an_inert_input() {
+    // The MCM's wheelsets are massless (ch. 4), so i_w cannot change its response: its
+    // Saltelli rows equal A's and both indices are exactly 0. The wedge friction drives
+    // the rocking near resonance (§6.3): a total index well above 0.
+    let r = run(json!({"kind": "sobol", "model": "mcm",
+                       "speeds_mph": {"from": 16, "to": 20, "step": 2},
+                       "uncertain": {"f_t": {"dist": "uniform", "low": 5000, "high": 11000},
+                                     "i_w": {"dist": "uniform", "low": 100, "high": 200}},
+                       "base_samples": 32, "seed": 2}));
+    let idx = r["indices"].as_array().unwrap();
+    let of = |name: &str| idx.iter().find(|i| i["parameter"] == name).unwrap().clone();
+    let (f_t, i_w) = (of("f_t"), of("i_w"));
+    assert_eq!(i_w["total"].as_f64(), Some(0.0), "{i_w}");
+    assert_eq!(i_w["first_order"].as_f64(), Some(0.0), "{i_w}");
+    assert!(f_t["total"].as_f64().unwrap() > 0.5, "{f_t}");
+    assert_eq!(r["evaluations"].as_u64(), Some(32 * 4));
+    assert_eq!(idx[0]["parameter"], "f_t", "sorted by total index");
+    assert_eq!(r["convergence"].as_array().unwrap().len(), 3);
+}

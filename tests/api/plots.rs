@@ -169,6 +169,13 @@ fn cases() -> Vec<Case> {
             ],
         },
         Case {
+            name: "sobol",
+            spec: json!({"kind":"sobol","model":"mcm","speeds_mph":{"from":16,"to":18,"step":2},"duration_s":3,
+                         "uncertain":{"f_t":{"dist":"uniform","low":6000,"high":10000},"k":{"dist":"uniform","low":40000,"high":50000}},
+                         "base_samples":8,"bootstrap":20}),
+            plots: vec![("sobol", 0, vec!["first order S", "total S_T", "f_t", "k"])],
+        },
+        Case {
             name: "monte_carlo",
             spec: json!({"kind":"monte_carlo","model":"scm","speed_mph":17,"realizations":4,"duration_s":40,"seed":1,"track_psd":{"h":1.0}}),
             plots: vec![(

@@ -44,6 +44,10 @@ pub const PLOTS: &[(&str, &str)] = &[
         "Fleet: roll peak to peak quantiles vs speed",
     ),
     (
+        "sobol",
+        "Sobol indices (first order, total) with 95 % bootstrap intervals",
+    ),
+    (
         "response_curve",
         "Periodic response vs speed: stable solid, unstable dashed, bifurcations",
     ),

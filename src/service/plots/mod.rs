@@ -18,6 +18,7 @@ mod periodic;
 mod render;
 mod sensitivity;
 mod simulate;
+mod sobol;
 mod stochastic;
 mod stochastic_optimize;
 mod sweep;

@@ -6,8 +6,8 @@ use serde_json::Value;
 
 use super::axes::{Res, H, W};
 use super::{
-    fleet, monte_carlo, optimize, periodic, sensitivity, simulate, stochastic, stochastic_optimize,
-    sweep,
+    fleet, monte_carlo, optimize, periodic, sensitivity, simulate, sobol, stochastic,
+    stochastic_optimize, sweep,
 };
 
 /// Why a plot cannot be drawn.
@@ -38,6 +38,7 @@ pub fn render(name: &str, result: &Value) -> Result<String, PlotError> {
         "response_curve" => periodic::response_curve,
         "exceedance" => fleet::exceedance,
         "fleet_quantiles" => fleet::fleet_quantiles,
+        "sobol" => sobol::sobol,
         _ => return Err(PlotError::Unknown(name.to_string())),
     };
     let mut buf = String::new();

@@ -88,7 +88,7 @@ impl FleetSpec {
         }
     }
 
-    fn marginals(&self) -> Vec<Marginal> {
+    pub(crate) fn marginals(&self) -> Vec<Marginal> {
         self.uncertain
             .iter()
             .map(|(name, d)| Marginal {

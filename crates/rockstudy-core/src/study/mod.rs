@@ -16,6 +16,7 @@ pub mod periodic;
 pub mod registry;
 pub mod sensitivity;
 pub mod simulate;
+pub mod sobol;
 pub mod stochastic;
 pub mod sweep;
 mod welch;

@@ -18,6 +18,7 @@ use crate::study::fleet::FleetSpec;
 use crate::study::kind::{self, Study};
 use crate::study::monte_carlo::MonteCarloSpec;
 use crate::study::periodic::PeriodicSpec;
+use crate::study::sobol::SobolSpec;
 use crate::study::stochastic::{StochasticOptimizeSpec, StochasticSpec};
 use crate::study::{OptimizeSpec, RunContext, SensitivitySpec, SweepSpec};
 
@@ -138,6 +139,7 @@ studies! {
     MonteCarlo(MonteCarloSpec),
     PeriodicResponse(PeriodicSpec),
     Fleet(FleetSpec),
+    Sobol(SobolSpec),
 }
 
 /// Upper bound of simulations in one study (each at most

@@ -42,7 +42,8 @@ fn kinds_are_the_registered_ones_in_order() {
             "stochastic_optimize",
             "monte_carlo",
             "periodic_response",
-            "fleet"
+            "fleet",
+            "sobol"
         ]
     );
 }
