@@ -58,6 +58,12 @@ paths:
         (header `Idempotent-Replayed: true`); the same key with a spec of another meaning is
         422. Retry a 503 with the same key: on PostgreSQL a connection lost during the commit
         may have stored the study, and the key then finds it.
+
+        Beside the spec the object may carry the study's labels, which are not part of the
+        spec (they are taken out before it is parsed and stored apart; see `StudyLabels`):
+        `name` (a string of at most 200 characters), `tags` (at most 20 strings of 1 to 40
+        characters) and `notes` (at most 10 000 characters). A bad label is 422 naming the
+        field and its range, with every spec error of the same body.
       security: [{ bearer: [] }, {}]
       parameters:
         - name: Idempotency-Key
@@ -110,6 +116,16 @@ paths:
           required: false
           description: The `next_cursor` of the previous page.
           schema: { type: string }
+        - name: name
+          in: query
+          required: false
+          description: Only studies whose name contains this text (ASCII case-insensitive).
+          schema: { type: string, maxLength: 200 }
+        - name: tag
+          in: query
+          required: false
+          description: Only studies with this tag.
+          schema: { type: string, maxLength: 40 }
       responses:
         "200":
           description: One page.
@@ -145,6 +161,34 @@ paths:
         "204": { description: Deleted. }
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
+        "503": { $ref: "#/components/responses/Unavailable" }
+    patch:
+      tags: [studies]
+      operationId: patchStudyLabels
+      summary: Edit a study's name, tags and notes
+      description: |
+        A JSON merge-patch (RFC 7396) of the labels only: members `name`, `tags`, `notes`
+        (`null` clears one; missing ones stay). Any other member is 422 naming it: the spec
+        of a study never changes once submitted.
+      security: [{ bearer: [] }, {}]
+      requestBody:
+        required: true
+        content:
+          application/merge-patch+json:
+            schema: { $ref: "#/components/schemas/StudyLabels" }
+          application/json:
+            schema: { $ref: "#/components/schemas/StudyLabels" }
+      responses:
+        "200":
+          description: The study after the change.
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Study" }
+        "400": { $ref: "#/components/responses/BadRequest" }
+        "401": { $ref: "#/components/responses/Unauthorized" }
+        "404": { $ref: "#/components/responses/NotFound" }
+        "415": { $ref: "#/components/responses/UnsupportedMediaType" }
+        "422": { $ref: "#/components/responses/InvalidSpec" }
         "503": { $ref: "#/components/responses/Unavailable" }
   /v1/studies/{id}/result:
     parameters:
@@ -205,6 +249,125 @@ paths:
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
         "429": { $ref: "#/components/responses/TooManyStreams" }
+        "503": { $ref: "#/components/responses/Unavailable" }
+  /v1/events:
+    get:
+      tags: [studies]
+      operationId: streamAllEvents
+      summary: One Server-Sent Events stream for every study
+      description: |
+        What a list of studies needs on one connection (a stream per study would take a
+        browser's six connections per host): first `event: hello`, then `event: state`
+        (data: a `StateEvent`) of every queued or running study; afterwards `state` on every
+        status change of any study — new ones included, also those submitted to other
+        nodes (the database is re-read every 2 s) —, `progress` (data: `{id, done, total,
+        status}`) and `deleted` (data: `{id}`). The stream ends after 8 s without news;
+        clients reconnect (and are told the active studies again). Counts against
+        `--max-streams-per-client`.
+      security: [{ bearer: [] }, {}]
+      responses:
+        "200":
+          description: An event stream.
+          content:
+            text/event-stream:
+              schema: { type: string }
+        "401": { $ref: "#/components/responses/Unauthorized" }
+        "429": { $ref: "#/components/responses/TooManyStreams" }
+        "503": { $ref: "#/components/responses/Unavailable" }
+  /v1/studies/{id}/report:
+    parameters:
+      - $ref: "#/components/parameters/Id"
+    get:
+      tags: [studies]
+      operationId: getStudyReport
+      summary: A self-contained HTML report of the study
+      description: |
+        One HTML file with no external URL (inline SVG plots, inline style sheet, no
+        scripts): labels, criteria and numerics verdicts, key numbers, every plot, the
+        effective inputs (vehicle, track, solver, criteria with every default spelled out),
+        the spec as submitted, the rockstudy version and the date; print CSS for PDF.
+        Saved as `{name or kind}-{short id}.report.html`.
+      security: [{ bearer: [] }, {}]
+      responses:
+        "200":
+          description: The report.
+          content:
+            text/html:
+              schema: { type: string }
+        "401": { $ref: "#/components/responses/Unauthorized" }
+        "404": { $ref: "#/components/responses/NotFound" }
+        "503": { $ref: "#/components/responses/Unavailable" }
+  /v1/compare:
+    get:
+      tags: [studies]
+      operationId: compareStudies
+      summary: Compare studies side by side
+      description: |
+        Per study its labels, effective inputs, key numbers, criteria and numerics
+        verdicts; every leaf of the effective specs that is not the same in all of them
+        (`differences`; arrays of more than 16 values compared whole); the overlay plots
+        they share (every study succeeded: all sweeps → `sweep`, all runs → `rock_angle`).
+      security: [{ bearer: [] }, {}]
+      parameters:
+        - $ref: "#/components/parameters/Ids"
+      responses:
+        "200":
+          description: The comparison.
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Comparison" }
+        "400": { $ref: "#/components/responses/BadRequest" }
+        "401": { $ref: "#/components/responses/Unauthorized" }
+        "404": { $ref: "#/components/responses/NotFound" }
+        "503": { $ref: "#/components/responses/Unavailable" }
+  /v1/compare/plots/{name}.svg:
+    parameters:
+      - name: name
+        in: path
+        required: true
+        description: "`sweep` (sweeps: peak rock angle vs speed, both branches of steady-state ones) or `rock_angle` (runs: θc vs time)."
+        schema: { type: string }
+      - $ref: "#/components/parameters/Ids"
+    get:
+      tags: [studies]
+      operationId: getComparePlot
+      summary: An overlay plot of several studies, one series per study
+      security: [{ bearer: [] }, {}]
+      responses:
+        "200":
+          description: The plot; its legend and `<title>` name each study (name and short id).
+          content:
+            image/svg+xml:
+              schema: { type: string }
+        "400": { $ref: "#/components/responses/BadRequest" }
+        "401": { $ref: "#/components/responses/Unauthorized" }
+        "404": { $ref: "#/components/responses/NotFound" }
+        "409":
+          description: A study has not succeeded (the detail names its status).
+          content:
+            application/problem+json:
+              schema: { $ref: "#/components/schemas/Problem" }
+        "503": { $ref: "#/components/responses/Unavailable" }
+  /v1/compare/report:
+    get:
+      tags: [studies]
+      operationId: getCompareReport
+      summary: A self-contained HTML report comparing studies
+      description: |
+        Like a study's report, for several: the key numbers and verdicts side by side,
+        the parameter differences, the overlay plots, then each study's section.
+      security: [{ bearer: [] }, {}]
+      parameters:
+        - $ref: "#/components/parameters/Ids"
+      responses:
+        "200":
+          description: The report.
+          content:
+            text/html:
+              schema: { type: string }
+        "400": { $ref: "#/components/responses/BadRequest" }
+        "401": { $ref: "#/components/responses/Unauthorized" }
+        "404": { $ref: "#/components/responses/NotFound" }
         "503": { $ref: "#/components/responses/Unavailable" }
   /v1/studies/{id}/cancel:
     parameters:
@@ -478,7 +641,16 @@ components:
       name: id
       in: path
       required: true
-      description: Study id (UUID); anything else is 404.
+      description: |
+        Study id (UUID), or a unique prefix of one of at least 8 characters (the short ids
+        the dashboard shows; any case). No match is 404, a prefix of several ids 409
+        (`ambiguous-id`).
+      schema: { type: string }
+    Ids:
+      name: ids
+      in: query
+      required: true
+      description: 2 to 8 study ids (or unique prefixes of at least 8 characters), comma-separated.
       schema: { type: string }
   responses:
     BadRequest:
@@ -625,6 +797,76 @@ components:
           type: array
           description: "The study's SVG plots (single study only; listed from the spec, served once it has succeeded)."
           items: { $ref: "#/components/schemas/PlotLink" }
+        name: { type: [string, "null"], maxLength: 200 }
+        tags: { type: array, maxItems: 20, items: { type: string, minLength: 1, maxLength: 40 } }
+        notes: { type: [string, "null"], maxLength: 10000 }
+        downloads:
+          type: object
+          description: "Which downloads the study offers, decided from its spec (single study only): `csv` only when the kind has a table."
+          required: [json, csv, report]
+          properties:
+            json: { type: boolean }
+            csv: { type: boolean }
+            report: { type: boolean }
+    StudyLabels:
+      type: object
+      additionalProperties: false
+      properties:
+        name: { type: [string, "null"], maxLength: 200 }
+        tags:
+          type: [array, "null"]
+          maxItems: 20
+          items: { type: string, minLength: 1, maxLength: 40 }
+        notes: { type: [string, "null"], maxLength: 10000 }
+    Verdict:
+      type: object
+      required: [ok, detail]
+      properties:
+        ok: { type: [boolean, "null"], description: "Pass / converged; null when the result does not say." }
+        detail: { type: string }
+    StudySummary:
+      type: object
+      required: [id, name, tags, kind, status, created_at, inputs, key_numbers, criteria, numerics]
+      properties:
+        id: { type: string, format: uuid }
+        name: { type: [string, "null"] }
+        tags: { type: array, items: { type: string } }
+        notes: { type: [string, "null"] }
+        kind: { $ref: "#/components/schemas/Kind" }
+        status: { $ref: "#/components/schemas/Status" }
+        created_at: { type: string, format: date-time }
+        inputs: { type: object, description: "The effective spec: every default spelled out (vehicle, track, solver, criteria, …)." }
+        key_numbers:
+          type: array
+          items:
+            type: object
+            required: [label, value]
+            properties:
+              label: { type: string, description: "With its unit, e.g. `peak max |θc| [deg]`." }
+              value: {}
+        criteria: { $ref: "#/components/schemas/Verdict" }
+        numerics: { $ref: "#/components/schemas/Verdict" }
+    Comparison:
+      type: object
+      required: [ids, studies, differences, plots, links]
+      properties:
+        ids: { type: array, items: { type: string, format: uuid } }
+        studies: { type: array, items: { $ref: "#/components/schemas/StudySummary" } }
+        differences:
+          type: array
+          items:
+            type: object
+            required: [path, values]
+            properties:
+              path: { type: string, examples: [vehicle.c_t] }
+              values: { type: array, description: One value per study (null where it has none). }
+        plots: { type: array, items: { $ref: "#/components/schemas/PlotLink" } }
+        links:
+          type: object
+          required: [self, report]
+          properties:
+            self: { type: string }
+            report: { type: string }
     Chunk:
       type: object
       required: [batch, index, status, simulations, done, attempts, node, error, created_at, started_at, finished_at, lease_expires_at]

@@ -15,9 +15,52 @@ pub fn parse_id(id: &str) -> Result<String, ApiError> {
         .map_err(|_| ApiError::StudyNotFound(id.to_string()))
 }
 
-/// Look a study up or 404.
+/// Fewest characters of an id prefix that names a study.
+pub const MIN_PREFIX: usize = 8;
+
+/// A full id, or a prefix of one (at least [`MIN_PREFIX`] hex digits, dashes where the
+/// id has them, any case) in the canonical lowercase form; `None` otherwise.
+fn prefix_of(id: &str) -> Option<String> {
+    let p = id.to_ascii_lowercase();
+    let ok = p.len() >= MIN_PREFIX
+        && p.len() < 36
+        && p.char_indices().all(|(i, c)| {
+            if matches!(i, 8 | 13 | 18 | 23) {
+                c == '-'
+            } else {
+                c.is_ascii_hexdigit()
+            }
+        });
+    ok.then_some(p)
+}
+
+/// The full id a path segment names: a UUID, or a unique prefix of one (404 when no id
+/// starts with it, 409 when several do).
+pub async fn resolve_id(state: &AppState, id: &str) -> Result<String, ApiError> {
+    if let Ok(u) = Uuid::parse_str(id) {
+        return Ok(u.to_string());
+    }
+    let prefix = prefix_of(id).ok_or_else(|| ApiError::StudyNotFound(id.to_string()))?;
+    let mut ids = state.store.ids_with_prefix(&prefix, 3).await?;
+    match ids.len() {
+        0 => Err(ApiError::StudyNotFound(id.to_string())),
+        1 => Ok(ids.remove(0)),
+        _ => Err(ApiError::AmbiguousId {
+            prefix: id.to_string(),
+            matches: ids
+                .iter()
+                .take(2)
+                .map(String::as_str)
+                .collect::<Vec<_>>()
+                .join(", ")
+                + if ids.len() > 2 { ", …" } else { "" },
+        }),
+    }
+}
+
+/// Look a study up (by its id or a unique prefix of it) or 404.
 pub async fn find(state: &AppState, id: &str) -> Result<StudyRow, ApiError> {
-    let id = parse_id(id)?;
+    let id = resolve_id(state, id).await?;
     state
         .store
         .get(&id)

@@ -40,6 +40,8 @@ pub enum ApiError {
     BadHeader { field: String, message: String },
     #[error("no study with id `{0}`")]
     StudyNotFound(String),
+    #[error("id prefix `{prefix}` names more than one study ({matches}); give more of the id")]
+    AmbiguousId { prefix: String, matches: String },
     #[error("no route {method} {path}")]
     RouteNotFound { method: String, path: String },
     #[error("method {0} is not allowed on this route")]
@@ -117,6 +119,7 @@ impl ApiError {
                 "Too many event streams",
             ),
             StudyNotFound(_) => (StatusCode::NOT_FOUND, "study-not-found", "Study not found"),
+            AmbiguousId { .. } => (StatusCode::CONFLICT, "ambiguous-id", "Ambiguous id prefix"),
             RouteNotFound { .. } => (StatusCode::NOT_FOUND, "route-not-found", "No such route"),
             MethodNotAllowed(_) => (
                 StatusCode::METHOD_NOT_ALLOWED,
@@ -175,6 +178,10 @@ impl ApiError {
             ApiError::UnsupportedMediaType(_) => vec![FieldError::new(
                 "Content-Type",
                 "must be application/json".to_string(),
+            )],
+            ApiError::AmbiguousId { .. } => vec![FieldError::new(
+                "id",
+                "matches more than one study; give at least 8 characters that only one id starts with",
             )],
             ApiError::IdempotencyConflict(_) => vec![FieldError::new(
                 "Idempotency-Key",

@@ -550,3 +550,65 @@ pub fn padded_spec(bytes: usize) -> Value {
     serde_json::json!({"kind":"simulate","speed_mph":15,"duration_s":1,
         "track":{"shape":"profile","profile":{"z_r_in":z,"z_l_in":z}}})
 }
+
+impl TestServer {
+    /// `PATCH path` with a JSON merge-patch body; (status, body).
+    pub async fn patch(&self, path: &str, body: &Value) -> (u16, Value) {
+        let r = self
+            .req(reqwest::Method::PATCH, path)
+            .header("content-type", "application/merge-patch+json")
+            .body(body.to_string())
+            .send()
+            .await
+            .expect("PATCH");
+        let status = r.status().as_u16();
+        (status, r.json().await.unwrap_or(Value::Null))
+    }
+
+    /// The events `(name, data)` of the SSE stream at `path` until `stop` says so or
+    /// `timeout` passes (whichever comes first); the stream may also end by itself.
+    pub async fn sse_until(
+        &self,
+        path: &str,
+        timeout: Duration,
+        stop: impl Fn(&[(String, Value)]) -> bool,
+    ) -> Vec<(String, Value)> {
+        let mut r = self
+            .req(reqwest::Method::GET, path)
+            .header("accept", "text/event-stream")
+            .timeout(timeout + Duration::from_secs(5))
+            .send()
+            .await
+            .expect("GET events");
+        assert_eq!(r.status(), 200, "GET {path}");
+        let deadline = tokio::time::Instant::now() + timeout;
+        let mut buf = String::new();
+        let mut out = Vec::new();
+        loop {
+            let chunk = tokio::time::timeout_at(deadline, r.chunk()).await;
+            let Ok(Ok(Some(bytes))) = chunk else { break };
+            buf.push_str(&String::from_utf8_lossy(&bytes));
+            while let Some(i) = buf.find("\n\n") {
+                let block: String = buf.drain(..i + 2).collect();
+                let (mut ev, mut data) = (String::from("message"), String::new());
+                for line in block.lines() {
+                    if let Some(e) = line.strip_prefix("event:") {
+                        ev = e.trim().to_string();
+                    } else if let Some(d) = line.strip_prefix("data:") {
+                        data.push_str(d.trim());
+                    }
+                }
+                if !data.is_empty() {
+                    out.push((
+                        ev,
+                        serde_json::from_str(&data).unwrap_or(Value::String(data)),
+                    ));
+                }
+            }
+            if stop(&out) {
+                break;
+            }
+        }
+        out
+    }
+}

@@ -9,6 +9,7 @@
 
 mod axes;
 mod catalog;
+pub mod compare;
 mod data;
 mod handler;
 mod monte_carlo;

@@ -22,7 +22,7 @@ use tokio::time::Instant;
 use crate::service::bus::{Change, Snapshot};
 use crate::service::problem::ApiError;
 use crate::service::routes::studies::find;
-use crate::service::store::Store;
+use crate::service::store::{ListFilter, Status, Store};
 use crate::service::AppState;
 
 /// Re-read the study when the bus has been quiet this long.
@@ -226,6 +226,196 @@ pub async fn events(
     Ok(Sse::new(stream).keep_alive(KeepAlive::new().interval(SSE_KEEP_ALIVE)))
 }
 
+// ------------------------------------------------------------ all studies
+
+/// How often the multiplexed stream re-reads the active and newest studies (it follows
+/// studies of other nodes, whose changes reach this node only through the database).
+const ALL_POLL: Duration = Duration::from_secs(2);
+
+/// The multiplexed stream ends after this long without news (clients reconnect), so an
+/// idle stream does not hold a slot for ever.
+const ALL_IDLE_END: Duration = Duration::from_secs(8);
+
+/// Newest studies looked at on each re-read (so new ones appear even when they end
+/// between two reads).
+const ALL_NEWEST: i64 = 20;
+
+/// Most queued or running studies followed by the re-read.
+const ALL_ACTIVE: i64 = 500;
+
+struct AllCursor {
+    _slot: Option<StreamSlot>,
+    store: Store,
+    rx: broadcast::Receiver<Change>,
+    /// The last state sent (or seen at the start) of every study the stream knows.
+    last: HashMap<String, Snapshot>,
+    out: std::collections::VecDeque<Event>,
+    poll_at: Instant,
+    idle_until: Instant,
+    first: bool,
+    shutdown: watch::Receiver<bool>,
+}
+
+fn progress_event(s: &Snapshot) -> Event {
+    Event::default().event("progress").data(
+        json!({ "id": s.id, "done": s.done, "total": s.total, "status": s.status }).to_string(),
+    )
+}
+
+impl AllCursor {
+    /// Queue the event that tells `snap` to a client that last saw `self.last[id]`.
+    fn offer(&mut self, snap: Snapshot) {
+        let ev = match self.last.get(&snap.id) {
+            Some(l) if l == &snap => return,
+            Some(l) if l.status == snap.status => progress_event(&snap),
+            _ => state_event(&snap),
+        };
+        self.out.push_back(ev);
+        self.last.insert(snap.id.clone(), snap);
+    }
+
+    fn deleted(&mut self, id: String) {
+        if self.last.remove(&id).is_some() {
+            self.out.push_back(
+                Event::default()
+                    .event("deleted")
+                    .data(json!({ "id": id }).to_string()),
+            );
+        }
+    }
+
+    /// Re-read the active and newest studies; at the start, only the active ones are
+    /// told (the newest ended ones are remembered, so that only later ones are news).
+    async fn poll(&mut self) {
+        let mut rows = Vec::new();
+        for status in [Status::Queued, Status::Running] {
+            let f = ListFilter {
+                status: Some(status),
+                limit: ALL_ACTIVE,
+                ..Default::default()
+            };
+            match self.store.list(&f).await {
+                Ok(r) => rows.extend(r),
+                Err(e) => {
+                    tracing::warn!(error = %e, "events: cannot list studies");
+                    return;
+                }
+            }
+        }
+        let newest = ListFilter {
+            limit: ALL_NEWEST,
+            ..Default::default()
+        };
+        let newest = self.store.list(&newest).await.unwrap_or_default();
+        let mut seen = std::collections::HashSet::new();
+        for row in rows {
+            if let Ok(s) = Snapshot::from_row(&row) {
+                seen.insert(s.id.clone());
+                self.offer(s);
+            }
+        }
+        for row in newest {
+            let Ok(s) = Snapshot::from_row(&row) else {
+                continue;
+            };
+            if seen.insert(s.id.clone()) {
+                if self.first {
+                    self.last.insert(s.id.clone(), s);
+                } else {
+                    self.offer(s);
+                }
+            }
+        }
+        // Studies last seen active that are no longer: ended or deleted.
+        let gone: Vec<String> = self
+            .last
+            .iter()
+            .filter(|(id, s)| !s.status.is_terminal() && !seen.contains(*id))
+            .map(|(id, _)| id.clone())
+            .collect();
+        for id in gone {
+            match self.store.get(&id).await {
+                Ok(Some(row)) => {
+                    if let Ok(s) = Snapshot::from_row(&row) {
+                        self.offer(s);
+                    }
+                }
+                Ok(None) => self.deleted(id),
+                Err(e) => tracing::warn!(study = %id, error = %e, "events: cannot read study"),
+            }
+        }
+        self.first = false;
+    }
+
+    /// The next event, or `None` when the stream ends (idle, shutdown, bus closed).
+    async fn next(&mut self) -> Option<Event> {
+        loop {
+            if let Some(ev) = self.out.pop_front() {
+                self.idle_until = Instant::now() + ALL_IDLE_END;
+                return Some(ev);
+            }
+            tokio::select! {
+                r = self.rx.recv() => match r {
+                    Ok(Change::Updated(s)) => self.offer(s),
+                    Ok(Change::Deleted(id)) => self.deleted(id),
+                    Err(broadcast::error::RecvError::Lagged(_)) => self.poll_at = Instant::now(),
+                    Err(broadcast::error::RecvError::Closed) => return None,
+                },
+                _ = tokio::time::sleep_until(self.poll_at) => {
+                    self.poll_at = Instant::now() + ALL_POLL;
+                    self.poll().await;
+                }
+                _ = tokio::time::sleep_until(self.idle_until) => return None,
+                r = self.shutdown.changed() => {
+                    if r.is_err() || *self.shutdown.borrow() {
+                        return None;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// GET /v1/events — one stream for every study: `state` (status changes, and at the
+/// start the state of every queued or running study), `progress` (`{id, done, total,
+/// status}`) and `deleted` (`{id}`), new studies included. Ends after 8 s without news;
+/// clients reconnect (and are told the active studies again).
+pub async fn all_events(
+    State(state): State<AppState>,
+    extensions: Extensions,
+) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ApiError> {
+    let limit = state.settings.http.max_streams_per_client;
+    let slot = match extensions.get::<ConnectInfo<SocketAddr>>() {
+        Some(ConnectInfo(addr)) => Some(
+            state
+                .streams
+                .open(addr.ip(), limit)
+                .ok_or(ApiError::TooManyStreams { limit })?,
+        ),
+        None => None,
+    };
+    let mut cursor = AllCursor {
+        _slot: slot,
+        store: state.store.clone(),
+        rx: state.bus.subscribe(),
+        last: HashMap::new(),
+        out: Default::default(),
+        poll_at: Instant::now() + ALL_POLL,
+        idle_until: Instant::now() + ALL_IDLE_END,
+        first: true,
+        shutdown: state.shutdown.clone(),
+    };
+    // The first read now, so a database fault is an error answer, not an empty stream.
+    cursor.poll().await;
+    cursor
+        .out
+        .push_front(Event::default().event("hello").data("{}"));
+    let stream = stream::unfold(cursor, |mut c| async move {
+        c.next().await.map(|ev| (Ok(ev), c))
+    });
+    Ok(Sse::new(stream).keep_alive(KeepAlive::new().interval(SSE_KEEP_ALIVE)))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -262,6 +452,7 @@ mod tests {
             total: 1,
             idempotency_key: None,
             quick: false,
+            meta: Default::default(),
         };
         let Inserted::Created(row) = store.insert(new, 10).await.unwrap() else {
             panic!("not created")

@@ -1,11 +1,14 @@
 //! The router: one module per endpoint group.
 
 pub mod catalog;
+pub mod compare;
 pub mod events;
 pub mod health;
 pub mod nodes;
+pub mod report;
 pub mod results;
 pub mod studies;
+pub mod summary;
 
 use axum::http::{header, HeaderName, HeaderValue, Method, Uri};
 use axum::routing::{get, post};
@@ -24,6 +27,12 @@ pub const ROUTES: &[(&str, &str)] = &[
     ("GET", "/v1/studies"),
     ("GET", "/v1/studies/{id}"),
     ("DELETE", "/v1/studies/{id}"),
+    ("PATCH", "/v1/studies/{id}"),
+    ("GET", "/v1/events"),
+    ("GET", "/v1/studies/{id}/report"),
+    ("GET", "/v1/compare"),
+    ("GET", "/v1/compare/plots/{name}.svg"),
+    ("GET", "/v1/compare/report"),
     ("GET", "/v1/studies/{id}/result"),
     ("GET", "/v1/studies/{id}/events"),
     ("POST", "/v1/studies/{id}/cancel"),
@@ -48,8 +57,15 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/studies", post(studies::create).get(studies::list))
         .route(
             "/v1/studies/{id}",
-            get(studies::get_one).delete(studies::delete),
+            get(studies::get_one)
+                .delete(studies::delete)
+                .patch(studies::patch),
         )
+        .route("/v1/events", get(events::all_events))
+        .route("/v1/studies/{id}/report", get(report::study_report))
+        .route("/v1/compare", get(compare::compare))
+        .route("/v1/compare/plots/{file}", get(compare::compare_plot))
+        .route("/v1/compare/report", get(report::compare_report))
         .route("/v1/studies/{id}/result", get(results::result))
         .route("/v1/studies/{id}/events", get(events::events))
         .route("/v1/studies/{id}/cancel", post(studies::cancel))
@@ -91,7 +107,7 @@ fn cors(origins: &[HeaderValue]) -> Option<CorsLayer> {
     Some(
         CorsLayer::new()
             .allow_origin(AllowOrigin::list(origins.iter().cloned()))
-            .allow_methods([Method::GET, Method::POST, Method::DELETE])
+            .allow_methods([Method::GET, Method::POST, Method::PATCH, Method::DELETE])
             .allow_headers([
                 header::CONTENT_TYPE,
                 header::AUTHORIZATION,

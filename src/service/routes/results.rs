@@ -123,6 +123,16 @@ pub async fn result(
                 HeaderValue::from_static("application/json"),
             );
             h.insert(header::CONTENT_LENGTH, HeaderValue::from(len));
+            // Shown in the browser; saved under `{name or kind}-{short id}.json`.
+            let file = crate::service::downloads::filename(
+                row.name.as_deref(),
+                &row.kind,
+                &row.id,
+                "json",
+            );
+            if let Ok(v) = HeaderValue::from_str(&format!("inline; filename=\"{file}\"")) {
+                h.insert(header::CONTENT_DISPOSITION, v);
+            }
             Ok(resp)
         }
         Format::Csv => {
@@ -147,9 +157,9 @@ pub async fn result(
                 header::CONTENT_TYPE,
                 HeaderValue::from_static("text/csv; charset=utf-8"),
             );
-            if let Ok(v) =
-                HeaderValue::from_str(&format!("attachment; filename=\"{}.csv\"", row.id))
-            {
+            let file =
+                crate::service::downloads::filename(row.name.as_deref(), &row.kind, &row.id, "csv");
+            if let Ok(v) = HeaderValue::from_str(&format!("attachment; filename=\"{file}\"")) {
                 h.insert(header::CONTENT_DISPOSITION, v);
             }
             Ok(resp)

@@ -63,6 +63,10 @@ impl Links {
 pub struct StudyView {
     pub id: String,
     pub kind: String,
+    /// Labels: `name` (≤ 200 characters), `tags` (≤ 20 of ≤ 40), `notes` (≤ 10 000).
+    pub name: Option<String>,
+    pub tags: Vec<String>,
+    pub notes: Option<String>,
     pub status: Status,
     pub progress: Progress,
     pub attempts: i64,
@@ -79,6 +83,9 @@ pub struct StudyView {
     /// The study's SVG plots (GET /v1/studies/{id} only; see docs/DASHBOARD.md).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub plots: Option<Vec<crate::service::plots::PlotLink>>,
+    /// Which downloads the study offers (GET /v1/studies/{id} only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub downloads: Option<crate::service::downloads::Downloads>,
 }
 
 impl StudyView {
@@ -95,8 +102,14 @@ impl StudyView {
         let plots = spec
             .as_ref()
             .map(|s| crate::service::plots::links_for(&row.id, s));
+        let downloads = spec.as_ref().map(crate::service::downloads::for_spec);
+        let meta = row.meta();
         Ok(Self {
             plots,
+            downloads,
+            name: meta.name,
+            tags: meta.tags,
+            notes: meta.notes,
             links: Links::for_id(&row.id),
             id: row.id,
             kind: row.kind,
@@ -125,7 +138,7 @@ pub struct Accepted {
     pub links: Links,
 }
 
-pub use crate::service::lookup::{find, parse_id};
+pub use crate::service::lookup::{find, parse_id, resolve_id};
 
 fn is_json_content_type(headers: &HeaderMap) -> Result<(), ApiError> {
     let value = headers
@@ -251,10 +264,22 @@ pub async fn create(
     is_json_content_type(&headers)?;
     let key = idempotency_key(&headers)?;
     let bytes = read_body(body, limit, state.settings.http.body_timeout).await?;
-    let value: Value =
+    let mut value: Value =
         serde_json::from_slice(&bytes).map_err(|e| ApiError::BadJson(e.to_string()))?;
-    let spec = StudySpec::from_value(value.clone())
-        .map_err(|e| ApiError::Validation(e.fields().to_vec()))?;
+    // Name, tags and notes are labels, not spec: taken out before the spec is parsed
+    // (which rejects unknown keys); every error of both is reported at once.
+    let meta = crate::service::meta::split_metadata(&mut value);
+    let spec = StudySpec::from_value(value.clone());
+    let (meta, spec) = match (meta, spec) {
+        (Ok(m), Ok(s)) => (m, s),
+        (m, s) => {
+            let mut errors = m.err().unwrap_or_default();
+            if let Err(e) = s {
+                errors.extend(e.fields().iter().cloned());
+            }
+            return Err(ApiError::Validation(errors));
+        }
+    };
     let total = spec.total_simulations();
     let max = state.settings.max_simulations;
     if total > max {
@@ -272,6 +297,7 @@ pub async fn create(
         total,
         idempotency_key: key.clone(),
         quick: total <= QUICK_MAX_SIMULATIONS,
+        meta,
     };
     let inserted = state
         .store
@@ -332,7 +358,7 @@ pub struct Page {
     pub next_cursor: Option<String>,
 }
 
-/// GET /v1/studies?status=&kind=&limit=&cursor=
+/// GET /v1/studies?status=&kind=&name=&tag=&limit=&cursor=
 pub async fn list(
     State(state): State<AppState>,
     query: Result<Query<HashMap<String, String>>, QueryRejection>,
@@ -383,10 +409,26 @@ pub async fn list(
         ),
         None => None,
     };
+    let text_filter = |field: &str, max: usize| -> Result<Option<String>, ApiError> {
+        match q.get(field) {
+            Some(v) if v.chars().count() > max => Err(bad(
+                field,
+                format!(
+                    "must be at most {max} characters, got {}",
+                    v.chars().count()
+                ),
+            )),
+            Some(v) if v.trim().is_empty() => Ok(None),
+            Some(v) => Ok(Some(v.trim().to_string())),
+            None => Ok(None),
+        }
+    };
     let filter = ListFilter {
         status,
         kind,
         before_seq,
+        name: text_filter("name", crate::service::meta::MAX_NAME)?,
+        tag: text_filter("tag", crate::service::meta::MAX_TAG)?,
         limit: limit + 1,
     };
     let mut rows = state.store.list(&filter).await?;
@@ -418,7 +460,7 @@ pub async fn cancel(
     State(state): State<AppState>,
     Path(id): Path<String>,
 ) -> Result<Response, ApiError> {
-    let id = parse_id(&id)?;
+    let id = resolve_id(&state, &id).await?;
     let (row, ended_queued) = state
         .store
         .request_cancel(&id)
@@ -439,7 +481,7 @@ pub async fn delete(
     State(state): State<AppState>,
     Path(id): Path<String>,
 ) -> Result<StatusCode, ApiError> {
-    let id = parse_id(&id)?;
+    let id = resolve_id(&state, &id).await?;
     state.running.stop(&id, StopReason::User);
     if state.store.delete(&id).await? {
         state.reads.forget(&id);
@@ -449,4 +491,38 @@ pub async fn delete(
     } else {
         Err(ApiError::StudyNotFound(id))
     }
+}
+
+/// PATCH /v1/studies/{id} — a JSON merge-patch (RFC 7396) of the labels `name`, `tags`
+/// and `notes` (`null` clears one); any other member is 422 naming it. 200 with the study.
+pub async fn patch(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+    body: Body,
+) -> Result<Json<StudyView>, ApiError> {
+    is_json_content_type(&headers)?;
+    let id = resolve_id(&state, &id).await?;
+    let bytes = read_body(
+        body,
+        state.settings.body_limit_bytes,
+        state.settings.http.body_timeout,
+    )
+    .await?;
+    let value: Value =
+        serde_json::from_slice(&bytes).map_err(|e| ApiError::BadJson(e.to_string()))?;
+    let patch = crate::service::meta::parse_patch(&value).map_err(ApiError::Validation)?;
+    let row = state
+        .store
+        .get(&id)
+        .await?
+        .ok_or_else(|| ApiError::StudyNotFound(id.clone()))?;
+    let meta = patch.apply(row.meta());
+    let row = state
+        .store
+        .set_meta(&id, &meta)
+        .await?
+        .ok_or(ApiError::StudyNotFound(id))?;
+    state.bus.updated(&row);
+    Ok(Json(StudyView::from_row(row, true)?))
 }

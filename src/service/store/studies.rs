@@ -11,6 +11,18 @@ use super::{
     StoreError, StudyRow, END_CHUNKS,
 };
 
+/// `s` with LIKE's wildcards (and the escape character) escaped by `\`.
+fn like_escape(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    for c in s.chars() {
+        if matches!(c, '%' | '_' | '\\') {
+            out.push('\\');
+        }
+        out.push(c);
+    }
+    out
+}
+
 /// The PostgreSQL advisory lock key that serializes submissions (the queue limit).
 const SUBMIT_LOCK: i64 = 0x726f_636b_7375_626d; // "rocksubm"
 
@@ -34,8 +46,8 @@ impl Store {
         // The WHERE also keeps SQLite's parser from reading ON CONFLICT as a join.
         let insert = format!(
             "INSERT INTO studies (id, kind, status, spec, idempotency_key, progress_total, created_at, \
-                 quick, stored_bytes) \
-             SELECT $1, $2, 'queued', $3, $4, $5, $6, $7, $8 \
+                 quick, stored_bytes, name, tags, notes) \
+             SELECT $1, $2, 'queued', $3, $4, $5, $6, $7, $8, $10, $11, $12 \
              WHERE (SELECT COUNT(*) FROM studies WHERE status = 'queued') < $9 \
              ON CONFLICT (idempotency_key) DO NOTHING RETURNING {COLUMNS}"
         );
@@ -68,6 +80,9 @@ impl Store {
                 .bind(new.quick)
                 .bind(spec.len() as i64)
                 .bind(int(queue_limit))
+                .bind(&new.meta.name)
+                .bind(new.meta.tags_json())
+                .bind(&new.meta.notes)
                 .fetch_optional(&mut *tx)
                 .await?;
             tx.commit().await?;
@@ -100,19 +115,85 @@ impl Store {
     }
 
     /// Newest first; the rows' `spec` is empty (never read: specs may be megabytes).
+    /// `name` matches a substring (ASCII case-insensitive), `tag` one of the tags.
     pub async fn list(&self, f: &ListFilter) -> Result<Vec<StudyRow>, StoreError> {
         let q = format!(
             "SELECT {LIST_COLUMNS} FROM studies \
              WHERE ($1 IS NULL OR status = $1) AND ($2 IS NULL OR kind = $2) \
                  AND ($3 IS NULL OR seq < $3) \
+                 AND ($5 IS NULL OR LOWER(name) LIKE $5 ESCAPE '\\') \
+                 AND ($6 IS NULL OR tags LIKE $6 ESCAPE '\\') \
              ORDER BY seq DESC LIMIT $4"
         );
+        let name = f
+            .name
+            .as_ref()
+            .map(|n| format!("%{}%", like_escape(&n.to_lowercase())));
+        // Tags are stored as a JSON array: a tag matches as its JSON string, quotes and
+        // all, so `ab` does not match the tag `abc`.
+        let tag = f.tag.as_ref().map(|t| {
+            let quoted = serde_json::to_string(t).unwrap_or_default();
+            format!("%{}%", like_escape(&quoted))
+        });
         Ok(reader!(self, |db| sqlx::query_as(&q)
             .bind(f.status.map(Status::as_str))
             .bind(&f.kind)
             .bind(f.before_seq)
             .bind(f.limit)
+            .bind(&name)
+            .bind(&tag)
             .fetch_all(db)
+            .await?))
+    }
+
+    /// The ids starting with `prefix` (lowercase hex digits and dashes), at most `limit`.
+    pub async fn ids_with_prefix(
+        &self,
+        prefix: &str,
+        limit: i64,
+    ) -> Result<Vec<String>, StoreError> {
+        let rows: Vec<(String,)> = match self.backend() {
+            // BINARY collation: a range scan of the unique index on id.
+            Backend::Sqlite => {
+                reader!(self, |db| sqlx::query_as(
+                    "SELECT id FROM studies WHERE id >= $1 AND id < $2 ORDER BY id LIMIT $3"
+                )
+                .bind(prefix)
+                .bind(format!("{prefix}~"))
+                .bind(limit)
+                .fetch_all(db)
+                .await?)
+            }
+            // A locale collation may ignore `-` when ordering: match the pattern instead
+            // (index `studies_id_prefix`).
+            Backend::Postgres => {
+                reader!(self, |db| sqlx::query_as(
+                    "SELECT id FROM studies WHERE id LIKE $1 ORDER BY id LIMIT $2"
+                )
+                .bind(format!("{}%", like_escape(prefix)))
+                .bind(limit)
+                .fetch_all(db)
+                .await?)
+            }
+        };
+        Ok(rows.into_iter().map(|r| r.0).collect())
+    }
+
+    /// Replace a study's labels; the row after the change, `None` for an unknown id.
+    pub async fn set_meta(
+        &self,
+        id: &str,
+        meta: &crate::service::meta::StudyMeta,
+    ) -> Result<Option<StudyRow>, StoreError> {
+        let q = format!(
+            "UPDATE studies SET name = $1, tags = $2, notes = $3 WHERE id = $4 RETURNING {COLUMNS}"
+        );
+        Ok(writer!(self, |db| sqlx::query_as(&q)
+            .bind(&meta.name)
+            .bind(meta.tags_json())
+            .bind(&meta.notes)
+            .bind(id)
+            .fetch_optional(db)
             .await?))
     }
 

@@ -88,11 +88,24 @@ pub struct StudyRow {
     pub quick: bool,
     /// Bytes the study keeps in the database (spec, result, chunk tasks).
     pub stored_bytes: i64,
+    /// Labels (`service::meta`): name, tags (a JSON array), notes.
+    pub name: Option<String>,
+    pub tags: String,
+    pub notes: Option<String>,
 }
 
 impl StudyRow {
     pub fn status(&self) -> Result<Status, StoreError> {
         self.status.parse().map_err(StoreError::Corrupt)
+    }
+
+    /// The study's labels.
+    pub fn meta(&self) -> crate::service::meta::StudyMeta {
+        crate::service::meta::StudyMeta {
+            name: self.name.clone(),
+            tags: crate::service::meta::StudyMeta::tags_from_json(&self.tags),
+            notes: self.notes.clone(),
+        }
     }
 }
 
@@ -105,6 +118,8 @@ pub struct NewStudy {
     pub idempotency_key: Option<String>,
     /// Small enough for the quick lane (see [`QUICK_MAX_SIMULATIONS`]).
     pub quick: bool,
+    /// Name, tags and notes (not part of the spec).
+    pub meta: crate::service::meta::StudyMeta,
 }
 
 /// Studies of at most this many simulations (and their chunks) may run on a node's quick
@@ -154,6 +169,10 @@ pub struct ListFilter {
     pub kind: Option<String>,
     /// Only rows with `seq` below this (the cursor of the previous page).
     pub before_seq: Option<i64>,
+    /// Only studies whose name contains this (case-insensitive for ASCII).
+    pub name: Option<String>,
+    /// Only studies with this tag.
+    pub tag: Option<String>,
     pub limit: i64,
 }
 
@@ -181,10 +200,10 @@ pub(crate) fn int(n: u64) -> i64 {
 
 pub(super) const COLUMNS: &str = "seq, id, kind, status, spec, idempotency_key, progress_done, \
      progress_total, attempts, error, cancel_requested, created_at, started_at, finished_at, \
-     node_id, lease_expires_ms, quick, stored_bytes";
+     node_id, lease_expires_ms, quick, stored_bytes, name, tags, notes";
 
 /// [`COLUMNS`] without the spec body (the list endpoint never reads it).
 pub(super) const LIST_COLUMNS: &str =
     "seq, id, kind, status, '' AS spec, idempotency_key, progress_done, \
      progress_total, attempts, error, cancel_requested, created_at, started_at, finished_at, \
-     node_id, lease_expires_ms, quick, stored_bytes";
+     node_id, lease_expires_ms, quick, stored_bytes, name, tags, notes";

@@ -4,9 +4,11 @@ use super::error::{pg_code_is_transient, sqlite_code_is_transient};
 use super::*;
 
 mod chunk_queue;
+mod labels;
 mod study_queue;
 
 use chunk_queue::*;
+use labels::*;
 use study_queue::*;
 
 /// A store on `backend` (PostgreSQL: a scratch database of the test server, which
@@ -64,6 +66,7 @@ on_both_backends!(
     the_result_and_the_state_are_written_together,
     the_quick_lane_claims_only_quick_work_and_a_demoted_one_leaves_it,
     retention_deletes_ended_studies_by_age_then_by_bytes_oldest_first,
+    labels_filter_and_ids_are_found_by_prefix,
 );
 
 async fn done(v: Vec<(Store, Box<dyn std::any::Any>, Option<String>)>) {
@@ -82,6 +85,7 @@ fn new(key: Option<&str>) -> NewStudy {
         total: 1,
         idempotency_key: key.map(str::to_string),
         quick: false,
+        meta: Default::default(),
     }
 }
 

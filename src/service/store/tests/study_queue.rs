@@ -302,6 +302,7 @@ pub(super) async fn the_result_and_the_state_are_written_together(backend: Backe
             kind: Some("simulate".into()),
             before_seq: Some(1_000_000),
             limit: 10,
+            ..Default::default()
         };
         assert!(s.list(&filter).await.unwrap().is_empty());
     }

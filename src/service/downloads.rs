@@ -1,0 +1,94 @@
+//! Which downloads a study offers, decided from its spec alone (no result read), and the
+//! file names they are saved under.
+
+use serde::Serialize;
+use serde_json::Value;
+
+/// The `downloads` member of a study.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct Downloads {
+    /// The result as JSON (every succeeded study).
+    pub json: bool,
+    /// The result's table as CSV (`GET …/result?format=csv`).
+    pub csv: bool,
+    /// The self-contained HTML report (`GET …/report`).
+    pub report: bool,
+}
+
+/// Whether a study of this spec has a table (what `study::csv::to_csv` gives a CSV of:
+/// a run's time series, the points of a sweep or of a stochastic speed range, the rows
+/// of a sensitivity study, the history of an optimization). Monte Carlo, one-speed
+/// stochastic and periodic-response results have none; a run with `time_series: false`
+/// neither.
+pub fn has_table(spec: &Value) -> bool {
+    match spec.get("kind").and_then(Value::as_str).unwrap_or("") {
+        "simulate" => spec.get("time_series").and_then(Value::as_bool) != Some(false),
+        "sweep" | "sensitivity" | "optimize" | "stochastic_optimize" => true,
+        "stochastic" => spec.get("speeds_mph").is_some_and(|s| !s.is_null()),
+        _ => false,
+    }
+}
+
+/// The downloads of a study of this spec.
+pub fn for_spec(spec: &Value) -> Downloads {
+    Downloads {
+        json: true,
+        csv: has_table(spec),
+        report: true,
+    }
+}
+
+/// `{name or kind}-{short id}.{ext}`: the name made safe for a file name (letters,
+/// digits, `-`, `_`, `.`; other characters become `_`, at most 60 of them).
+pub fn filename(name: Option<&str>, kind: &str, id: &str, ext: &str) -> String {
+    let base: String = name
+        .map(str::trim)
+        .filter(|n| !n.is_empty())
+        .unwrap_or(kind)
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.') {
+                c
+            } else {
+                '_'
+            }
+        })
+        .take(60)
+        .collect();
+    let short: String = id.chars().take(8).collect();
+    format!("{base}-{short}.{ext}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn csv_follows_the_kind() {
+        assert!(has_table(&json!({"kind":"simulate"})));
+        assert!(!has_table(&json!({"kind":"simulate","time_series":false})));
+        assert!(!has_table(&json!({"kind":"monte_carlo"})));
+        assert!(!has_table(&json!({"kind":"stochastic","speed_mph":17})));
+        assert!(has_table(
+            &json!({"kind":"stochastic","speeds_mph":{"from":5,"to":6,"step":1}})
+        ));
+    }
+
+    #[test]
+    fn file_names_are_safe() {
+        assert_eq!(
+            filename(
+                Some("Group 1 / optimum"),
+                "optimize",
+                "a0a54a12-1234",
+                "csv"
+            ),
+            "Group_1___optimum-a0a54a12.csv"
+        );
+        assert_eq!(
+            filename(None, "sweep", "0123456789", "json"),
+            "sweep-01234567.json"
+        );
+    }
+}

@@ -1,0 +1,241 @@
+//! Overlay plots of several studies (`GET /v1/compare/plots/{name}.svg?ids=…`): one
+//! series per study, in the study's colour, labelled with its name or short id.
+//!
+//! - `sweep`: peak rock angle vs speed of sweeps (both branches of a steady-state sweep:
+//!   up solid, down dashed);
+//! - `rock_angle`: rock angle vs time of runs.
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use serde_json::Value;
+
+use super::axes::{color, fmt_deg, legend, legend_line, range, Res, FONT, H, W};
+use super::data::{arr, missing, nums, sweep_xy};
+use super::render::PlotError;
+
+/// Every overlay plot name with its title.
+pub const COMPARE_PLOTS: &[(&str, &str)] = &[
+    ("sweep", "Peak rock angle vs speed, all studies"),
+    ("rock_angle", "Rock angle θc vs time, all studies"),
+];
+
+/// The overlay plots studies of these kinds (and specs) share: `sweep` when every one
+/// is a sweep, `rock_angle` when every one is a run with a time series.
+pub fn names_for(specs: &[&Value]) -> Vec<&'static str> {
+    let all = |k: &str| {
+        !specs.is_empty()
+            && specs
+                .iter()
+                .all(|s| s.get("kind").and_then(Value::as_str) == Some(k))
+    };
+    if all("sweep") {
+        vec!["sweep"]
+    } else if all("simulate")
+        && specs
+            .iter()
+            .all(|s| s.get("time_series").and_then(Value::as_bool) != Some(false))
+    {
+        vec!["rock_angle"]
+    } else {
+        vec![]
+    }
+}
+
+pub fn title_of(name: &str) -> &'static str {
+    COMPARE_PLOTS
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, t)| *t)
+        .unwrap_or("")
+}
+
+/// Draw overlay `name` of `(label, result)` pairs as an SVG string; `title` is written
+/// into the SVG's `<title>` (the studies it shows).
+/// A drawer of an overlay on a canvas.
+type Overlay = fn(&DrawingArea<SVGBackend, Shift>, &[(String, Value)]) -> Res;
+
+/// Points of a curve: (speed or time, degrees).
+type Curve = Vec<(f64, f64)>;
+
+pub fn render_overlay(name: &str, series: &[(String, Value)]) -> Result<String, PlotError> {
+    let f: Overlay = match name {
+        "sweep" => sweep,
+        "rock_angle" => rock_angle,
+        _ => return Err(PlotError::Unknown(name.to_string())),
+    };
+    let mut buf = String::new();
+    {
+        let root = SVGBackend::with_string(&mut buf, (W, H)).into_drawing_area();
+        root.fill(&WHITE)
+            .map_err(|e| PlotError::Draw(name.into(), e.to_string()))?;
+        f(&root, series).map_err(|e| PlotError::Draw(name.into(), e.to_string()))?;
+        root.present()
+            .map_err(|e| PlotError::Draw(name.into(), e.to_string()))?;
+    }
+    // A title naming the studies (shown as a tooltip, kept when the file is saved).
+    let labels: Vec<&str> = series.iter().map(|(l, _)| l.as_str()).collect();
+    let title = format!(
+        "<title>{}: {}</title>",
+        xml_escape(title_of(name)),
+        xml_escape(&labels.join(", "))
+    );
+    if let Some(i) = buf.find('>') {
+        buf.insert_str(i + 1, &title);
+    }
+    Ok(buf)
+}
+
+fn xml_escape(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+fn chart_frame<'a, 'b>(
+    root: &'a DrawingArea<SVGBackend<'b>, Shift>,
+    name: &str,
+    x: (f64, f64),
+    y: (f64, f64),
+    x_desc: &str,
+    y_desc: &str,
+) -> Result<
+    ChartContext<
+        'a,
+        SVGBackend<'b>,
+        plotters::coord::cartesian::Cartesian2d<
+            plotters::coord::types::RangedCoordf64,
+            plotters::coord::types::RangedCoordf64,
+        >,
+    >,
+    Box<dyn std::error::Error>,
+> {
+    let mut chart = ChartBuilder::on(root)
+        .caption(title_of(name), (FONT, 22))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(65)
+        .build_cartesian_2d(x.0..x.1, y.0..y.1)?;
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .y_label_formatter(&fmt_deg)
+        .label_style((FONT, 16))
+        .draw()?;
+    Ok(chart)
+}
+
+/// (up or only curve, down curve) of a sweep result.
+fn sweep_curves(r: &Value) -> (Curve, Curve) {
+    match r.get("branches") {
+        Some(b) if !arr(b, "up").is_empty() => (sweep_xy(arr(b, "up")), sweep_xy(arr(b, "down"))),
+        _ => (sweep_xy(arr(r, "points")), Vec::new()),
+    }
+}
+
+fn sweep(root: &DrawingArea<SVGBackend, Shift>, series: &[(String, Value)]) -> Res {
+    let curves: Vec<_> = series.iter().map(|(_, r)| sweep_curves(r)).collect();
+    let all = || curves.iter().flat_map(|(u, d)| u.iter().chain(d.iter()));
+    if all().next().is_none() {
+        return Err(missing("sweep points"));
+    }
+    let x = range(all().map(|p| p.0), false);
+    let y = range(all().map(|p| p.1), true);
+    let mut chart = chart_frame(root, "sweep", x, y, "speed [mph]", "max |θc| [deg]")?;
+    for (i, ((label, _), (up, down))) in series.iter().zip(curves).enumerate() {
+        let c = color(i);
+        let up_label = if down.is_empty() {
+            label.clone()
+        } else {
+            format!("{label} (up)")
+        };
+        chart
+            .draw_series(LineSeries::new(up.clone(), c.stroke_width(2)))?
+            .label(up_label)
+            .legend(legend_line(c));
+        chart.draw_series(up.iter().map(|&p| Circle::new(p, 3, c.filled())))?;
+        if !down.is_empty() {
+            chart
+                .draw_series(DashedLineSeries::new(down.clone(), 8, 5, c.stroke_width(2)))?
+                .label(format!("{label} (down)"))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 8, y)], c.stroke_width(2))
+                });
+            chart.draw_series(down.iter().map(|&p| TriangleMarker::new(p, 4, c.filled())))?;
+        }
+    }
+    legend!(chart, SeriesLabelPosition::UpperLeft)
+}
+
+fn rock_angle(root: &DrawingArea<SVGBackend, Shift>, series: &[(String, Value)]) -> Res {
+    let curves: Vec<Vec<(f64, f64)>> = series
+        .iter()
+        .map(|(_, r)| {
+            let ts = r.get("time_series").cloned().unwrap_or(Value::Null);
+            let t = nums(&ts, "t_s");
+            let th = nums(&ts, "theta_c_rad");
+            t.into_iter()
+                .zip(th)
+                .map(|(t, v)| (t, v.to_degrees()))
+                .collect()
+        })
+        .collect();
+    let all = || curves.iter().flatten();
+    if all().count() < 2 {
+        return Err(missing("time samples"));
+    }
+    let x = range(all().map(|p| p.0), false);
+    let y = range(all().map(|p| p.1), true);
+    let mut chart = chart_frame(
+        root,
+        "rock_angle",
+        (x.0.max(0.0), x.1),
+        y,
+        "time t [s]",
+        "rock angle θc [deg]",
+    )?;
+    for (i, ((label, _), pts)) in series.iter().zip(curves).enumerate() {
+        let c = color(i);
+        chart
+            .draw_series(LineSeries::new(pts, c.stroke_width(1)))?
+            .label(label.clone())
+            .legend(legend_line(c));
+    }
+    legend!(chart, SeriesLabelPosition::UpperRight)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn an_overlay_has_one_series_per_study_and_their_names() {
+        let r = |d: f64| {
+            json!({"points":[{"speed_mph":10.0,"max_abs_rock_angle_deg":d},
+                {"speed_mph":12.0,"max_abs_rock_angle_deg":2.0 * d}]})
+        };
+        let svg = render_overlay(
+            "sweep",
+            &[("baseline".into(), r(1.0)), ("candidate".into(), r(0.5))],
+        )
+        .unwrap();
+        // One series per study in its colour (the mesh is drawn with polylines too).
+        for c in ["#1F77B4", "#D62728"] {
+            assert!(
+                svg.split("<polyline")
+                    .skip(1)
+                    .any(|p| p[..p.find('>').unwrap_or(0)].contains(c)),
+                "no series in {c}"
+            );
+        }
+        assert!(svg.contains("baseline") && svg.contains("candidate"));
+        assert!(svg.contains("<title>"));
+        assert!(render_overlay("nope", &[]).is_err());
+        let s = json!({"kind":"sweep"});
+        assert_eq!(names_for(&[&s, &s]), vec!["sweep"]);
+        let m = json!({"kind":"monte_carlo"});
+        assert!(names_for(&[&s, &m]).is_empty());
+    }
+}
