@@ -364,3 +364,272 @@ async fn a_study_not_shown_to_be_converged_shows_a_warning() {
         }
     }
 }
+
+// ------------------------------------------------------------ issue 16
+
+/// The value of attribute `attr` of the element with id `id` in a dumped DOM.
+fn attr_of(dom: &str, id: &str, attr: &str) -> Option<String> {
+    let i = dom.find(&format!("id=\"{id}\""))?;
+    let start = dom[..i].rfind('<')?;
+    let tag = &dom[start..i + dom[i..].find('>')?];
+    let key = format!(" {attr}=\"");
+    let j = tag.find(&key)? + key.len();
+    Some(tag[j..j + tag[j..].find('"')?].to_string())
+}
+
+/// The body's `data-*` attribute `name`.
+fn body_attr(dom: &str, name: &str) -> Option<String> {
+    let i = dom.find("<body")?;
+    let tag = &dom[i..i + dom[i..].find('>')?];
+    let key = format!("{name}=\"");
+    let j = tag.find(&key)? + key.len();
+    Some(tag[j..j + tag[j..].find('"')?].to_string())
+}
+
+/// The text inside the element with id `id` (up to its first closing tag).
+fn text_of(dom: &str, id: &str) -> String {
+    let Some(i) = dom.find(&format!("id=\"{id}\"")) else {
+        return String::new();
+    };
+    let rest = &dom[i..];
+    let start = rest.find('>').map_or(0, |j| j + 1);
+    let end = rest[start..].find("</").map_or(rest.len(), |j| start + j);
+    rest[start..end].to_string()
+}
+
+/// Dump the DOM of `url` after `budget_ms` of virtual time; fails on JS errors.
+async fn dump(bin: &Path, profile: &Path, url: &str, budget_ms: u64, what: &str) -> String {
+    let (b, p, u) = (bin.to_path_buf(), profile.to_path_buf(), url.to_string());
+    let budget = format!("--virtual-time-budget={budget_ms}");
+    let (dom, stderr) =
+        tokio::task::spawn_blocking(move || run_chromium(&b, &p, &[&budget, "--dump-dom"], &u))
+            .await
+            .unwrap();
+    std::fs::write(artifacts().join(format!("dashboard-{what}.html")), &dom).unwrap();
+    assert_no_js_errors(&dom, &stderr, what);
+    dom
+}
+
+async fn study_count(s: &TestServer) -> usize {
+    s.get_json("/v1/studies").await["items"]
+        .as_array()
+        .unwrap()
+        .len()
+}
+
+/// Bug 1: with one event stream per active row, 15 running or queued studies took the
+/// browser's 6 connections to the host and a finished study took a minute to open.
+#[tokio::test(flavor = "multi_thread")]
+#[ignore = "needs chromium; run by .ci/run"]
+async fn fifteen_active_studies_do_not_block_opening_a_finished_one() {
+    let bin = require_chromium();
+    let s = TestServer::spawn_with(helpers::Options {
+        workers: Some(1),
+        ..Default::default()
+    })
+    .await;
+    let done = s
+        .submit_ok(
+            &serde_json::json!({"kind":"simulate","model":"mcm","speed_mph":15,
+            "duration_s":2,"name":"finished one"}),
+        )
+        .await;
+    s.wait_terminal(&done, Duration::from_secs(30)).await;
+    let mut active = Vec::new();
+    for i in 0..15 {
+        let mut spec = helpers::long_spec();
+        spec["duration_s"] = serde_json::json!(30 + i);
+        active.push(s.submit_ok(&spec).await);
+    }
+    s.wait_for(&active[0], Duration::from_secs(20), |v| {
+        v["status"] == "running"
+    })
+    .await;
+    let profile = tempfile::tempdir().expect("profile dir");
+    let url = format!("{}/?study={done}", s.base);
+    let dom = dump(&bin, profile.path(), &url, 5000, "busy-list").await;
+    for id in &active {
+        let r = s
+            .req(reqwest::Method::POST, &format!("/v1/studies/{id}/cancel"))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 202);
+    }
+    assert_eq!(
+        body_state(&dom).as_deref(),
+        Some("succeeded"),
+        "the finished study did not open beside 15 active ones"
+    );
+    assert_eq!(
+        attr_of(&dom, "study-view", "data-study").as_deref(),
+        Some(done.as_str())
+    );
+    let ms: u64 = attr_of(&dom, "study-view", "data-open-ms")
+        .and_then(|v| v.parse().ok())
+        .expect("data-open-ms");
+    assert!(ms < 2000, "the study took {ms} ms to open");
+    assert_eq!(body_attr(&dom, "data-list-rows").as_deref(), Some("16"));
+}
+
+/// Bug 2: `/?submit=<example>` is replaced by the study's own URL once submitted, so a
+/// reload (the browser loading the page's URL again) shows the study and submits nothing.
+#[tokio::test(flavor = "multi_thread")]
+#[ignore = "needs chromium; run by .ci/run"]
+async fn reloading_a_submit_link_does_not_submit_again() {
+    let bin = require_chromium();
+    let s = TestServer::spawn().await;
+    let profile = tempfile::tempdir().expect("profile dir");
+    let url = format!(
+        "{}/?submit=simulate-mcm-15mph&edit={}",
+        s.base, r#"{"duration_s":2}"#
+    );
+    let dom = dump(&bin, profile.path(), &url, 10000, "submit-once").await;
+    assert_eq!(study_count(&s).await, 1);
+    let id = s.get_json("/v1/studies").await["items"][0]["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let now = body_attr(&dom, "data-url").expect("the page tells its URL (data-url)");
+    assert!(!now.contains("submit="), "the URL still submits: {now}");
+    assert!(now.ends_with(&format!("#/studies/{id}")), "{now}");
+    s.wait_terminal(&id, Duration::from_secs(30)).await;
+    let dom = dump(&bin, profile.path(), &now, 10000, "reload").await;
+    assert_eq!(study_count(&s).await, 1, "the reload submitted again");
+    assert_eq!(body_state(&dom).as_deref(), Some("succeeded"));
+    assert_eq!(
+        attr_of(&dom, "study-view", "data-study").as_deref(),
+        Some(id.as_str())
+    );
+}
+
+/// Bug 8: after a 422, a malformed JSON text shows its own error and nothing of the 422.
+#[tokio::test(flavor = "multi_thread")]
+#[ignore = "needs chromium; run by .ci/run"]
+async fn a_malformed_spec_after_a_rejected_one_shows_only_the_new_error() {
+    let bin = require_chromium();
+    let s = TestServer::spawn().await;
+    let profile = tempfile::tempdir().expect("profile dir");
+    let url = format!(
+        "{}/?submit=simulate-mcm-15mph&edit={}&then={}",
+        s.base, r#"{"duration_s":-1}"#, "%7Bnot%20json"
+    );
+    let dom = dump(&bin, profile.path(), &url, 10000, "malformed-after-422").await;
+    assert_eq!(body_state(&dom).as_deref(), Some("invalid-again"));
+    let status = text_of(&dom, "submit-status");
+    assert!(
+        !status.contains("422") && !status.contains("rejected"),
+        "stale status: {status}"
+    );
+    let errors = &dom[dom.find("id=\"form-errors\"").unwrap()..];
+    let errors = &errors[..errors.find("</ul>").unwrap()];
+    assert!(errors.contains("not valid JSON"), "{errors}");
+    assert!(
+        !errors.contains("duration_s"),
+        "the 422's error is still shown: {errors}"
+    );
+    assert_eq!(study_count(&s).await, 0);
+}
+
+/// Deep links (`/#/studies/{short id}`) open the study; its labels, actions and only the
+/// downloads it has (a Monte Carlo result has no table: no CSV link) are shown.
+#[tokio::test(flavor = "multi_thread")]
+#[ignore = "needs chromium; run by .ci/run"]
+async fn a_deep_link_opens_the_study_with_its_labels_actions_and_downloads() {
+    let bin = require_chromium();
+    let s = TestServer::spawn().await;
+    let id = s
+        .submit_ok(
+            &serde_json::json!({"kind":"monte_carlo","speed_mph":17,"realizations":2,
+            "seed":1,"name":"MC check","tags":["review"],"notes":"two realizations"}),
+        )
+        .await;
+    s.submit_ok(&helpers::quick_spec()).await;
+    assert_eq!(
+        s.wait_terminal(&id, Duration::from_secs(60)).await["status"],
+        "succeeded"
+    );
+    let profile = tempfile::tempdir().expect("profile dir");
+    let url = format!("{}/#/studies/{}", s.base, &id[..8]);
+    let dom = dump(&bin, profile.path(), &url, 10000, "deep-link").await;
+    assert_eq!(body_state(&dom).as_deref(), Some("succeeded"));
+    assert_eq!(
+        attr_of(&dom, "study-view", "data-study").as_deref(),
+        Some(id.as_str())
+    );
+    assert!(
+        body_attr(&dom, "data-url").is_some_and(|u| u.ends_with(&format!("#/studies/{id}"))),
+        "the short id is replaced by the full one in the URL"
+    );
+    assert!(text_of(&dom, "study-title").contains("MC check"));
+    assert!(
+        dom.contains("two realizations") && dom.contains(">review<"),
+        "labels"
+    );
+    assert!(
+        !dom.contains("format=csv"),
+        "a CSV link for a result without a table"
+    );
+    assert!(dom.contains(&format!("download=\"MC_check-{}.json\"", &id[..8])));
+    assert!(dom.contains(&format!("href=\"/v1/studies/{id}/report\"")));
+    for action in ["act-delete", "act-spec", "act-resubmit", "act-labels"] {
+        assert!(dom.contains(&format!("id=\"{action}\"")), "{action}");
+    }
+    assert!(dom.contains("data-plot=\"psd_comparison\""));
+}
+
+/// The compare view of two sweeps: key numbers, verdicts, the parameter that differs and
+/// the overlay plot.
+#[tokio::test(flavor = "multi_thread")]
+#[ignore = "needs chromium; run by .ci/run"]
+async fn the_compare_view_shows_two_sweeps_side_by_side() {
+    let bin = require_chromium();
+    let s = TestServer::spawn().await;
+    let sweep = |c_t: f64, name: &str| {
+        serde_json::json!({"kind":"sweep","model":"scm","speeds_mph":{"from":10,"to":14,"step":1},
+            "duration_s":3,"vehicle":{"c_t":c_t},"name":name})
+    };
+    let a = s.submit_ok(&sweep(200.0, "Baseline")).await;
+    let b = s.submit_ok(&sweep(800.0, "Candidate")).await;
+    for id in [&a, &b] {
+        s.wait_terminal(id, Duration::from_secs(60)).await;
+    }
+    let profile = tempfile::tempdir().expect("profile dir");
+    let url = format!("{}/#/compare?ids={},{}", s.base, &a[..8], &b[..8]);
+    let dom = dump(&bin, profile.path(), &url, 10000, "compare").await;
+    assert_eq!(body_state(&dom).as_deref(), Some("compared"));
+    let diffs = &dom[dom.find("id=\"differences\"").expect("differences table")..];
+    let diffs = &diffs[..diffs.find("</table>").unwrap()];
+    assert!(diffs.contains("vehicle.c_t"), "{diffs}");
+    assert!(
+        diffs.contains(">200<") && diffs.contains(">800<"),
+        "{diffs}"
+    );
+    assert!(dom.contains("Baseline ") && dom.contains("Candidate "));
+    assert!(dom.contains("peak max |θc| [deg]"));
+    assert!(dom.contains("data-verdict=\"criteria\"") && dom.contains("data-verdict=\"numerics\""));
+    assert!(
+        dom.contains("src=\"/v1/compare/plots/sweep.svg?ids="),
+        "overlay plot"
+    );
+    assert!(dom.contains("/v1/compare/report?ids="), "report link");
+    let shot = artifacts().join("dashboard-compare.png");
+    let shot_arg = format!("--screenshot={}", shot.display());
+    let (b2, p2) = (bin.clone(), profile.path().to_path_buf());
+    tokio::task::spawn_blocking(move || {
+        run_chromium(
+            &b2,
+            &p2,
+            &[
+                "--virtual-time-budget=10000",
+                "--window-size=1280,1400",
+                "--hide-scrollbars",
+                &shot_arg,
+            ],
+            &url,
+        )
+    })
+    .await
+    .unwrap();
+    assert!(std::fs::read(&shot).is_ok_and(|p| p.starts_with(b"\x89PNG")));
+}

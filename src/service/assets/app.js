@@ -77,25 +77,34 @@
       const t = $("token").value.trim();
       if (t) sessionStorage.setItem(TOKEN_KEY, t); else sessionStorage.removeItem(TOKEN_KEY);
       refreshList();
+      startLive();
     });
     $("token-clear").addEventListener("click", () => {
       sessionStorage.removeItem(TOKEN_KEY);
       $("token").value = "";
       refreshList();
+      startLive();
     });
   }
 
-  // ------------------------------------------------------------ SSE over fetch
-  // EventSource cannot send an Authorization header, so the stream is read with fetch.
-  const streams = new Map(); // id -> AbortController
-  function watch(id, onEvent) {
-    if (streams.has(id)) return;
+  // ------------------------------------------------------------ one event stream for all studies
+  // GET /v1/events carries the state and progress of every study (new ones too) on one
+  // connection: a stream per row would exhaust the browser's six connections per host
+  // and block every other request. Read with fetch (EventSource cannot send an
+  // Authorization header); reconnects when the server ends it.
+  const listeners = new Set(); // fn(event, data)
+  let liveCtl = null;
+  let liveGeneration = 0;
+  function startLive() {
+    if (liveCtl) liveCtl.abort();
     const ctl = new AbortController();
-    streams.set(id, ctl);
+    liveCtl = ctl;
+    const gen = ++liveGeneration;
     (async () => {
       try {
-        const r = await fetch("/v1/studies/" + id + "/events", { headers: authHeaders({ Accept: "text/event-stream" }), signal: ctl.signal });
-        if (!r.ok || !r.body) return;
+        const r = await fetch("/v1/events", { headers: authHeaders({ Accept: "text/event-stream" }), signal: ctl.signal });
+        if (!r.ok || !r.body) { if (r.status !== 401) setTimeout(() => { if (gen === liveGeneration) startLive(); }, 3000); return; }
+        document.body.setAttribute("data-live", "open");
         const reader = r.body.getReader();
         const dec = new TextDecoder();
         let buf = "";
@@ -112,67 +121,124 @@
               if (line.startsWith("event:")) ev = line.slice(6).trim();
               else if (line.startsWith("data:")) data += line.slice(5).trim();
             }
+            if (!data) continue;
             let parsed = data;
             try { parsed = JSON.parse(data); } catch (_) { /* plain text */ }
-            onEvent(ev, parsed);
+            for (const f of listeners) f(ev, parsed);
           }
         }
+        if (gen === liveGeneration) setTimeout(() => { if (gen === liveGeneration) startLive(); }, 500);
       } catch (e) {
-        if (e.name !== "AbortError") console.warn("event stream", id, e);
-      } finally {
-        streams.delete(id);
+        if (e.name !== "AbortError") { console.warn("event stream", e); if (gen === liveGeneration) setTimeout(() => { if (gen === liveGeneration) startLive(); }, 3000); }
       }
     })();
   }
-  function unwatchAll(except) {
-    for (const [id, ctl] of streams) if (id !== except) { ctl.abort(); streams.delete(id); }
-  }
 
   // ------------------------------------------------------------ list
-  let selected = null;
-  async function refreshList() {
-    const q = new URLSearchParams({ limit: "100" });
-    if ($("filter-status").value) q.set("status", $("filter-status").value);
-    if ($("filter-kind").value) q.set("kind", $("filter-kind").value);
+  const PAGE = 50;
+  let nextCursor = null;
+  const rows = new Map(); // id -> {tr, prog, progText, status, live}
+  const picked = new Set(); // ids checked for compare
+  function filters() {
+    return { status: $("filter-status").value, kind: $("filter-kind").value, name: $("filter-name").value.trim(), tag: $("filter-tag").value.trim() };
+  }
+  function matchesFilters(s) {
+    const f = filters();
+    if (f.status && s.status !== f.status) return false;
+    if (f.kind && s.kind !== f.kind) return false;
+    if (f.name && !(s.name || "").toLowerCase().includes(f.name.toLowerCase())) return false;
+    if (f.tag && !(s.tags || []).includes(f.tag)) return false;
+    return true;
+  }
+  function fmtTime(t) { return (t || "").replace("T", " ").replace(/\.\d+/, "").replace("Z", ""); }
+  function setRowState(row, d) {
+    const p = d.progress || d;
+    if (typeof p.done === "number") {
+      row.prog.max = Math.max(1, p.total); row.prog.value = p.done;
+      row.progText.textContent = " " + p.done + "/" + p.total;
+    }
+    if (d.status) { row.status.textContent = d.status; row.status.className = "status " + d.status; row.tr.setAttribute("data-status", d.status); }
+  }
+  function nameCell(s) {
+    const td = el("td", { class: "name" });
+    if (s.name) td.appendChild(el("span", { text: s.name }));
+    for (const t of s.tags || []) td.appendChild(el("span", { class: "tag", text: t }));
+    return td;
+  }
+  function makeRow(s) {
+    const prog = el("progress", { max: String(Math.max(1, s.progress.total)), value: String(s.progress.done) });
+    const progText = el("span", { class: "muted", text: " " + s.progress.done + "/" + s.progress.total });
+    const status = el("span", { class: "status " + s.status, text: s.status });
+    const box = el("input", { type: "checkbox", "aria-label": "select for compare", onclick: (e) => e.stopPropagation(),
+      onchange: (e) => { if (e.target.checked) picked.add(s.id); else picked.delete(s.id); $("compare-btn").disabled = picked.size < 2; } });
+    box.checked = picked.has(s.id);
+    const tr = el("tr", { "data-id": s.id, "data-status": s.status, class: s.id === current ? "selected" : null, onclick: () => go("#/studies/" + s.id) },
+      el("td", {}, box),
+      el("td", {}, el("a", { href: "#/studies/" + s.id, onclick: (e) => e.preventDefault() }, el("code", { text: shortId(s.id), title: s.id }))),
+      nameCell(s),
+      el("td", { text: s.kind }),
+      el("td", {}, status),
+      el("td", {}, prog, progText),
+      el("td", { text: fmtTime(s.created_at) }));
+    const row = { tr, prog, progText, status, live: 0, study: s };
+    rows.set(s.id, row);
+    return row;
+  }
+  let listSeq = 0;
+  async function loadList(reset) {
+    const seq = ++listSeq;
+    const q = new URLSearchParams({ limit: String(PAGE) });
+    const f = filters();
+    for (const k of ["status", "kind", "name", "tag"]) if (f[k]) q.set(k, f[k]);
+    if (!reset && nextCursor) q.set("cursor", nextCursor);
     const r = await api("/v1/studies?" + q);
+    if (seq !== listSeq) return;
     const tbody = $("studies").querySelector("tbody");
-    tbody.textContent = "";
+    if (reset) { tbody.textContent = ""; rows.clear(); }
     if (!r.ok) {
       $("list-empty").hidden = false;
       $("list-empty").textContent = r.status === 401 ? "Unauthorized: paste the service's bearer token above." : problemText(r.body);
+      $("list-more").hidden = true;
       return;
     }
     const items = r.body.items || [];
-    $("list-empty").hidden = items.length > 0;
+    for (const s of items) if (!rows.has(s.id)) tbody.appendChild(makeRow(s).tr);
+    nextCursor = r.body.next_cursor || null;
+    $("list-more").hidden = !nextCursor;
+    $("list-empty").hidden = rows.size > 0;
     $("list-empty").textContent = "No studies match.";
-    unwatchAll(selected);
-    for (const s of items) {
-      const prog = el("progress", { max: String(Math.max(1, s.progress.total)), value: String(s.progress.done) });
-      const progText = el("span", { class: "muted", text: " " + s.progress.done + "/" + s.progress.total });
-      const status = el("span", { class: "status " + s.status, text: s.status });
-      const tr = el("tr", { "data-id": s.id, "data-status": s.status, class: s.id === selected ? "selected" : null, onclick: () => openStudy(s.id) },
-        el("td", {}, el("code", { text: shortId(s.id), title: s.id })),
-        el("td", { text: s.kind }),
-        el("td", {}, status),
-        el("td", {}, prog, progText),
-        el("td", { text: (s.created_at || "").replace("T", " ").replace(/\.\d+/, "").replace("Z", "") }));
-      tbody.appendChild(tr);
-      if (s.status === "queued" || s.status === "running") {
-        let live = 0;
-        watch(s.id, (ev, d) => {
-          tr.setAttribute("data-live-events", String(++live));
-          if (ev === "progress" || ev === "state") {
-            const p = d.progress || d;
-            if (typeof p.done === "number") {
-              prog.max = Math.max(1, p.total); prog.value = p.done;
-              progText.textContent = " " + p.done + "/" + p.total;
-            }
-            if (d.status) { status.textContent = d.status; status.className = "status " + d.status; tr.setAttribute("data-status", d.status); }
-          }
-        });
-      }
-    }
+    document.body.setAttribute("data-list-rows", String(rows.size));
   }
+  const refreshList = () => loadList(true);
+  // A study the list has not seen (submitted elsewhere): shown on top if it matches.
+  const fetching = new Set();
+  async function addNew(id) {
+    if (rows.has(id) || fetching.has(id)) return;
+    fetching.add(id);
+    try {
+      const r = await api("/v1/studies/" + id);
+      if (!r.ok || rows.has(id) || !matchesFilters(r.body)) return;
+      const tbody = $("studies").querySelector("tbody");
+      const first = tbody.firstChild && rows.get(tbody.firstChild.getAttribute("data-id"));
+      // Older than the newest row shown: it belongs on a later page, not on top.
+      if (first && (first.study.created_at || "") > (r.body.created_at || "")) return;
+      const row = makeRow(r.body);
+      row.tr.classList.add("new");
+      tbody.insertBefore(row.tr, tbody.firstChild);
+      $("list-empty").hidden = true;
+      document.body.setAttribute("data-list-rows", String(rows.size));
+    } finally { fetching.delete(id); }
+  }
+  listeners.add((ev, d) => {
+    const id = d && d.id;
+    if (!id) return;
+    const row = rows.get(id);
+    if (ev === "deleted") { if (row) { row.tr.remove(); rows.delete(id); } return; }
+    if (ev !== "state" && ev !== "progress") return;
+    if (!row) { addNew(id); return; }
+    row.tr.setAttribute("data-live-events", String(++row.live));
+    setRowState(row, d);
+  });
 
   // ------------------------------------------------------------ study view
   async function loadImage(img, url) {
@@ -312,33 +378,61 @@
   }
 
   let current = null; // id shown in the study view
+  let currentStudy = null;
+  let openedAt = 0;
   async function openStudy(id) {
-    selected = id;
+    if (current !== id) openedAt = performance.now();
     current = id;
-    for (const tr of document.querySelectorAll("#studies tbody tr")) tr.classList.toggle("selected", tr.getAttribute("data-id") === id);
     const view = $("study-view");
+    $("compare-view").hidden = true;
     view.hidden = false;
     view.setAttribute("data-study", id);
-    const r = await api("/v1/studies/" + id);
+    const r = await api("/v1/studies/" + encodeURIComponent(id));
     if (current !== id) return;
-    if (!r.ok) { $("study-error").hidden = false; $("study-error").textContent = problemText(r.body); return; }
-    renderStudy(r.body);
-    if (r.body.status === "queued" || r.body.status === "running") {
-      // Fallback poll (also drives headless runs, where timers advance virtual time).
-      setTimeout(() => { if (current === id && !streams.has(id)) openStudy(id); }, 1000);
-      setTimeout(() => { if (current === id && ["queued", "running"].includes($("study-view").getAttribute("data-state"))) openStudy(id); }, 1500);
-      watch(id, (ev, d) => {
-        if (current !== id) return;
-        const p = d.progress || d;
-        if (typeof p.done === "number") setProgress(p.done, p.total);
-        if (ev === "state" && d.status) {
-          setStatus(d.status);
-          if (["succeeded", "failed", "cancelled"].includes(d.status)) { openStudy(id); refreshList(); }
-        }
-        if (ev === "deleted") { view.hidden = true; refreshList(); }
-      });
+    if (!r.ok) {
+      $("study-title").textContent = "Study " + id;
+      $("study-error").hidden = false; $("study-error").textContent = problemText(r.body);
+      document.body.setAttribute("data-state", "not-found");
+      return;
     }
+    if (r.body.id !== id) {
+      // A prefix: show the full id in the URL.
+      current = r.body.id;
+      view.setAttribute("data-study", r.body.id);
+      history.replaceState(null, "", "#/studies/" + r.body.id);
+      noteUrl();
+    }
+    for (const tr of document.querySelectorAll("#studies tbody tr")) tr.classList.toggle("selected", tr.getAttribute("data-id") === current);
+    await renderStudy(r.body);
+    if (r.body.status === "queued" || r.body.status === "running") pollStudy(r.body.id);
   }
+  // Backstop of the stream (and what drives headless runs, whose timers advance virtual
+  // time): re-read an active study now and then; re-render only when its status moved.
+  let pollTok = 0;
+  function pollStudy(id) {
+    const tok = ++pollTok;
+    setTimeout(async () => {
+      if (current !== id || tok !== pollTok) return;
+      const r = await api("/v1/studies/" + id);
+      if (current !== id || !r.ok) return;
+      if (r.body.status !== $("study-view").getAttribute("data-state")) { openStudy(id); return; }
+      setProgress(r.body.progress.done, r.body.progress.total);
+      pollStudy(id);
+    }, 1500);
+  }
+  function closeStudy() { $("study-view").hidden = true; current = null; currentStudy = null; }
+  // The study view follows its study on the shared stream.
+  listeners.add((ev, d) => {
+    if (!current || !d || d.id !== current) return;
+    if (ev === "deleted") { go("#/"); return; }
+    const p = d.progress || d;
+    if (typeof p.done === "number") setProgress(p.done, p.total);
+    if (ev === "state" && d.status) {
+      const was = $("study-view").getAttribute("data-state");
+      setStatus(d.status);
+      if (d.status !== was && ["succeeded", "failed", "cancelled"].includes(d.status)) openStudy(current);
+    }
+  });
   function setProgress(done, total) {
     $("study-progress").max = Math.max(1, total);
     $("study-progress").value = done;
@@ -349,11 +443,32 @@
     e.textContent = s;
     e.className = "status " + s;
     $("study-view").setAttribute("data-state", s);
+    $("act-cancel").hidden = !(s === "queued" || s === "running");
+  }
+  // `{name or kind}-{short id}.{ext}`, as the server names its downloads.
+  function fileName(s, ext) {
+    const base = ((s.name || "").trim() || s.kind).replace(/[^A-Za-z0-9._-]/g, "_").slice(0, 60);
+    return base + "-" + shortId(s.id) + "." + ext;
+  }
+  function showLabels(s) {
+    const p = $("study-labels");
+    p.textContent = "";
+    if (s.name) p.appendChild(el("strong", { class: "name", text: s.name + " " }));
+    for (const t of s.tags || []) p.appendChild(el("span", { class: "tag", text: t }));
+    if (s.notes) p.appendChild(el("span", { class: "notes", text: s.notes }));
+    p.hidden = !(s.name || (s.tags || []).length || s.notes);
   }
 
   async function renderStudy(s) {
-    $("study-title").textContent = s.kind + " " + shortId(s.id);
+    currentStudy = s;
+    $("study-title").textContent = (s.name ? s.name + " — " : "") + s.kind + " " + shortId(s.id);
     $("study-title").title = s.id;
+    showLabels(s);
+    $("labels-form").hidden = true;
+    const spec = $("study-spec");
+    spec.textContent = JSON.stringify(s.spec, null, 2);
+    spec.hidden = true;
+    $("act-spec").textContent = "Show spec";
     setStatus(s.status);
     setProgress(s.progress.done, s.progress.total);
     const err = $("study-error");
@@ -362,22 +477,27 @@
     const dl = $("downloads"), kn = $("key-numbers"), pa = $("params"), plots = $("plots");
     dl.textContent = ""; kn.textContent = ""; pa.textContent = ""; plots.textContent = "";
     $("numerics-warning").hidden = true;
-    if (s.status !== "succeeded") {
-      document.body.setAttribute("data-state", s.status);
-      return;
-    }
     const base = "/v1/studies/" + s.id;
     dl.appendChild(el("strong", { text: "Download: " }));
-    dl.appendChild(download(el("a", { text: "JSON" }), base + "/result", s.id + ".json"));
-    dl.appendChild(download(el("a", { text: "CSV" }), base + "/result?format=csv", s.id + ".csv"));
-    for (const p of s.plots || []) dl.appendChild(download(el("a", { text: p.name + ".svg" }), p.url, s.id + "-" + p.name + ".svg"));
+    dl.appendChild(download(el("a", { text: "report (HTML)", "data-download": "report" }), base + "/report", fileName(s, "report.html")));
+    if (s.status !== "succeeded") {
+      document.body.setAttribute("data-state", s.status);
+      $("study-view").scrollIntoView({ block: "start" });
+      return;
+    }
+    const d = s.downloads || { json: true, csv: false };
+    if (d.json) dl.appendChild(download(el("a", { text: "JSON", "data-download": "json" }), base + "/result", fileName(s, "json")));
+    if (d.csv) dl.appendChild(download(el("a", { text: "CSV", "data-download": "csv" }), base + "/result?format=csv", fileName(s, "csv")));
+    for (const p of s.plots || []) dl.appendChild(download(el("a", { text: p.name + ".svg" }), p.url, fileName(s, p.name + ".svg")));
     const figs = [];
     for (const p of s.plots || []) {
-      const img = el("img", { alt: p.title, "data-plot": p.name, width: "900", height: "520" });
+      const img = el("img", { alt: p.title, "data-plot": p.name, width: "900", height: "520", title: "click to enlarge" });
+      img.addEventListener("click", () => { if (img.src) window.open(img.src, "_blank", "noopener"); });
       figs.push(new Promise((res) => { img.addEventListener("load", res); img.addEventListener("error", res); }));
       plots.appendChild(el("figure", {}, img, el("figcaption", { text: p.title })));
       loadImage(img, p.url);
     }
+    $("study-view").scrollIntoView({ block: "start" });
     const r = await api(base + "/result");
     if (current !== s.id) return;
     if (r.ok) {
@@ -393,7 +513,164 @@
       kn.textContent = problemText(r.body);
     }
     await Promise.all(figs);
-    if (current === s.id) document.body.setAttribute("data-state", "succeeded");
+    if (current === s.id) {
+      $("study-view").setAttribute("data-open-ms", String(Math.round(performance.now() - openedAt)));
+      document.body.setAttribute("data-state", "succeeded");
+    }
+  }
+
+  // ------------------------------------------------------------ study actions
+  function initActions() {
+    $("act-cancel").addEventListener("click", async () => {
+      if (!current) return;
+      const r = await api("/v1/studies/" + current + "/cancel", { method: "POST" });
+      if (!r.ok) recordError("cancel: " + problemText(r.body));
+    });
+    $("act-delete").addEventListener("click", async () => {
+      if (!current || !currentStudy) return;
+      if (!window.confirm("Delete study " + (currentStudy.name || currentStudy.kind) + " " + shortId(current) + " and its result? This cannot be undone.")) return;
+      const id = current;
+      const r = await api("/v1/studies/" + id, { method: "DELETE" });
+      if (!r.ok && r.status !== 404) { recordError("delete: " + problemText(r.body)); return; }
+      const row = rows.get(id);
+      if (row) { row.tr.remove(); rows.delete(id); }
+      picked.delete(id);
+      go("#/");
+    });
+    $("act-spec").addEventListener("click", () => {
+      const p = $("study-spec");
+      p.hidden = !p.hidden;
+      $("act-spec").textContent = p.hidden ? "Show spec" : "Hide spec";
+    });
+    $("act-resubmit").addEventListener("click", () => {
+      if (!currentStudy) return;
+      const spec = Object.assign({}, currentStudy.spec);
+      if ((currentStudy.tags || []).length) spec.tags = currentStudy.tags;
+      if (currentStudy.notes) spec.notes = currentStudy.notes;
+      $("spec").value = JSON.stringify(spec, null, 2);
+      $("submit-name").value = currentStudy.name || "";
+      clearFormErrors();
+      $("submit-status").textContent = "edit the spec of " + shortId(currentStudy.id) + " and submit";
+      $("submit-view").scrollIntoView({ block: "start" });
+      $("spec").focus();
+    });
+    $("act-labels").addEventListener("click", () => {
+      if (!currentStudy) return;
+      $("lab-name").value = currentStudy.name || "";
+      $("lab-tags").value = (currentStudy.tags || []).join(", ");
+      $("lab-notes").value = currentStudy.notes || "";
+      $("labels-errors").hidden = true;
+      $("labels-form").hidden = false;
+    });
+    $("lab-cancel").addEventListener("click", () => { $("labels-form").hidden = true; });
+    $("labels-form").addEventListener("submit", async (e) => {
+      e.preventDefault();
+      if (!current) return;
+      const tags = $("lab-tags").value.split(",").map((t) => t.trim()).filter((t) => t);
+      const body = { name: $("lab-name").value.trim() || null, tags, notes: $("lab-notes").value.trim() || null };
+      const r = await api("/v1/studies/" + current, { method: "PATCH", headers: { "Content-Type": "application/merge-patch+json" }, body: JSON.stringify(body) });
+      const ul = $("labels-errors");
+      ul.textContent = "";
+      if (!r.ok) {
+        for (const x of (r.body && r.body.errors) || [{ field: "", message: problemText(r.body) }])
+          ul.appendChild(el("li", { "data-field": x.field || "" }, x.field ? el("code", { text: x.field }) : null, (x.field ? ": " : "") + x.message));
+        ul.hidden = false;
+        return;
+      }
+      currentStudy = Object.assign(currentStudy, { name: r.body.name, tags: r.body.tags, notes: r.body.notes });
+      showLabels(currentStudy);
+      $("study-title").textContent = (r.body.name ? r.body.name + " — " : "") + r.body.kind + " " + shortId(r.body.id);
+      $("labels-form").hidden = true;
+      const row = rows.get(current);
+      if (row) { const td = nameCell(r.body); row.tr.replaceChild(td, row.tr.children[2]); row.study = Object.assign(row.study, r.body); }
+    });
+  }
+
+  // ------------------------------------------------------------ compare view
+  let comparing = null;
+  function verdictEl(v, yes, no) {
+    const cls = v.ok === true ? "pass" : v.ok === false ? "fail" : "unknown";
+    return el("span", {}, el("span", { class: "verdict " + cls, text: v.ok === true ? yes : v.ok === false ? no : "unknown" }), " ", el("span", { class: "muted", text: v.detail || "" }));
+  }
+  function cellText(v) {
+    if (typeof v === "number") return Number.isInteger(v) ? String(v) : fmt(v, 4);
+    if (Array.isArray(v)) return v.map(cellText).join(" – ");
+    if (v === null || v === undefined) return "—";
+    return typeof v === "object" ? JSON.stringify(v) : String(v);
+  }
+  async function openCompare(ids) {
+    const key = ids.join(",");
+    comparing = key;
+    closeStudy();
+    const view = $("compare-view");
+    view.hidden = false;
+    $("compare-ids").textContent = ids.map((i) => i.slice(0, 8)).join(" vs ");
+    for (const id of ["compare-summary", "compare-differences", "compare-plots", "compare-downloads"]) $(id).textContent = "";
+    $("compare-error").hidden = true;
+    view.scrollIntoView({ block: "start" });
+    const r = await api("/v1/compare?ids=" + encodeURIComponent(key));
+    if (comparing !== key) return;
+    if (!r.ok) {
+      $("compare-error").hidden = false;
+      $("compare-error").textContent = problemText(r.body);
+      document.body.setAttribute("data-state", "compare-failed");
+      return;
+    }
+    const c = r.body;
+    const label = (s) => (s.name ? s.name : s.kind) + " " + shortId(s.id);
+    const head = ["quantity"].concat(c.studies.map(label));
+    const lines = [
+      ["kind"].concat(c.studies.map((s) => s.kind)),
+      ["status"].concat(c.studies.map((s) => s.status)),
+    ];
+    const labels = [];
+    for (const s of c.studies) for (const k of s.key_numbers) if (!labels.includes(k.label)) labels.push(k.label);
+    for (const l of labels) lines.push([l].concat(c.studies.map((s) => { const k = s.key_numbers.find((x) => x.label === l); return k ? cellText(k.value) : "—"; })));
+    const t = table(head, lines);
+    const tb = t.querySelector("tbody");
+    for (const [what, yes, no] of [["criteria", "pass", "FAIL"], ["numerics", "converged", "NOT converged"]]) {
+      tb.appendChild(el("tr", { "data-verdict": what }, el("td", { text: what }), ...c.studies.map((s) => el("td", {}, verdictEl(s[what], yes, no)))));
+    }
+    $("compare-summary").appendChild(el("div", {}, el("h3", { text: "Key numbers and verdicts" }), t));
+    const diffs = c.differences.map((d) => [d.path].concat(d.values.map(cellText)));
+    const dt = diffs.length ? table(["parameter"].concat(c.studies.map(label)), diffs) : el("p", { class: "muted", text: "The effective specs are the same." });
+    dt.id = "differences";
+    $("compare-differences").appendChild(el("div", {}, el("h3", { text: "Parameter differences (" + diffs.length + ")" }), dt));
+    const dl = $("compare-downloads");
+    dl.appendChild(download(el("a", { text: "report (HTML)", "data-download": "compare-report" }), c.links.report, "compare-" + c.ids.map(shortId).join("-") + "-report.html"));
+    const figs = [];
+    for (const p of c.plots) {
+      const img = el("img", { alt: p.title, "data-plot": "compare-" + p.name, width: "900", height: "520" });
+      figs.push(new Promise((res) => { img.addEventListener("load", res); img.addEventListener("error", res); }));
+      $("compare-plots").appendChild(el("figure", {}, img, el("figcaption", { text: p.title })));
+      loadImage(img, p.url);
+    }
+    await Promise.all(figs);
+    if (comparing === key) document.body.setAttribute("data-state", "compared");
+  }
+  function closeCompare() { $("compare-view").hidden = true; comparing = null; }
+
+  // ------------------------------------------------------------ routes
+  // #/studies/{id}, #/compare?ids=A,B; back and forward work (hashchange).
+  function noteUrl() { document.body.setAttribute("data-url", location.href); }
+  function go(hash) {
+    if (location.hash === hash) route(); else location.hash = hash;
+  }
+  function route() {
+    noteUrl();
+    const h = location.hash.replace(/^#/, "");
+    let m;
+    if ((m = h.match(/^\/studies\/([0-9A-Za-z-]+)$/))) {
+      closeCompare();
+      openStudy(m[1]);
+    } else if ((m = h.match(/^\/compare\?(.*)$/))) {
+      const ids = (new URLSearchParams(m[1]).get("ids") || "").split(",").map((x) => x.trim()).filter((x) => x);
+      openCompare(ids);
+    } else {
+      closeStudy();
+      closeCompare();
+      for (const tr of document.querySelectorAll("#studies tbody tr.selected")) tr.classList.remove("selected");
+    }
   }
 
   // ------------------------------------------------------------ submit form
@@ -433,13 +710,19 @@
     $("submit-form").setAttribute("data-state", "invalid");
   }
   async function submitSpec() {
+    // Nothing of an earlier attempt (e.g. "rejected (422)") stays beside the new outcome.
     clearFormErrors();
+    $("submit-status").textContent = "";
+    $("submit-form").removeAttribute("data-state");
     const text = $("spec").value;
     let spec;
     try { spec = JSON.parse(text); } catch (e) {
+      $("submit-status").textContent = "not sent";
       showFormErrors({ errors: [{ field: "", message: "not valid JSON: " + e.message }] });
       return null;
     }
+    const name = $("submit-name").value.trim();
+    if (name && spec && typeof spec === "object" && !Array.isArray(spec) && !("name" in spec)) spec.name = name;
     $("submit-status").textContent = "submitting…";
     const r = await api("/v1/studies", { method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(spec) });
     if (!r.ok) {
@@ -449,37 +732,58 @@
     }
     $("submit-form").setAttribute("data-state", "accepted");
     $("submit-status").textContent = "accepted: " + shortId(r.body.id);
-    await refreshList();
-    openStudy(r.body.id);
+    addNew(r.body.id);
+    go("#/studies/" + r.body.id);
     return r.body.id;
   }
 
   // ------------------------------------------------------------ start
   async function start() {
     initToken();
+    initActions();
     $("refresh").addEventListener("click", refreshList);
-    $("filter-status").addEventListener("change", refreshList);
-    $("filter-kind").addEventListener("change", refreshList);
-    $("study-close").addEventListener("click", () => { $("study-view").hidden = true; current = null; selected = null; refreshList(); });
+    $("list-more").addEventListener("click", () => loadList(false));
+    for (const id of ["filter-status", "filter-kind"]) $(id).addEventListener("change", refreshList);
+    let typing = null;
+    for (const id of ["filter-name", "filter-tag"]) $(id).addEventListener("input", () => { clearTimeout(typing); typing = setTimeout(refreshList, 300); });
+    $("compare-btn").addEventListener("click", () => { if (picked.size >= 2) go("#/compare?ids=" + Array.from(picked).join(",")); });
+    $("study-close").addEventListener("click", () => go("#/"));
+    $("compare-close").addEventListener("click", () => go("#/"));
     $("submit-form").addEventListener("submit", (e) => { e.preventDefault(); submitSpec(); });
+    window.addEventListener("hashchange", route);
     await Promise.all([loadExamples(), refreshList()]);
+    // After the first page: the stream starts by telling every active study's state.
+    startLive();
     document.body.setAttribute("data-state", "ready");
-    // ?submit=<example>[&edit=<json object merged into the spec>] submits at once;
-    // ?study=<id> opens a study.
+    // ?submit=<example>[&edit=<json object merged into the spec>][&raw=<spec text>]
+    // [&then=<spec text submitted next>] submits at once, then replaces the URL with the
+    // study's own (#/studies/{id}), so a reload shows the study and submits nothing;
+    // ?study=<id> is the old form of #/studies/{id}.
     const q = new URLSearchParams(location.search);
     if (q.get("submit")) {
       let edits = {};
       if (q.get("edit")) {
         try { edits = JSON.parse(q.get("edit")); } catch (e) { recordError("bad edit parameter: " + e.message); }
       }
+      // Whatever happens next, a reload must not submit again.
+      history.replaceState(null, "", location.pathname + location.hash);
+      noteUrl();
       if (!showExample(q.get("submit"), edits)) { recordError("no example named " + q.get("submit")); return; }
       if (q.get("raw")) $("spec").value = q.get("raw");
       document.body.setAttribute("data-state", "submitting");
       const id = await submitSpec();
       if (!id) document.body.setAttribute("data-state", "invalid");
-    } else if (q.get("study")) {
-      openStudy(q.get("study"));
+      if (q.get("then") !== null) {
+        $("spec").value = q.get("then");
+        const again = await submitSpec();
+        document.body.setAttribute("data-state", again ? "submitted-again" : "invalid-again");
+      }
+      return;
     }
+    if (q.get("study")) {
+      history.replaceState(null, "", location.pathname + "#/studies/" + q.get("study"));
+    }
+    route();
   }
   if (document.readyState === "loading") document.addEventListener("DOMContentLoaded", start);
   else start();
