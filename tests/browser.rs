@@ -633,3 +633,60 @@ async fn the_compare_view_shows_two_sweeps_side_by_side() {
     .unwrap();
     assert!(std::fs::read(&shot).is_ok_and(|p| p.starts_with(b"\x89PNG")));
 }
+
+/// Named and tagged studies in the list, filtered by a link (`/#/?tag=…&name=…`).
+#[tokio::test(flavor = "multi_thread")]
+#[ignore = "needs chromium; run by .ci/run"]
+async fn the_list_shows_names_and_tags_and_filters_by_them() {
+    let bin = require_chromium();
+    let s = TestServer::spawn().await;
+    let labelled = |name: &str, tags: serde_json::Value| {
+        let mut spec = helpers::quick_spec();
+        spec["name"] = serde_json::json!(name);
+        spec["tags"] = tags;
+        spec
+    };
+    let a = s
+        .submit_ok(&labelled("Baseline car", serde_json::json!(["review"])))
+        .await;
+    let b = s
+        .submit_ok(&labelled(
+            "Group-1 optimum",
+            serde_json::json!(["review", "group1"]),
+        ))
+        .await;
+    let c = s.submit_ok(&helpers::quick_spec()).await;
+    let profile = tempfile::tempdir().expect("profile dir");
+    let dom = dump(
+        &bin,
+        profile.path(),
+        &format!("{}/", s.base),
+        5000,
+        "list-names",
+    )
+    .await;
+    assert_eq!(body_attr(&dom, "data-list-rows").as_deref(), Some("3"));
+    assert!(
+        dom.contains(">Baseline car<") && dom.contains(">group1<"),
+        "names and tags shown"
+    );
+    let url = format!("{}/#/?tag=review&name=opt", s.base);
+    let dom = dump(&bin, profile.path(), &url, 5000, "list-filtered").await;
+    assert_eq!(body_attr(&dom, "data-list-rows").as_deref(), Some("1"));
+    assert!(dom.contains(&format!("data-id=\"{b}\"")));
+    for other in [&a, &c] {
+        assert!(
+            !dom.contains(&format!("data-id=\"{other}\"")),
+            "{other} is filtered out"
+        );
+    }
+    let dom = dump(
+        &bin,
+        profile.path(),
+        &format!("{}/#/?tag=review", s.base),
+        5000,
+        "list-tag",
+    )
+    .await;
+    assert_eq!(body_attr(&dom, "data-list-rows").as_deref(), Some("2"));
+}

@@ -377,6 +377,22 @@
     return null;
   }
 
+  // An optimum on a bound of its design space is a hint to widen the bounds (or that
+  // the design variable wants a value the bounds forbid).
+  function boundsWarning(spec, r) {
+    const design = spec && spec.design, best = r && r.best && r.best.params;
+    if (!design || !best) return null;
+    const hits = [];
+    for (const [k, b] of Object.entries(design)) {
+      const v = best[k];
+      if (!Array.isArray(b) || b.length !== 2 || typeof v !== "number") continue;
+      const tol = 1e-6 * Math.abs(b[1] - b[0]);
+      if (Math.abs(v - b[0]) <= tol) hits.push(k + " at its lower bound " + b[0]);
+      else if (Math.abs(v - b[1]) <= tol) hits.push(k + " at its upper bound " + b[1]);
+    }
+    return hits.length ? "Optimum on the bounds of the design space: " + hits.join(", ") + "; widen the bounds to see whether it moves." : null;
+  }
+
   let current = null; // id shown in the study view
   let currentStudy = null;
   let openedAt = 0;
@@ -433,10 +449,23 @@
       if (d.status !== was && ["succeeded", "failed", "cancelled"].includes(d.status)) openStudy(current);
     }
   });
+  // ETA of a running study from the progress rate seen in this page (no clock skew).
+  let rate = null; // {id, t0, d0}
   function setProgress(done, total) {
     $("study-progress").max = Math.max(1, total);
     $("study-progress").value = done;
-    $("study-progress-text").textContent = done + "/" + total;
+    let text = done + "/" + total;
+    const st = $("study-view").getAttribute("data-state");
+    if (current && (st === "running" || st === "queued") && done < total) {
+      const now = performance.now();
+      if (!rate || rate.id !== current || done < rate.d0) rate = { id: current, t0: now, d0: done };
+      const dt = (now - rate.t0) / 1000, dd = done - rate.d0;
+      if (dd > 0 && dt > 0.5) {
+        const eta = ((total - done) * dt) / dd;
+        text += ", ETA ~" + (eta < 90 ? Math.round(eta) + " s" : Math.round(eta / 60) + " min");
+      }
+    }
+    $("study-progress-text").textContent = text;
   }
   function setStatus(s) {
     const e = $("study-status");
@@ -509,6 +538,8 @@
       if (rows.length) kn.appendChild(el("div", {}, el("h3", { text: "Key numbers" }), table(["quantity", "value"], rows)));
       const t = paramsTable(s.kind, r.body);
       if (t) pa.appendChild(t);
+      const onBounds = boundsWarning(s.spec, r.body);
+      if (onBounds) pa.appendChild(el("p", { id: "bounds-warning", class: "warning", role: "alert", text: onBounds }));
     } else {
       kn.textContent = problemText(r.body);
     }
@@ -670,7 +701,31 @@
       closeStudy();
       closeCompare();
       for (const tr of document.querySelectorAll("#studies tbody tr.selected")) tr.classList.remove("selected");
+      if (applyListQuery()) refreshList();
     }
+  }
+  // #/?status=&kind=&name=&tag= : the list's filters (a link to a filtered list).
+  const FILTERS = ["status", "kind", "name", "tag"];
+  function applyListQuery() {
+    const m = location.hash.match(/^#\/\?(.*)$/);
+    const q = new URLSearchParams(m ? m[1] : "");
+    let changed = false;
+    for (const k of FILTERS) {
+      const v = q.get(k) || "";
+      if ($("filter-" + k).value !== v) { $("filter-" + k).value = v; changed = true; }
+    }
+    return changed;
+  }
+  function filtersChanged() {
+    if (!current && !comparing) {
+      const q = new URLSearchParams();
+      const f = filters();
+      for (const k of FILTERS) if (f[k]) q.set(k, f[k]);
+      const qs = q.toString();
+      history.replaceState(null, "", location.pathname + location.search + (qs ? "#/?" + qs : "#/"));
+      noteUrl();
+    }
+    refreshList();
   }
 
   // ------------------------------------------------------------ submit form
@@ -743,9 +798,10 @@
     initActions();
     $("refresh").addEventListener("click", refreshList);
     $("list-more").addEventListener("click", () => loadList(false));
-    for (const id of ["filter-status", "filter-kind"]) $(id).addEventListener("change", refreshList);
+    for (const id of ["filter-status", "filter-kind"]) $(id).addEventListener("change", filtersChanged);
     let typing = null;
-    for (const id of ["filter-name", "filter-tag"]) $(id).addEventListener("input", () => { clearTimeout(typing); typing = setTimeout(refreshList, 300); });
+    for (const id of ["filter-name", "filter-tag"]) $(id).addEventListener("input", () => { clearTimeout(typing); typing = setTimeout(filtersChanged, 300); });
+    applyListQuery();
     $("compare-btn").addEventListener("click", () => { if (picked.size >= 2) go("#/compare?ids=" + Array.from(picked).join(",")); });
     $("study-close").addEventListener("click", () => go("#/"));
     $("compare-close").addEventListener("click", () => go("#/"));
