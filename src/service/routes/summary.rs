@@ -57,13 +57,20 @@ impl Summary {
     }
 }
 
-/// The effective spec of a stored spec text.
+/// The effective spec of a stored spec text. A stored spec this version no longer
+/// reads (an old study after a change of the spec format) is shown as stored, with a
+/// warning in the log, rather than failing the comparison or report.
 pub fn effective_spec(stored: &str) -> Result<Value, ApiError> {
     let v: Value = serde_json::from_str(stored)
         .map_err(|e| ApiError::Internal(format!("stored spec: {e}")))?;
-    let spec = StudySpec::from_value(v.clone())
-        .map_err(|e| ApiError::Internal(format!("stored spec: {e}")))?;
-    serde_json::to_value(spec).map_err(|e| ApiError::Internal(format!("effective spec: {e}")))
+    match StudySpec::from_value(v.clone()) {
+        Ok(spec) => serde_json::to_value(spec)
+            .map_err(|e| ApiError::Internal(format!("effective spec: {e}"))),
+        Err(e) => {
+            tracing::warn!(error = %e, "a stored spec no longer parses; shown as stored");
+            Ok(v)
+        }
+    }
 }
 
 /// The summary of a study (its result is read under a heavy-read permit, without the
