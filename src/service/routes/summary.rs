@@ -12,7 +12,7 @@ use crate::service::lookup::succeeded_result;
 use crate::service::problem::ApiError;
 use crate::service::store::{Status, StudyRow};
 use crate::service::AppState;
-use crate::spec::StudySpec;
+use crate::StudySpec;
 
 /// One key number.
 #[derive(Debug, Clone, Serialize)]
