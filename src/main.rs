@@ -117,7 +117,21 @@ fn run(path: &str, csv: bool) -> ExitCode {
             }
         }
     };
-    let spec = match rockstudy::StudySpec::from_json_str(&text) {
+    // The same document the API takes: its name, tags and notes are labels, not inputs.
+    let mut value: serde_json::Value = match serde_json::from_str(&text) {
+        Ok(v) => v,
+        Err(e) => {
+            eprintln!("error: (spec): invalid JSON: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    if let Err(errors) = rockstudy::service::meta::split_metadata(&mut value) {
+        for f in errors {
+            eprintln!("error: {}: {}", f.field, f.message);
+        }
+        return ExitCode::from(2);
+    }
+    let spec = match rockstudy::StudySpec::from_value(value) {
         Ok(s) => s,
         Err(e) => {
             for f in e.fields() {

@@ -15,18 +15,10 @@ pub struct Downloads {
     pub report: bool,
 }
 
-/// Whether a study of this spec has a table (what `study::csv::to_csv` gives a CSV of:
-/// a run's time series, the points of a sweep or of a stochastic speed range, the rows
-/// of a sensitivity study, the history of an optimization). Monte Carlo, one-speed
-/// stochastic and periodic-response results have none; a run with `time_series: false`
-/// neither.
+/// Whether a study of this (stored, valid) spec has a table: its kind's
+/// [`Study::has_table`](crate::study::Study::has_table), decided from the spec alone.
 pub fn has_table(spec: &Value) -> bool {
-    match spec.get("kind").and_then(Value::as_str).unwrap_or("") {
-        "simulate" => spec.get("time_series").and_then(Value::as_bool) != Some(false),
-        "sweep" | "sensitivity" | "optimize" | "stochastic_optimize" => true,
-        "stochastic" => spec.get("speeds_mph").is_some_and(|s| !s.is_null()),
-        _ => false,
-    }
+    crate::StudySpec::parse(spec.clone()).is_ok_and(|s| s.has_table())
 }
 
 /// The downloads of a study of this spec.
