@@ -58,10 +58,15 @@ mod tests {
 
     #[test]
     fn csv_follows_the_kind() {
-        assert!(has_table(&json!({"kind":"simulate"})));
-        assert!(!has_table(&json!({"kind":"simulate","time_series":false})));
+        assert!(has_table(&json!({"kind":"simulate","speed_mph":15})));
+        assert!(!has_table(
+            &json!({"kind":"simulate","speed_mph":15,"time_series":false})
+        ));
         assert!(!has_table(&json!({"kind":"monte_carlo"})));
-        assert!(!has_table(&json!({"kind":"stochastic","speed_mph":17})));
+        // One speed: the response PSD is its table.
+        assert!(has_table(&json!({"kind":"stochastic","speed_mph":17})));
+        // A spec that does not parse offers nothing.
+        assert!(!has_table(&json!({"kind":"simulate"})));
         assert!(has_table(
             &json!({"kind":"stochastic","speeds_mph":{"from":5,"to":6,"step":1}})
         ));
