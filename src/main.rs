@@ -164,6 +164,15 @@ fn run(path: &str, csv: bool) -> ExitCode {
             if let Some(w) = rockstudy::study::convergence_warning(&result) {
                 eprintln!("warning: {w}");
             }
+            for w in result
+                .get("warnings")
+                .and_then(serde_json::Value::as_array)
+                .into_iter()
+                .flatten()
+                .filter_map(serde_json::Value::as_str)
+            {
+                eprintln!("warning: {w}");
+            }
             if csv {
                 match spec.table(&result) {
                     Some(t) => out(&t),

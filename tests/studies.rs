@@ -258,3 +258,32 @@ fn a_result_echoes_its_effective_inputs_which_run_again_to_the_same_result() {
     assert_eq!(again["max_abs_rock_angle_deg"], r["max_abs_rock_angle_deg"]);
     assert_eq!(again["inputs"], inputs);
 }
+
+#[test]
+fn a_result_warns_of_an_optimum_on_its_bounds_and_of_a_linearization_out_of_range() {
+    // Issue 16: the reviewer must be told (sec. 8.3: k and k_h at lower bounds, c_c at
+    // upper; a linearization with P(wheel lift) 0.86 at 17 mph).
+    let r = run(
+        json!({"kind": "stochastic_optimize", "speed_mph": 17, "max_evaluations": 40,
+                       "design": {"k": [20000, 60000], "c_c": [0, 800]}}),
+    );
+    let w: Vec<&str> = r["warnings"]
+        .as_array()
+        .map_or(vec![], |a| a.iter().filter_map(Value::as_str).collect());
+    let best = &r["best"]["params"];
+    let on_bound =
+        best["k"] == 20000.0 || best["k"] == 60000.0 || best["c_c"] == 0.0 || best["c_c"] == 800.0;
+    assert_eq!(!w.is_empty(), on_bound, "{w:?} {best}");
+    let lifted = run(json!({"kind": "stochastic", "speed_mph": 17, "track_psd": {"h": 0.05}}));
+    assert!(lifted["probability"]["wheel_lift"].as_f64().unwrap() > 0.05);
+    assert!(
+        lifted["warnings"][0]
+            .as_str()
+            .unwrap()
+            .contains("outside its range"),
+        "{}",
+        lifted["warnings"]
+    );
+    let mild = run(json!({"kind": "stochastic", "speed_mph": 17, "track_psd": {"h": 1.0}}));
+    assert!(mild.get("warnings").is_none(), "{}", mild["warnings"]);
+}

@@ -538,8 +538,12 @@
       if (rows.length) kn.appendChild(el("div", {}, el("h3", { text: "Key numbers" }), table(["quantity", "value"], rows)));
       const t = paramsTable(s.kind, r.body);
       if (t) pa.appendChild(t);
-      const onBounds = boundsWarning(s.spec, r.body);
-      if (onBounds) pa.appendChild(el("p", { id: "bounds-warning", class: "warning", role: "alert", text: onBounds }));
+      // The result's own warnings (optimum on a bound, presets included; a linearization
+      // outside its range); older results without them fall back to the spec's bounds.
+      const warns = Array.isArray(r.body.warnings) ? r.body.warnings : [];
+      const onBounds = warns.length ? null : boundsWarning(s.spec, r.body);
+      if (onBounds) warns.push(onBounds);
+      warns.forEach((w, i) => pa.appendChild(el("p", { id: i === 0 ? "bounds-warning" : null, class: "warning result-warning", role: "alert", text: w })));
     } else {
       kn.textContent = problemText(r.body);
     }

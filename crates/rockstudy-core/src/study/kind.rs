@@ -75,6 +75,44 @@ pub trait Study: Clone + std::fmt::Debug + PartialEq + Serialize + DeserializeOw
 
     /// Names of the plots a result of this spec offers (the service renders them).
     fn plots(&self) -> Vec<&'static str>;
+
+    /// What a reviewer must be told about a result of this spec beyond its numerics
+    /// verdict (an optimum on a bound, a linearization outside its range); the result's
+    /// `warnings`, shown by the dashboard and printed by the CLI.
+    fn warnings(&self, result: &serde_json::Value) -> Vec<String> {
+        let _ = result;
+        Vec::new()
+    }
+}
+
+/// Warnings for design variables whose optimum lies on a bound of the search (within
+/// 1e-6 of the range): the optimum may lie outside the space searched.
+pub(crate) fn bound_warnings(
+    vars: &[(String, [f64; 2])],
+    result: &serde_json::Value,
+) -> Vec<String> {
+    let Some(best) = result.pointer("/best/params") else {
+        return Vec::new();
+    };
+    let mut hits = Vec::new();
+    for (name, [lo, hi]) in vars {
+        let Some(v) = best.get(name).and_then(serde_json::Value::as_f64) else {
+            continue;
+        };
+        let tol = 1e-6 * (hi - lo).abs();
+        if (v - lo).abs() <= tol {
+            hits.push(format!("{name} at its lower bound {lo}"));
+        } else if (v - hi).abs() <= tol {
+            hits.push(format!("{name} at its upper bound {hi}"));
+        }
+    }
+    if hits.is_empty() {
+        return Vec::new();
+    }
+    vec![format!(
+        "optimum on the bounds of the design space: {}; widen the bounds to see whether it moves",
+        hits.join(", ")
+    )]
 }
 
 /// Encode a typed result as the stored document.

@@ -589,4 +589,8 @@ impl Study for OptimizeSpec {
     fn plots(&self) -> Vec<&'static str> {
         vec!["history", "before_after"]
     }
+
+    fn warnings(&self, result: &serde_json::Value) -> Vec<String> {
+        crate::study::kind::bound_warnings(&self.design_vars(), result)
+    }
 }

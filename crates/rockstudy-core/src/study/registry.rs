@@ -35,6 +35,7 @@ pub(crate) trait AnyStudy: Sync {
     fn has_table(&self) -> bool;
     fn table(&self, result: &Value) -> Option<String>;
     fn plots(&self) -> Vec<&'static str>;
+    fn warnings(&self, result: &Value) -> Vec<String>;
 }
 
 impl<S: Study + Sync> AnyStudy for S {
@@ -70,6 +71,9 @@ impl<S: Study + Sync> AnyStudy for S {
     }
     fn plots(&self) -> Vec<&'static str> {
         Study::plots(self)
+    }
+    fn warnings(&self, result: &Value) -> Vec<String> {
+        Study::warnings(self, result)
     }
 }
 
@@ -329,6 +333,11 @@ impl StudySpec {
     /// The plot names a result of this spec offers.
     pub fn plots(&self) -> Vec<&'static str> {
         self.as_study().plots()
+    }
+
+    /// The warnings of a result document of this spec.
+    pub fn warnings(&self, result: &Value) -> Vec<String> {
+        self.as_study().warnings(result)
     }
 }
 
