@@ -949,10 +949,12 @@ components:
         error: { type: [string, "null"] }
     Result:
       type: object
-      description: The study's result document; `kind` tells which study produced it.
-      required: [kind]
+      description: The study's result document; `kind` tells which study produced it. Every result echoes its effective `inputs` (the spec with its preset merged and every default filled, which runs again to the same result) and may carry `warnings` (an optimum on a bound of the design space, a linearization outside its range). Sweeps list `violations` of the criteria.
+      required: [kind, inputs]
       properties:
         kind: { $ref: "#/components/schemas/Kind" }
+        inputs: { $ref: "#/components/schemas/StudySpec" }
+        warnings: { type: array, items: { type: string } }
       additionalProperties: true
     StudySpec:
       description: A study, tagged by `kind`.
@@ -1055,7 +1057,7 @@ components:
             minItems: 1
             maxItems: 100
             items: { type: number }
-        morris: { $ref: "#/components/schemas/MorrisSpec" }
+        morris: { oneOf: [{ $ref: "#/components/schemas/MorrisSpec" }, { type: "null" }] }
     MorrisSpec:
       type: object
       additionalProperties: false

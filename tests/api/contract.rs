@@ -168,6 +168,22 @@ fn every_example_spec_validates_against_the_document() {
 }
 
 #[test]
+fn every_examples_effective_inputs_validate_against_the_document() {
+    // What a result echoes as `inputs` (Result.inputs: StudySpec) is a spec the
+    // document accepts, every default filled in.
+    let doc = doc();
+    let mut all = Vec::new();
+    for (name, spec) in rockstudy::study::examples() {
+        let parsed = rockstudy::StudySpec::from_value(spec).expect("valid example");
+        let inputs = serde_json::to_value(&*parsed).unwrap();
+        for e in validate_spec(&doc, &inputs) {
+            all.push(format!("{name}: {e}"));
+        }
+    }
+    assert!(all.is_empty(), "{all:#?}");
+}
+
+#[test]
 fn the_schema_checker_rejects_what_the_library_rejects_structurally() {
     let doc = doc();
     for bad in [
