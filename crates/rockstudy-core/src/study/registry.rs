@@ -205,26 +205,24 @@ impl StudySpec {
     /// range checks of every field that decoded.
     pub fn from_value(value: Value) -> Result<ValidSpec, SpecError> {
         let (spec, mut errors) = Self::decode_reporting_all(value);
-        let malformed = !errors.is_empty();
-        if let Some(spec) = spec {
-            let mut v = Validator::new();
-            spec.as_study().validate(&mut v);
-            // A field that did not decode took its default; its range check says nothing.
-            let more: Vec<FieldError> = v
-                .into_errors()
-                .into_iter()
-                .filter(|e| !errors.iter().any(|t| within(&e.field, &t.field)))
-                .collect();
-            errors.extend(more);
-            if errors.is_empty() {
-                return spec.validated();
+        match spec {
+            // Decoded cleanly: the range checks, once.
+            Some(spec) if errors.is_empty() => return spec.validated(),
+            Some(spec) => {
+                let mut v = Validator::new();
+                spec.as_study().validate(&mut v);
+                // A field that did not decode took its default; its range check says
+                // nothing.
+                let more: Vec<FieldError> = v
+                    .into_errors()
+                    .into_iter()
+                    .filter(|e| !errors.iter().any(|t| within(&e.field, &t.field)))
+                    .collect();
+                errors.extend(more);
             }
+            None => {}
         }
-        Err(if malformed {
-            SpecError::Malformed(errors)
-        } else {
-            SpecError::Invalid(errors)
-        })
+        Err(SpecError::Malformed(errors))
     }
 
     /// Decode without range validation (the first decoding errors, all of them).
