@@ -306,7 +306,8 @@ paths:
         Per study its labels, effective inputs, key numbers, criteria and numerics
         verdicts; every leaf of the effective specs that is not the same in all of them
         (`differences`; arrays of more than 16 values compared whole); the overlay plots
-        they share (every study succeeded: all sweeps → `sweep`, all runs → `rock_angle`).
+        they share (every study succeeded: all sweeps → `sweep`, `roll_p2p`, `wheel_load`;
+        all periodic responses → `response_curve`; all runs → `rock_angle`).
       security: [{ bearer: [] }, {}]
       parameters:
         - $ref: "#/components/parameters/Ids"
@@ -325,7 +326,7 @@ paths:
       - name: name
         in: path
         required: true
-        description: "`sweep` (sweeps: peak rock angle vs speed, both branches of steady-state ones) or `rock_angle` (runs: θc vs time)."
+        description: "`sweep`, `roll_p2p`, `wheel_load` (sweeps: max |θc|, θc peak to peak with the roll criterion, minimum wheel load with the wheel-load criterion vs speed, both branches of steady-state ones), `response_curve` (periodic responses, stable solid, unstable dashed) or `rock_angle` (runs: θc vs time)."
         schema: { type: string }
       - $ref: "#/components/parameters/Ids"
     get:
@@ -437,7 +438,9 @@ paths:
         in: path
         required: true
         description: |
-          A plot of the study, as listed in its `plots` field: `rock_angle` (simulate);
+          A plot of the study, as listed in its `plots` field: `rock_angle`, `wheel_loads`
+          (simulate: θc and the wheel loads vs time with their criteria, the settling time
+          shaded and the first violation marked);
           `sweep`, `wheel_load` (+ `branches` for a steady-state sweep); `families`,
           `peak_change`, `morris` (sensitivity); `history`, `before_after` (optimize);
           `psd` or `rms_vs_speed` (stochastic); `psd_before_after`, `history`
@@ -762,6 +765,21 @@ components:
       properties:
         done: { type: integer, minimum: 0 }
         total: { type: integer, minimum: 0 }
+        best:
+          description: |
+            A running optimization's best design so far (optimize studies, once the
+            first objective call is done; kept after the end). Written with the lease
+            renewals, so at most a second or so behind the search.
+          type: object
+          required: [evaluations, best_objective, best_design]
+          additionalProperties: false
+          properties:
+            evaluations: { type: integer, minimum: 1, description: "Objective evaluations so far, over every start." }
+            best_objective: { type: number, description: "The least objective so far, in the unit of the study's `objective`." }
+            best_design:
+              type: object
+              description: The design variables of that evaluation.
+              additionalProperties: { type: number }
     Links:
       type: object
       required: [self, result, events, cancel, chunks]

@@ -14,6 +14,8 @@ pub struct Snapshot {
     pub total: i64,
     pub attempts: i64,
     pub error: Option<String>,
+    /// A running optimization's best design so far (JSON of `study::Interim`).
+    pub best: Option<String>,
 }
 
 impl Snapshot {
@@ -25,6 +27,7 @@ impl Snapshot {
             total: row.progress_total,
             attempts: row.attempts,
             error: row.error.clone(),
+            best: row.progress_best.clone(),
         })
     }
 }

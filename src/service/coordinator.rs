@@ -8,6 +8,7 @@
 //! not run again.
 
 use std::sync::atomic::{AtomicI64, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
 use tokio::runtime::Handle;
@@ -23,7 +24,7 @@ use crate::service::worker::{
     claim_loop, retry_transient, Drive, RunFlags, Step, StopReason, WorkerContext,
     QUICK_STUDY_BUDGET,
 };
-use crate::study::fanout::{self, Executor, Task, TaskOutput};
+use crate::study::fanout::{self, Executor, Interim, Task, TaskOutput};
 use crate::study::{self, RunContext};
 use crate::StudySpec;
 
@@ -111,6 +112,8 @@ struct ChunkExecutor<'a> {
     /// This coordinator is the quick lane's: a chunk moved to the normal lane moves the
     /// study there too.
     lane: Lane,
+    /// The driver's latest interim (JSON), written with the next lease renewal.
+    interim: &'a Mutex<Option<String>>,
 }
 
 impl ChunkExecutor<'_> {
@@ -143,6 +146,12 @@ impl ChunkExecutor<'_> {
 }
 
 impl Executor for ChunkExecutor<'_> {
+    fn interim(&self, interim: &Interim) {
+        if let Ok(text) = serde_json::to_string(interim) {
+            *self.interim.lock().unwrap_or_else(PoisonError::into_inner) = Some(text);
+        }
+    }
+
     fn execute(&self, tasks: Vec<Task>, ctx: &RunContext) -> Result<Vec<TaskOutput>, StudyError> {
         let batch = self.next_batch.fetch_add(1, Ordering::SeqCst);
         if tasks.is_empty() {
@@ -259,8 +268,10 @@ async fn coordinate(
     };
     let total = spec.total_simulations();
     let flags = ctx.running.register(&id);
+    let interim: Arc<Mutex<Option<String>>> = Arc::default();
     let job = {
         let flags = flags.clone();
+        let interim = interim.clone();
         let ctx = ctx.clone();
         let id = id.clone();
         let handle = Handle::current();
@@ -277,6 +288,7 @@ async fn coordinate(
                 next_batch: AtomicI64::new(0),
                 quick,
                 lane,
+                interim: &interim,
             };
             // Progress is counted from the chunks, wherever they run.
             let progress = |_: u64, _: u64| {};
@@ -290,6 +302,7 @@ async fn coordinate(
     };
     let done = AtomicU64::new(0);
     let mut last_progress = u64::MAX;
+    let mut last_best: Option<String> = None;
     let mut run = Drive::new(job, &flags, &mut shutdown);
     let joined = loop {
         match run.next().await {
@@ -306,16 +319,32 @@ async fn coordinate(
                     done.fetch_max(n.min(total), Ordering::Relaxed);
                 }
                 let d = done.load(Ordering::Relaxed);
+                let best = interim
+                    .lock()
+                    .unwrap_or_else(PoisonError::into_inner)
+                    .clone()
+                    .filter(|b| last_best.as_ref() != Some(b));
                 match ctx
                     .store
-                    .renew_study(&id, claim, ctx.node.lease_until(), d, total)
+                    .renew_study(
+                        &id,
+                        claim,
+                        ctx.node.lease_until(),
+                        d,
+                        total,
+                        best.as_deref(),
+                    )
                     .await
                 {
                     // Cancel requested, deleted, or taken over: stop; recording the cancel is
                     // fenced, so a claim taken over writes nothing.
                     Ok(Liveness::Stop) => flags.stop(StopReason::User),
                     Ok(Liveness::Continue) => {
-                        if d != last_progress {
+                        let new_best = best.is_some();
+                        if new_best {
+                            last_best = best;
+                        }
+                        if d != last_progress || new_best {
                             last_progress = d;
                             ctx.bus.publish(Change::Updated(Snapshot {
                                 id: id.clone(),
@@ -324,6 +353,7 @@ async fn coordinate(
                                 total: int(total),
                                 attempts: row.attempts,
                                 error: None,
+                                best: last_best.clone(),
                             }));
                         }
                     }

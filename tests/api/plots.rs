@@ -25,21 +25,53 @@ struct Case {
     plots: Vec<(&'static str, usize, Vec<&'static str>)>,
 }
 
+/// A run past both criteria after its settling time (17 mph on 1.5-in staggered joints:
+/// roll 8.2° peak to peak from 4.1 s, a wheel unloaded from 3.5 s).
+fn violating() -> Value {
+    json!({"kind":"simulate","model":"mcm","speed_mph":17,"duration_s":6,"track":{"cross_level_in":1.5}})
+}
+
 fn cases() -> Vec<Case> {
     vec![
         Case {
             name: "simulate",
             spec: json!({"kind":"simulate","model":"mcm","speed_mph":15,"duration_s":2,"initial":"unloaded","track":{"cross_level_in":0.75}}),
-            plots: vec![(
-                "rock_angle",
-                2,
-                vec![
-                    "θc [deg]",
-                    "cross level [in]",
-                    "configuration 2a",
-                    "time t [s]",
-                ],
-            )],
+            plots: vec![
+                (
+                    "rock_angle",
+                    2,
+                    vec![
+                        "θc [deg]",
+                        "cross level [in]",
+                        "configuration 2a",
+                        "time t [s]",
+                        "roll criterion: 6 ° peak to peak",
+                        "settling 0–1.0 s (not judged)",
+                    ],
+                ),
+                (
+                    "wheel_loads",
+                    2,
+                    vec![
+                        "right wheel R_r [% of static]",
+                        "left wheel R_l [% of static]",
+                        "criterion: 10 % of static",
+                    ],
+                ),
+            ],
+        },
+        // Issue 16: where a run violates its criteria, the plots say when.
+        Case {
+            name: "simulate_violating",
+            spec: violating(),
+            plots: vec![
+                ("rock_angle", 2, vec!["roll criterion first exceeded at "]),
+                (
+                    "wheel_loads",
+                    2,
+                    vec!["wheel-load criterion first exceeded at "],
+                ),
+            ],
         },
         Case {
             name: "sweep",

@@ -163,6 +163,25 @@ async fn compare_names_the_differences_verdicts_and_overlays_two_sweeps() {
     }
     std::fs::create_dir_all("target/artifacts/plots").ok();
     std::fs::write("target/artifacts/plots/compare-sweep.svg", &svg).ok();
+    // The criteria overlays: each criterion's measure of both studies with its line.
+    let names: Vec<&str> = c["plots"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, vec!["sweep", "roll_p2p", "wheel_load"]);
+    for (i, text) in [
+        (1, "criterion: 6 ° peak to peak"),
+        (2, "criterion: 10 % of static"),
+    ] {
+        let url = c["plots"][i]["url"].as_str().unwrap();
+        let svg = s.get(url).await.text().await.unwrap();
+        assert!(svg.contains(text), "{url}: no {text:?}");
+        assert!(svg.contains(&format!("Candidate ({})", &b[..8])), "{url}");
+        let name = names[i];
+        std::fs::write(format!("target/artifacts/plots/compare-{name}.svg"), &svg).ok();
+    }
 
     // Errors name the parameter.
     for (q, status) in [
@@ -258,4 +277,71 @@ async fn reports_are_self_contained_html_with_plots_verdicts_inputs_and_spec() {
     assert!(html.contains("data-plot=\"compare-sweep\""), "the overlay");
     assert!(html.contains("vehicle.c_t"), "the difference");
     assert_eq!(html.matches("<section class=\"study\"").count(), 2);
+}
+
+/// A running optimization shows its best design so far (`progress.best`), on the study
+/// and on its event stream: evaluations only grow, the objective only falls, and the
+/// result's optimum is at least as good as anything shown before it.
+#[tokio::test]
+async fn a_running_optimization_shows_its_best_design_so_far() {
+    let s = TestServer::spawn().await;
+    let spec = json!({"kind":"optimize","model":"mcm","preset":"group1",
+        "method":"pattern_search","speeds_mph":{"from":10,"to":20,"step":1},
+        "duration_s":8,"max_evaluations":200,"starts":2,"tolerance":1e-6});
+    let id = s.submit_ok(&spec).await;
+    let mut seen: Vec<Value> = Vec::new();
+    let deadline = std::time::Instant::now() + Duration::from_secs(240);
+    let st = loop {
+        let st = s.get_json(&format!("/v1/studies/{id}")).await;
+        if st["status"] == "running" {
+            let b = &st["progress"]["best"];
+            if b.is_object() && seen.last() != Some(b) {
+                seen.push(b.clone());
+            }
+        }
+        if ["succeeded", "failed", "cancelled"].contains(&st["status"].as_str().unwrap()) {
+            break st;
+        }
+        assert!(std::time::Instant::now() < deadline, "still {st}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    assert_eq!(st["status"], "succeeded", "{st}");
+    // ~350 evaluations over ~3 s: the lease renewals (every 250 ms) show several.
+    assert!(seen.len() >= 2, "{} bests shown while it ran", seen.len());
+    for w in seen.windows(2) {
+        assert!(
+            w[1]["evaluations"].as_u64() >= w[0]["evaluations"].as_u64(),
+            "{seen:?}"
+        );
+        assert!(
+            w[1]["best_objective"].as_f64().unwrap() <= w[0]["best_objective"].as_f64().unwrap(),
+            "{seen:?}"
+        );
+    }
+    let last = seen.last().unwrap();
+    let mut vars: Vec<&str> = last["best_design"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .map(String::as_str)
+        .collect();
+    vars.sort_unstable();
+    assert_eq!(vars, vec!["f_t", "k", "k_h"], "{last}");
+    let r = s.get_json(&format!("/v1/studies/{id}/result")).await;
+    let best = r["best"]["objective"].as_f64().unwrap();
+    assert!(
+        best <= last["best_objective"].as_f64().unwrap(),
+        "{best} vs {last}"
+    );
+    // What was shown is an evaluation of the history, with its design.
+    let n = last["evaluations"].as_u64().unwrap() as usize;
+    let history = r["history"].as_array().unwrap();
+    assert!(
+        history
+            .iter()
+            .take(n)
+            .any(|h| h["objective"] == last["best_objective"]
+                && vars.iter().all(|v| h[*v] == last["best_design"][*v])),
+        "{last} is not among the first {n} evaluations"
+    );
 }

@@ -433,6 +433,7 @@
       if (current !== id || !r.ok) return;
       if (r.body.status !== $("study-view").getAttribute("data-state")) { openStudy(id); return; }
       setProgress(r.body.progress.done, r.body.progress.total);
+      setBest(r.body.progress.best);
       pollStudy(id);
     }, 1500);
   }
@@ -443,6 +444,7 @@
     if (ev === "deleted") { go("#/"); return; }
     const p = d.progress || d;
     if (typeof p.done === "number") setProgress(p.done, p.total);
+    if ("best" in p) setBest(p.best);
     if (ev === "state" && d.status) {
       const was = $("study-view").getAttribute("data-state");
       setStatus(d.status);
@@ -466,6 +468,19 @@
       }
     }
     $("study-progress-text").textContent = text;
+  }
+  // A running optimization's best design so far (progress.best), while it runs.
+  function setBest(b) {
+    const e = $("study-best");
+    const st = $("study-view").getAttribute("data-state");
+    if (!b || typeof b.best_objective !== "number" || st !== "running") { e.hidden = true; e.textContent = ""; return; }
+    const design = Object.entries(b.best_design || {})
+      .map(([k, v]) => k + " = " + (Math.abs(v) >= 100 ? Math.round(v) : Number(v.toPrecision(4))))
+      .join(", ");
+    e.textContent = "best so far " + Number(b.best_objective.toPrecision(4)) + " after " + b.evaluations +
+      " evaluations" + (design ? " (" + design + ")" : "");
+    e.setAttribute("data-best", String(b.best_objective));
+    e.hidden = false;
   }
   function setStatus(s) {
     const e = $("study-status");
@@ -500,6 +515,7 @@
     $("act-spec").textContent = "Show spec";
     setStatus(s.status);
     setProgress(s.progress.done, s.progress.total);
+    setBest(s.progress.best);
     const err = $("study-error");
     err.hidden = !s.error;
     err.textContent = s.error || "";

@@ -14,7 +14,14 @@ pub struct PlotLink {
 
 /// Every plot name with its title.
 pub const PLOTS: &[(&str, &str)] = &[
-    ("rock_angle", "Rock angle θc and cross-level input vs time"),
+    (
+        "rock_angle",
+        "Rock angle θc and cross-level input vs time, with the roll criterion",
+    ),
+    (
+        "wheel_loads",
+        "Wheel loads vs time, with the wheel-load criterion",
+    ),
     ("sweep", "Roll vs speed, with the roll criterion"),
     ("branches", "Steady-state branches (up / down) with jumps"),
     (

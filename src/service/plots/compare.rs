@@ -1,21 +1,36 @@
 //! Overlay plots of several studies (`GET /v1/compare/plots/{name}.svg?ids=…`): one
 //! series per study, in the study's colour, labelled with its name or short id.
 //!
-//! - `sweep`: peak rock angle vs speed of sweeps (both branches of a steady-state sweep:
-//!   up solid, down dashed);
+//! - `sweep`, `roll_p2p`, `wheel_load`: max |θc|, θc peak to peak (with the roll
+//!   criterion) and the minimum wheel load (with the wheel-load criterion) vs speed of
+//!   sweeps (both branches of a steady-state sweep: up solid, down dashed);
+//! - `response_curve`: periodic responses vs speed (stable solid, unstable dashed) with
+//!   half the roll criterion;
 //! - `rock_angle`: rock angle vs time of runs.
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use serde_json::Value;
 
-use super::axes::{color, fmt_deg, legend, legend_line, range, Res, FONT, H, W};
-use super::data::{arr, missing, nums, sweep_xy};
+use super::axes::{color, criterion_line, fmt_deg, legend, legend_line, range, Res, FONT, H, W};
+use super::data::{arr, criteria, missing, nums, xy_of};
 use super::render::PlotError;
 
 /// Every overlay plot name with its title.
 pub const COMPARE_PLOTS: &[(&str, &str)] = &[
     ("sweep", "Peak rock angle vs speed, all studies"),
+    (
+        "roll_p2p",
+        "Roll peak to peak vs speed, all studies, with the roll criterion",
+    ),
+    (
+        "wheel_load",
+        "Minimum wheel load vs speed, all studies, with the wheel-load criterion",
+    ),
+    (
+        "response_curve",
+        "Periodic response vs speed, all studies (stable solid, unstable dashed)",
+    ),
     ("rock_angle", "Rock angle θc vs time, all studies"),
 ];
 
@@ -29,7 +44,9 @@ pub fn names_for(specs: &[&Value]) -> Vec<&'static str> {
                 .all(|s| s.get("kind").and_then(Value::as_str) == Some(k))
     };
     if all("sweep") {
-        vec!["sweep"]
+        vec!["sweep", "roll_p2p", "wheel_load"]
+    } else if all("periodic_response") {
+        vec!["response_curve"]
     } else if all("simulate")
         && specs
             .iter()
@@ -60,6 +77,9 @@ type Curve = Vec<(f64, f64)>;
 pub fn render_overlay(name: &str, series: &[(String, Value)]) -> Result<String, PlotError> {
     let f: Overlay = match name {
         "sweep" => sweep,
+        "roll_p2p" => roll_p2p,
+        "wheel_load" => wheel_load,
+        "response_curve" => response_curve,
         "rock_angle" => rock_angle,
         _ => return Err(PlotError::Unknown(name.to_string())),
     };
@@ -126,23 +146,71 @@ fn chart_frame<'a, 'b>(
     Ok(chart)
 }
 
-/// (up or only curve, down curve) of a sweep result.
-fn sweep_curves(r: &Value) -> (Curve, Curve) {
+/// (up or only curve, down curve) of `key` (times `scale`) of a sweep result.
+fn sweep_curves(r: &Value, key: &str, scale: f64) -> (Curve, Curve) {
+    let of = |pts: &[Value]| -> Curve {
+        xy_of(pts, key)
+            .into_iter()
+            .map(|(s, v)| (s, scale * v))
+            .collect()
+    };
     match r.get("branches") {
-        Some(b) if !arr(b, "up").is_empty() => (sweep_xy(arr(b, "up")), sweep_xy(arr(b, "down"))),
-        _ => (sweep_xy(arr(r, "points")), Vec::new()),
+        Some(b) if !arr(b, "up").is_empty() => (of(arr(b, "up")), of(arr(b, "down"))),
+        _ => (of(arr(r, "points")), Vec::new()),
     }
 }
 
-fn sweep(root: &DrawingArea<SVGBackend, Shift>, series: &[(String, Value)]) -> Res {
-    let curves: Vec<_> = series.iter().map(|(_, r)| sweep_curves(r)).collect();
+/// A criterion of a result: (limit, its legend).
+type Limit<'a> = &'a dyn Fn(&Value) -> (f64, String);
+
+/// Every distinct limit of the studies (their criteria may differ), first seen first.
+fn limits(series: &[(String, Value)], of: impl Fn(&Value) -> f64) -> Vec<f64> {
+    let mut out: Vec<f64> = Vec::new();
+    for (_, r) in series {
+        let l = of(r);
+        if l.is_finite() && !out.contains(&l) {
+            out.push(l);
+        }
+    }
+    out
+}
+
+/// One measure of several sweeps vs speed: a colour per study, its up branch solid and
+/// its down branch dashed, with the criterion lines `limit` gives (value, label).
+#[allow(clippy::too_many_arguments)]
+fn by_speed(
+    root: &DrawingArea<SVGBackend, Shift>,
+    series: &[(String, Value)],
+    name: &str,
+    key: &str,
+    scale: f64,
+    y_desc: &str,
+    limit: Option<Limit>,
+    pos: SeriesLabelPosition,
+) -> Res {
+    let curves: Vec<_> = series
+        .iter()
+        .map(|(_, r)| sweep_curves(r, key, scale))
+        .collect();
     let all = || curves.iter().flat_map(|(u, d)| u.iter().chain(d.iter()));
     if all().next().is_none() {
         return Err(missing("sweep points"));
     }
+    let lines: Vec<(f64, String)> = match limit {
+        Some(f) => {
+            let ls = limits(series, |r| f(r).0);
+            ls.into_iter()
+                .filter_map(|l| series.iter().map(|(_, r)| f(r)).find(|(v, _)| *v == l))
+                .collect()
+        }
+        None => Vec::new(),
+    };
     let x = range(all().map(|p| p.0), false);
-    let y = range(all().map(|p| p.1), true);
-    let mut chart = chart_frame(root, "sweep", x, y, "speed [mph]", "max |θc| [deg]")?;
+    let y = range(all().map(|p| p.1).chain(lines.iter().map(|l| l.0)), true);
+    let mut chart = chart_frame(root, name, x, y, "speed [mph]", y_desc)?;
+    for (v, label) in lines {
+        criterion_line(&mut chart, x, v, label)?;
+    }
     for (i, ((label, _), (up, down))) in series.iter().zip(curves).enumerate() {
         let c = color(i);
         let up_label = if down.is_empty() {
@@ -163,6 +231,99 @@ fn sweep(root: &DrawingArea<SVGBackend, Shift>, series: &[(String, Value)]) -> R
                     PathElement::new(vec![(x, y), (x + 8, y)], c.stroke_width(2))
                 });
             chart.draw_series(down.iter().map(|&p| TriangleMarker::new(p, 4, c.filled())))?;
+        }
+    }
+    legend!(chart, pos)
+}
+
+fn sweep(root: &DrawingArea<SVGBackend, Shift>, series: &[(String, Value)]) -> Res {
+    by_speed(
+        root,
+        series,
+        "sweep",
+        "max_abs_rock_angle_deg",
+        1.0,
+        "max |θc| [deg]",
+        None,
+        SeriesLabelPosition::UpperLeft,
+    )
+}
+
+fn roll_p2p(root: &DrawingArea<SVGBackend, Shift>, series: &[(String, Value)]) -> Res {
+    let limit = |r: &Value| {
+        let l = criteria(r).roll_p2p_deg;
+        (l, format!("criterion: {l} ° peak to peak"))
+    };
+    by_speed(
+        root,
+        series,
+        "roll_p2p",
+        "peak_to_peak_rock_angle_deg",
+        1.0,
+        "θc peak to peak [deg]",
+        Some(&limit),
+        SeriesLabelPosition::UpperLeft,
+    )
+}
+
+fn wheel_load(root: &DrawingArea<SVGBackend, Shift>, series: &[(String, Value)]) -> Res {
+    let limit = |r: &Value| {
+        let l = 100.0 * criteria(r).wheel_load_fraction;
+        (l, format!("criterion: {l} % of static"))
+    };
+    by_speed(
+        root,
+        series,
+        "wheel_load",
+        "min_wheel_load_fraction",
+        100.0,
+        "minimum wheel load [% of static]",
+        Some(&limit),
+        SeriesLabelPosition::LowerLeft,
+    )
+}
+
+fn response_curve(root: &DrawingArea<SVGBackend, Shift>, series: &[(String, Value)]) -> Res {
+    let runs: Vec<Vec<(bool, Curve)>> = series
+        .iter()
+        .map(|(_, r)| {
+            arr(r, "branches")
+                .iter()
+                .flat_map(|b| super::periodic::runs(arr(b, "points")))
+                .collect()
+        })
+        .collect();
+    let all = || runs.iter().flatten().flat_map(|(_, xy)| xy.iter());
+    if all().next().is_none() {
+        return Err(missing("response curve points"));
+    }
+    let halves = limits(series, |r| criteria(r).roll_p2p_deg / 2.0);
+    let x = range(all().map(|p| p.0), false);
+    let y = range(all().map(|p| p.1).chain(halves.iter().copied()), true);
+    let mut chart = chart_frame(
+        root,
+        "response_curve",
+        x,
+        y,
+        "speed [mph]",
+        "max |θc| of the orbit [deg]",
+    )?;
+    for h in halves {
+        criterion_line(&mut chart, x, h, format!("½ × {} ° p-p criterion", 2.0 * h))?;
+    }
+    for (i, ((label, _), study)) in series.iter().zip(runs).enumerate() {
+        let c = color(i);
+        let mut labelled = false;
+        for (stable, xy) in study {
+            if stable {
+                let s = chart.draw_series(LineSeries::new(xy, c.stroke_width(2)))?;
+                if !labelled {
+                    s.label(label.clone()).legend(legend_line(c));
+                    labelled = true;
+                }
+            } else {
+                chart.draw_series(DashedLineSeries::new(xy, 6, 4, c.stroke_width(2)))?;
+            }
         }
     }
     legend!(chart, SeriesLabelPosition::UpperLeft)
@@ -234,7 +395,10 @@ mod tests {
         assert!(svg.contains("<title>"));
         assert!(render_overlay("nope", &[]).is_err());
         let s = json!({"kind":"sweep"});
-        assert_eq!(names_for(&[&s, &s]), vec!["sweep"]);
+        assert_eq!(
+            names_for(&[&s, &s]),
+            vec!["sweep", "roll_p2p", "wheel_load"]
+        );
         let m = json!({"kind":"monte_carlo"});
         assert!(names_for(&[&s, &m]).is_empty());
     }

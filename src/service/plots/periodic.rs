@@ -9,7 +9,7 @@ use super::axes::{color, criterion_line, legend, legend_line, range, speed_chart
 use super::data::{arr, criteria, missing, num};
 
 /// Runs of consecutive points of equal stability: (stable, points).
-fn runs(points: &[Value]) -> Vec<(bool, Vec<(f64, f64)>)> {
+pub(super) fn runs(points: &[Value]) -> Vec<(bool, Vec<(f64, f64)>)> {
     let mut out: Vec<(bool, Vec<(f64, f64)>)> = Vec::new();
     for p in points {
         let (Some(s), Some(a)) = (num(p, "speed_mph"), num(p, "max_abs_rock_angle_deg")) else {

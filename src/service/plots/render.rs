@@ -23,6 +23,7 @@ pub enum PlotError {
 pub fn render(name: &str, result: &Value) -> Result<String, PlotError> {
     let f: fn(&DrawingArea<SVGBackend, Shift>, &Value) -> Res = match name {
         "rock_angle" => simulate::rock_angle,
+        "wheel_loads" => simulate::wheel_loads,
         "sweep" => sweep::sweep,
         "branches" => sweep::branches,
         "wheel_load" => sweep::wheel_load,

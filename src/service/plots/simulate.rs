@@ -1,11 +1,75 @@
-//! The plot of a `simulate` study: rock angle and cross level vs time.
+//! The plots of a `simulate` study: rock angle and cross level vs time, and the wheel
+//! loads vs time, each with its criterion: the settling time the criteria ignore is
+//! shaded and the first violation after it is marked.
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use serde_json::Value;
 
-use super::axes::{caption, color, fmt_deg, legend_box, legend_line, range, Res, FONT};
-use super::data::{arr, missing, nums};
+use super::axes::{
+    caption, color, criterion_line, fmt_deg, legend, legend_box, legend_line, range, Res, FONT,
+};
+use super::data::{arr, criteria, missing, num, nums};
+
+/// The criteria block of a run's result: (settle_s, first roll violation, first wheel-load
+/// violation).
+fn judged(r: &Value) -> (f64, Option<f64>, Option<f64>) {
+    let c = r.get("criteria");
+    let at = |k: &str| c.and_then(|c| num(c, k));
+    (
+        at("settle_s").unwrap_or(0.0),
+        at("roll_violation_s"),
+        at("wheel_load_violation_s"),
+    )
+}
+
+/// Shade the settling time `[t0, settle)` the criteria do not judge.
+fn settling<DB: DrawingBackend>(
+    chart: &mut ChartContext<'_, DB, super::axes::Xy>,
+    t0: f64,
+    settle: f64,
+    y: (f64, f64),
+) -> Res
+where
+    DB::ErrorType: 'static,
+{
+    if settle > t0 {
+        let c = BLACK.mix(0.07);
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(t0, y.0), (settle, y.1)],
+                c.filled(),
+            )))?
+            .label(format!("settling 0–{settle:.1} s (not judged)"))
+            .legend(legend_box(c));
+    }
+    Ok(())
+}
+
+/// A vertical red line at the first violation of a criterion.
+fn violation<DB: DrawingBackend>(
+    chart: &mut ChartContext<'_, DB, super::axes::Xy>,
+    at: Option<f64>,
+    y: (f64, f64),
+    what: &str,
+) -> Res
+where
+    DB::ErrorType: 'static,
+{
+    if let Some(t) = at {
+        let c = RGBColor(200, 0, 0);
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                vec![(t, y.0), (t, y.1)],
+                c.stroke_width(3),
+            )))?
+            .label(format!("{what} criterion first exceeded at {t:.2} s"))
+            .legend(move |(x0, y0)| {
+                PathElement::new(vec![(x0 + 8, y0 - 6), (x0 + 8, y0 + 6)], c.stroke_width(3))
+            });
+    }
+    Ok(())
+}
 
 pub(super) fn rock_angle(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
     let ts = r.get("time_series").ok_or_else(|| missing("time_series"))?;
@@ -19,7 +83,39 @@ pub(super) fn rock_angle(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Re
         return Err(missing("time samples"));
     }
     let (t0, t1) = (t[0], t[t.len() - 1]);
-    let (y0, y1) = range(theta.iter().copied(), true);
+    let (settle, roll_violation, _) = judged(r);
+    let limit = criteria(r).roll_p2p_deg;
+    // The roll criterion as a band `limit` wide centred on the judged window's mid roll:
+    // the trace leaves it on both sides exactly when its peak to peak exceeds the limit.
+    let window: Vec<f64> = t
+        .iter()
+        .zip(&theta)
+        .filter(|(t, _)| **t >= settle)
+        .map(|(_, v)| *v)
+        .collect();
+    let extreme = |k: &str| {
+        r.pointer(&format!("/extremes/{k}/value"))
+            .and_then(Value::as_f64)
+    };
+    let (lo, hi) = match (extreme("min_rock_angle"), extreme("max_rock_angle")) {
+        (Some(lo), Some(hi)) => (lo, hi),
+        _ => window
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+                (a.min(*v), b.max(*v))
+            }),
+    };
+    let band = (lo.is_finite() && hi.is_finite()).then(|| {
+        let mid = 0.5 * (lo + hi);
+        (mid - 0.5 * limit, mid + 0.5 * limit)
+    });
+    let (y0, y1) = range(
+        theta
+            .iter()
+            .copied()
+            .chain(band.into_iter().flat_map(|(a, b)| [a, b])),
+        true,
+    );
     let (c0, c1) = range(xl.iter().copied(), true);
     let (title, font) = caption("rock_angle");
     let mut chart = ChartBuilder::on(root)
@@ -105,6 +201,31 @@ pub(super) fn rock_angle(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Re
         }
     }
 
+    settling(&mut chart, t0, settle, (y0, y1))?;
+    if let Some((a, b)) = band {
+        let c = RGBColor(200, 0, 0);
+        let from = settle.max(t0);
+        chart
+            .draw_series(DashedLineSeries::new(
+                vec![(from, b), (t1, b)],
+                10,
+                5,
+                c.stroke_width(2),
+            ))?
+            .label(format!(
+                "roll criterion: {limit} ° peak to peak (band about the mid roll)"
+            ))
+            .legend(move |(x0, y0)| {
+                PathElement::new(vec![(x0, y0), (x0 + 20, y0)], c.stroke_width(2))
+            });
+        chart.draw_series(DashedLineSeries::new(
+            vec![(from, a), (t1, a)],
+            10,
+            5,
+            c.stroke_width(2),
+        ))?;
+    }
+    violation(&mut chart, roll_violation, (y0, y1), "roll")?;
     chart
         .draw_series(LineSeries::new(
             t.iter().copied().zip(theta.iter().copied()),
@@ -129,4 +250,66 @@ pub(super) fn rock_angle(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Re
         .label_font((FONT, 15))
         .draw()?;
     Ok(())
+}
+
+/// The static wheel load [lbf] of the run's effective vehicle (its echoed inputs; the
+/// default car for a result stored before results echoed them).
+fn static_wheel_load(r: &Value) -> f64 {
+    r.pointer("/inputs/vehicle")
+        .and_then(|v| serde_json::from_value::<crate::params::VehicleParams>(v.clone()).ok())
+        .unwrap_or_default()
+        .static_wheel_load()
+}
+
+/// Both wheel loads vs time as % of static, with the wheel-load criterion.
+pub(super) fn wheel_loads(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
+    let ts = r.get("time_series").ok_or_else(|| missing("time_series"))?;
+    let t = nums(ts, "t_s");
+    let w = static_wheel_load(r);
+    let pct =
+        |key: &str| -> Vec<f64> { nums(ts, key).into_iter().map(|f| 100.0 * f / w).collect() };
+    let (rr, rl) = (pct("r_r_lbf"), pct("r_l_lbf"));
+    if t.len() < 2 || rr.len() != t.len() || rl.len() != t.len() || w.is_nan() || w <= 0.0 {
+        return Err(missing("wheel-load samples"));
+    }
+    let (t0, t1) = (t[0], t[t.len() - 1]);
+    let (settle, _, violation_at) = judged(r);
+    let limit_pct = 100.0 * criteria(r).wheel_load_fraction;
+    let y = range(rr.iter().chain(&rl).copied().chain([limit_pct, 0.0]), true);
+    let (title, font) = caption("wheel_loads");
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, font)
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(65)
+        .build_cartesian_2d(t0..t1, y.0..y.1)?;
+    chart
+        .configure_mesh()
+        .x_desc("time t [s]")
+        .y_desc("wheel load [% of static]")
+        .y_label_formatter(&fmt_deg)
+        .label_style((FONT, 16))
+        .draw()?;
+    settling(&mut chart, t0, settle, y)?;
+    criterion_line(
+        &mut chart,
+        (t0, t1),
+        limit_pct,
+        format!("criterion: {limit_pct} % of static"),
+    )?;
+    violation(&mut chart, violation_at, y, "wheel-load")?;
+    for (i, (name, xs)) in [("right wheel R_r", &rr), ("left wheel R_l", &rl)]
+        .into_iter()
+        .enumerate()
+    {
+        let c = color(i);
+        chart
+            .draw_series(LineSeries::new(
+                t.iter().copied().zip(xs.iter().copied()),
+                c.stroke_width(2),
+            ))?
+            .label(format!("{name} [% of static]"))
+            .legend(legend_line(c));
+    }
+    legend!(chart, SeriesLabelPosition::LowerLeft)
 }

@@ -212,6 +212,24 @@ pub(super) fn branches(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res 
         down.iter()
             .map(|&p| TriangleMarker::new(p, 4, color(1).filled())),
     )?;
+    // Points that fail the roll criterion (their peak to peak over the limit).
+    let limit = criteria(r).roll_p2p_deg;
+    let failing: Vec<(f64, f64)> = arr(b, "up")
+        .iter()
+        .chain(arr(b, "down"))
+        .filter(|p| num(p, "peak_to_peak_rock_angle_deg").is_some_and(|d| d > limit))
+        .filter_map(|p| Some((num(p, "speed_mph")?, num(p, "max_abs_rock_angle_deg")?)))
+        .collect();
+    if !failing.is_empty() {
+        chart
+            .draw_series(
+                failing
+                    .into_iter()
+                    .map(|p| Cross::new(p, 6, RED.stroke_width(2))),
+            )?
+            .label(format!("fails the roll criterion ({limit} ° p-p)"))
+            .legend(|(x, y)| Cross::new((x + 10, y), 5, RED.stroke_width(2)));
+    }
     let mut first = true;
     for j in jumps {
         let (Some(a), Some(b2), Some(da), Some(db)) = (

@@ -15,7 +15,7 @@ use axum::extract::{ConnectInfo, Path, State};
 use axum::http::Extensions;
 use axum::response::sse::{Event, KeepAlive, Sse};
 use futures::stream::{self, Stream};
-use serde_json::json;
+use serde_json::{json, Value};
 use tokio::sync::{broadcast, watch};
 use tokio::time::Instant;
 
@@ -94,11 +94,19 @@ struct Cursor {
     shutdown: watch::Receiver<bool>,
 }
 
+/// The best so far of a snapshot as JSON (null when none).
+fn best_of(s: &Snapshot) -> Value {
+    s.best
+        .as_deref()
+        .and_then(|b| serde_json::from_str(b).ok())
+        .unwrap_or(Value::Null)
+}
+
 fn state_event(s: &Snapshot) -> Event {
     let data = json!({
         "id": s.id,
         "status": s.status,
-        "progress": { "done": s.done, "total": s.total },
+        "progress": { "done": s.done, "total": s.total, "best": best_of(s) },
         "attempts": s.attempts,
         "error": s.error,
     });
@@ -171,8 +179,8 @@ async fn next_event(mut c: Cursor) -> Option<(Result<Event, Infallible>, Cursor)
             Change::Updated(s) => s,
         };
         let status_changed = c.last.as_ref().map(|l| l.status) != Some(snap.status);
-        let progress_changed =
-            c.last.as_ref().map(|l| (l.done, l.total)) != Some((snap.done, snap.total));
+        let progress_changed = c.last.as_ref().map(|l| (l.done, l.total, &l.best))
+            != Some((snap.done, snap.total, &snap.best));
         if status_changed {
             c.ended = snap.status.is_terminal();
             let ev = state_event(&snap);
@@ -180,9 +188,10 @@ async fn next_event(mut c: Cursor) -> Option<(Result<Event, Infallible>, Cursor)
             return Some((Ok(ev), c));
         }
         if progress_changed {
-            let ev = Event::default()
-                .event("progress")
-                .data(json!({ "done": snap.done, "total": snap.total }).to_string());
+            let ev = Event::default().event("progress").data(
+                json!({ "done": snap.done, "total": snap.total, "best": best_of(&snap) })
+                    .to_string(),
+            );
             c.last = Some(snap);
             return Some((Ok(ev), c));
         }
@@ -258,7 +267,8 @@ struct AllCursor {
 
 fn progress_event(s: &Snapshot) -> Event {
     Event::default().event("progress").data(
-        json!({ "id": s.id, "done": s.done, "total": s.total, "status": s.status }).to_string(),
+        json!({ "id": s.id, "done": s.done, "total": s.total, "status": s.status, "best": best_of(s) })
+            .to_string(),
     )
 }
 

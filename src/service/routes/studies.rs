@@ -33,6 +33,10 @@ const DRAIN_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(5);
 pub struct Progress {
     pub done: i64,
     pub total: i64,
+    /// A running optimization's best design so far: `{evaluations, best_objective,
+    /// best_design}` (omitted for other studies).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub best: Option<Value>,
 }
 
 #[derive(Debug, Serialize)]
@@ -117,6 +121,10 @@ impl StudyView {
             progress: Progress {
                 done: row.progress_done,
                 total: row.progress_total,
+                best: row
+                    .progress_best
+                    .as_deref()
+                    .and_then(|b| serde_json::from_str(b).ok()),
             },
             attempts: row.attempts,
             error: row.error,

@@ -256,7 +256,7 @@ impl Store {
         max_attempts: u32,
         lane: Lane,
     ) -> Result<Option<ChunkRow>, StoreError> {
-        let q = self.claim_sql("chunks", lane, "", "vt, seq", CLAIMED);
+        let q = self.claim_sql("chunks", lane, "", "vt, seq", CLAIMED, "");
         self.claim_row(&q, node, lease_until_ms, max_attempts).await
     }
 

@@ -28,6 +28,8 @@ impl Store {
             "AND cancel_requested = FALSE",
             "seq",
             COLUMNS,
+            // A run starts without the best so far of an earlier one.
+            ", progress_best = NULL",
         );
         self.claim_row(&q, node, lease_until_ms, max_attempts).await
     }
@@ -43,10 +45,11 @@ impl Store {
         extra: &str,
         order: &str,
         returning: &str,
+        reset: &str,
     ) -> String {
         format!(
             "UPDATE {table} SET status = 'running', attempts = attempts + 1, started_at = $1, \
-                 progress_done = 0, node_id = $2, lease_expires_ms = $3 \
+                 progress_done = 0{reset}, node_id = $2, lease_expires_ms = $3 \
              WHERE seq = (SELECT seq FROM {table} \
                  WHERE {} AND (status = 'queued' \
                     OR (status = 'running' AND lease_expires_ms < $4 AND attempts < $5 {extra})) \
@@ -90,10 +93,12 @@ impl Store {
         lease_until_ms: i64,
         done: u64,
         total: u64,
+        best: Option<&str>,
     ) -> Result<Liveness, StoreError> {
         let row: Option<(bool,)> = writer!(self, |db| {
             sqlx::query_as(
-                "UPDATE studies SET progress_done = $1, progress_total = $2, lease_expires_ms = $3 \
+                "UPDATE studies SET progress_done = $1, progress_total = $2, lease_expires_ms = $3, \
+                     progress_best = COALESCE($7, progress_best) \
                  WHERE id = $4 AND status = 'running' AND node_id = $5 AND attempts = $6 \
                  RETURNING cancel_requested",
             )
@@ -103,6 +108,7 @@ impl Store {
             .bind(id)
             .bind(claim.node)
             .bind(claim.attempt)
+            .bind(best)
             .fetch_optional(db)
             .await?
         });

@@ -92,6 +92,8 @@ pub struct StudyRow {
     pub name: Option<String>,
     pub tags: String,
     pub notes: Option<String>,
+    /// A running optimization's best design so far (JSON of `study::Interim`).
+    pub progress_best: Option<String>,
 }
 
 impl StudyRow {
@@ -200,10 +202,10 @@ pub(crate) fn int(n: u64) -> i64 {
 
 pub(super) const COLUMNS: &str = "seq, id, kind, status, spec, idempotency_key, progress_done, \
      progress_total, attempts, error, cancel_requested, created_at, started_at, finished_at, \
-     node_id, lease_expires_ms, quick, stored_bytes, name, tags, notes";
+     node_id, lease_expires_ms, quick, stored_bytes, name, tags, notes, progress_best";
 
 /// [`COLUMNS`] without the spec body (the list endpoint never reads it).
 pub(super) const LIST_COLUMNS: &str =
     "seq, id, kind, status, '' AS spec, idempotency_key, progress_done, \
      progress_total, attempts, error, cancel_requested, created_at, started_at, finished_at, \
-     node_id, lease_expires_ms, quick, stored_bytes, name, tags, notes";
+     node_id, lease_expires_ms, quick, stored_bytes, name, tags, notes, progress_best";

@@ -24,7 +24,9 @@ mod welch;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
 
-pub use fanout::{run_task, task_simulations, Executor, LocalExecutor, Task, TaskOutput, Variant};
+pub use fanout::{
+    run_task, task_simulations, Executor, Interim, LocalExecutor, Task, TaskOutput, Variant,
+};
 pub use kind::Study;
 pub use optimize::OptimizeSpec;
 pub use registry::{StudySpec, ValidSpec, KINDS, MAX_SIMULATIONS};

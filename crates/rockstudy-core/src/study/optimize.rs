@@ -404,6 +404,7 @@ pub(crate) fn drive(spec: &OptimizeSpec, b: &Batches) -> Result<OptimizeResult, 
     let mut before: Option<Vec<SweepPoint>> = None;
     let mut feasible_log: Vec<bool> = Vec::new();
     let mut numerics = NumericsSummary::of(&[]);
+    let mut best = fanout::BestSoFar::new(vars.iter().map(|(n, _)| n.as_str()).collect());
     let result = minimax::minimize(
         spec.method,
         &bounds,
@@ -452,6 +453,7 @@ pub(crate) fn drive(spec: &OptimizeSpec, b: &Batches) -> Result<OptimizeResult, 
                 });
             }
             feasible_log.extend(ok);
+            best.observe(b, points, &values);
             Ok::<_, StudyError>(values)
         },
     )?;

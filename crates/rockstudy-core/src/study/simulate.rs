@@ -39,6 +39,6 @@ impl Study for SimulateSpec {
     }
 
     fn plots(&self) -> Vec<&'static str> {
-        vec!["rock_angle"]
+        vec!["rock_angle", "wheel_loads"]
     }
 }

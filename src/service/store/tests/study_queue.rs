@@ -66,6 +66,11 @@ pub(super) async fn recovery_requeues_running_studies_and_fails_those_out_of_att
     done(all).await;
 }
 
+/// A study's stored best so far.
+async fn best(s: &Store, id: &str) -> Option<String> {
+    s.get(id).await.unwrap().unwrap().progress_best
+}
+
 pub(super) async fn an_expired_lease_is_taken_over_and_the_old_claim_is_fenced_off(
     backend: Backend,
 ) {
@@ -86,7 +91,9 @@ pub(super) async fn an_expired_lease_is_taken_over_and_the_old_claim_is_fenced_o
         assert_eq!(b.node_id.as_deref(), Some("new"));
         let old = c("old", a.attempts);
         assert_eq!(
-            s.renew_study(&a.id, old, lease(), 1, 1).await.unwrap(),
+            s.renew_study(&a.id, old, lease(), 1, 1, Some("{\"evaluations\":99}"))
+                .await
+                .unwrap(),
             Liveness::Stop
         );
         let result = Outcome::Succeeded {
@@ -105,11 +112,18 @@ pub(super) async fn an_expired_lease_is_taken_over_and_the_old_claim_is_fenced_o
         ));
         let new_claim = c("new", b.attempts);
         assert_eq!(
-            s.renew_study(&a.id, new_claim, lease(), 1, 1)
+            s.renew_study(&a.id, new_claim, lease(), 1, 1, Some("{\"evaluations\":1}"))
                 .await
                 .unwrap(),
             Liveness::Continue
         );
+        // The best so far is written by the live claim only and kept by a renewal
+        // without one.
+        assert_eq!(best(s, &a.id).await.as_deref(), Some("{\"evaluations\":1}"));
+        s.renew_study(&a.id, new_claim, lease(), 1, 1, None)
+            .await
+            .unwrap();
+        assert_eq!(best(s, &a.id).await.as_deref(), Some("{\"evaluations\":1}"));
         assert!(s.finish(&a.id, new_claim, &result).await.unwrap().is_some());
 
         // The same node claiming again after its own lease lapsed: the older claim
@@ -120,14 +134,28 @@ pub(super) async fn an_expired_lease_is_taken_over_and_the_old_claim_is_fenced_o
             .await
             .unwrap()
             .unwrap();
+        // A best so far written under the first claim (its lease still lapsed) …
+        s.renew_study(
+            &first.id,
+            c("n", first.attempts),
+            now_ms() - 1,
+            0,
+            1,
+            Some("{}"),
+        )
+        .await
+        .unwrap();
+        assert_eq!(best(s, &first.id).await.as_deref(), Some("{}"));
         let second = s
             .claim_study("n", lease(), 3, Lane::Normal)
             .await
             .unwrap()
             .unwrap();
         assert_eq!(first.id, second.id);
+        // … is cleared when the run starts again.
+        assert_eq!(second.progress_best, None);
         assert_eq!(
-            s.renew_study(&first.id, c("n", first.attempts), lease(), 0, 1)
+            s.renew_study(&first.id, c("n", first.attempts), lease(), 0, 1, None)
                 .await
                 .unwrap(),
             Liveness::Stop

@@ -85,6 +85,63 @@ pub enum TaskOutput {
 /// the study's cancel flag: stop early and return [`StudyError::Cancelled`].
 pub trait Executor: Sync {
     fn execute(&self, tasks: Vec<Task>, ctx: &RunContext) -> Result<Vec<TaskOutput>, StudyError>;
+
+    /// Told what a running study can already show (an optimization's best design so
+    /// far), after each batch that changes it; the default ignores it.
+    fn interim(&self, interim: &Interim) {
+        let _ = interim;
+    }
+}
+
+/// What a running optimization can already show: its best design so far.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Interim {
+    /// Objective evaluations so far, over every start.
+    pub evaluations: u64,
+    /// The least objective so far (the unit of the study's `objective_measure`).
+    pub best_objective: f64,
+    /// The design variables of that evaluation.
+    pub best_design: std::collections::BTreeMap<String, f64>,
+}
+
+/// The running best of an optimization's objective calls, told to the executor.
+pub(crate) struct BestSoFar<'n> {
+    names: Vec<&'n str>,
+    evaluations: u64,
+    best: Option<(f64, Vec<f64>)>,
+}
+
+impl<'n> BestSoFar<'n> {
+    pub(crate) fn new(names: Vec<&'n str>) -> Self {
+        Self {
+            names,
+            evaluations: 0,
+            best: None,
+        }
+    }
+
+    /// Count the evaluations of one objective call (`points[i]` scored `values[i]`) and
+    /// tell `b` the best so far when it changed or more evaluations were made.
+    pub(crate) fn observe(&mut self, b: &Batches, points: &[Vec<f64>], values: &[f64]) {
+        for (x, &v) in points.iter().zip(values) {
+            self.evaluations += 1;
+            if v.is_finite() && self.best.as_ref().is_none_or(|(f, _)| v < *f) {
+                self.best = Some((v, x.clone()));
+            }
+        }
+        if let Some((f, x)) = &self.best {
+            b.interim(&Interim {
+                evaluations: self.evaluations,
+                best_objective: *f,
+                best_design: self
+                    .names
+                    .iter()
+                    .map(|n| n.to_string())
+                    .zip(x.iter().copied())
+                    .collect(),
+            });
+        }
+    }
 }
 
 /// How many simulations a task stands for (the unit of the study's progress).
@@ -240,6 +297,11 @@ impl<'a> Batches<'a> {
         }
         self.report_at(base + batch_total);
         Ok(outputs)
+    }
+
+    /// Tell the executor what the running study can already show.
+    pub(crate) fn interim(&self, interim: &Interim) {
+        self.exec.interim(interim);
     }
 
     /// Count `n` simulations that were decided without running them.
