@@ -690,3 +690,101 @@ async fn the_list_shows_names_and_tags_and_filters_by_them() {
     .await;
     assert_eq!(body_attr(&dom, "data-list-rows").as_deref(), Some("2"));
 }
+
+/// Criteria lines and both branches, as a browser renders them: the report of a
+/// steady-state sweep (plots inline, so their text is in the rendered DOM) draws the up
+/// and down branches, the roll criterion on the roll plot and the wheel-load criterion on
+/// the wheel-load plot, and the crosses where points fail.
+#[tokio::test(flavor = "multi_thread")]
+#[ignore = "needs chromium; run by .ci/run"]
+async fn a_steady_sweep_report_draws_both_branches_and_the_criteria() {
+    let bin = require_chromium();
+    let s = TestServer::spawn().await;
+    let id = s
+        .submit_ok(
+            &serde_json::json!({"kind":"sweep","model":"scm","mode":"steady_state",
+            "speeds_mph":{"from":10,"to":16,"step":3},"name":"Steady baseline"}),
+        )
+        .await;
+    assert_eq!(
+        s.wait_terminal(&id, Duration::from_secs(120)).await["status"],
+        "succeeded"
+    );
+    let profile = tempfile::tempdir().expect("profile dir");
+    let url = format!("{}/v1/studies/{id}/report", s.base);
+    let (b, p) = (bin.clone(), profile.path().to_path_buf());
+    let (dom, _) = tokio::task::spawn_blocking(move || {
+        run_chromium(&b, &p, &["--virtual-time-budget=3000", "--dump-dom"], &url)
+    })
+    .await
+    .unwrap();
+    std::fs::write(artifacts().join("report-steady-sweep.html"), &dom).unwrap();
+    assert!(dom.contains("Steady baseline"), "the report rendered");
+    for text in [
+        "max |θc| (up)",
+        "max |θc| (down)",
+        "θc peak to peak (down)",
+        "criterion: 6 ° peak to peak",
+        "criterion: 10 % of static",
+        "min wheel load (up)",
+        "min wheel load (down)",
+        "up (increasing speed)",
+        "down (decreasing speed)",
+    ] {
+        assert!(dom.contains(text), "the rendered report has no {text:?}");
+    }
+    assert!(dom.matches("<svg").count() >= 3, "three inline plots");
+}
+
+/// A running optimization shows its best design so far in the study view.
+#[tokio::test(flavor = "multi_thread")]
+#[ignore = "needs chromium; run by .ci/run"]
+async fn a_running_optimization_shows_its_best_so_far() {
+    let bin = require_chromium();
+    let s = TestServer::spawn().await;
+    let id = s
+        .submit_ok(
+            &serde_json::json!({"kind":"optimize","model":"mcm","preset":"group1",
+            "method":"pattern_search","speeds_mph":{"from":10,"to":20,"step":1},
+            "duration_s":8,"max_evaluations":400,"starts":3,"tolerance":1e-6}),
+        )
+        .await;
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        let st = s.get_json(&format!("/v1/studies/{id}")).await;
+        if st["status"] == "running" && st["progress"]["best"].is_object() {
+            break;
+        }
+        assert!(
+            st["status"] == "queued" || st["status"] == "running",
+            "ended before a best was shown: {st}"
+        );
+        assert!(Instant::now() < deadline, "{st}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let profile = tempfile::tempdir().expect("profile dir");
+    let url = format!("{}/#/studies/{id}", s.base);
+    let dom = dump(&bin, profile.path(), &url, 1500, "best-so-far").await;
+    let i = dom.find("id=\"study-best\"").expect("#study-best");
+    let tag = &dom[dom[..i].rfind('<').unwrap()..i + dom[i..].find('>').unwrap()];
+    if tag.contains("hidden") {
+        // The study ended between the API read and the page's: nothing to show then.
+        let st = s.get_json(&format!("/v1/studies/{id}")).await;
+        assert_ne!(
+            st["status"], "running",
+            "running, but the best is hidden: {tag}"
+        );
+        return;
+    }
+    let text = text_of(&dom, "study-best");
+    assert!(text.starts_with("best so far: max |θc| "), "{text}");
+    assert!(text.contains(" rad (") && text.contains("°)"), "{text}");
+    assert!(
+        text.contains(" evaluations (") && text.contains("k_h = "),
+        "{text}"
+    );
+    s.req(reqwest::Method::POST, &format!("/v1/studies/{id}/cancel"))
+        .send()
+        .await
+        .expect("cancel");
+}

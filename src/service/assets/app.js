@@ -477,8 +477,17 @@
     const design = Object.entries(b.best_design || {})
       .map(([k, v]) => k + " = " + (Math.abs(v) >= 100 ? Math.round(v) : Number(v.toPrecision(4))))
       .join(", ");
-    e.textContent = "best so far " + Number(b.best_objective.toPrecision(4)) + " after " + b.evaluations +
-      " evaluations" + (design ? " (" + design + ")" : "");
+    // The objective in its unit (optimize's `objective`; the seed's E is in rad).
+    const measure = (currentStudy && currentStudy.spec && currentStudy.spec.objective) || "max_abs_rock_angle";
+    const f = b.best_objective, p4 = (v) => Number(v.toPrecision(4));
+    const value = {
+      max_abs_rock_angle: "max |θc| " + p4(f) + " rad (" + p4((f * 180) / Math.PI) + "°)",
+      peak_to_peak_rock_angle: "θc peak to peak " + p4(f) + "°",
+      min_wheel_load: "min wheel load " + p4(-100 * f) + " % of static",
+      max_side_bearing_force: "max side-bearing force " + p4(f) + " lbf",
+    }[measure] || p4(f);
+    e.textContent = "best so far: " + value + " after " + b.evaluations + " evaluations" +
+      (design ? " (" + design + ")" : "");
     e.setAttribute("data-best", String(b.best_objective));
     e.hidden = false;
   }
