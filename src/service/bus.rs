@@ -22,7 +22,7 @@ impl Snapshot {
     pub fn from_row(row: &StudyRow) -> Result<Self, StoreError> {
         Ok(Self {
             id: row.id.clone(),
-            status: row.status()?,
+            status: row.status,
             done: row.progress_done,
             total: row.progress_total,
             attempts: row.attempts,

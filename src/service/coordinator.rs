@@ -17,7 +17,7 @@ use tokio::sync::watch;
 use crate::error::StudyError;
 use crate::service::bus::{Change, Snapshot};
 use crate::service::store::{
-    int, BatchState, Lane, Liveness, NewChunk, Outcome, Status, StoreError, StudyRow,
+    int, BatchState, ChunkEnd, Lane, Liveness, NewChunk, Outcome, Status, StoreError, StudyRow,
 };
 use crate::service::telemetry::state_change;
 use crate::service::worker::{
@@ -196,12 +196,14 @@ impl Executor for ChunkExecutor<'_> {
             finished.as_mut().enable();
             let state: BatchState =
                 self.db("reading a batch", || store.batch_state(self.study, batch))?;
-            if let Some((idx, error)) = state.failed {
-                return Err(if error == "cancelled" {
-                    StudyError::Remote(format!("chunk {batch}/{idx} was cancelled"))
-                } else {
-                    StudyError::Remote(error)
-                });
+            match state.ended {
+                Some(ChunkEnd::Cancelled { idx }) => {
+                    return Err(StudyError::Remote(format!(
+                        "chunk {batch}/{idx} was cancelled"
+                    )))
+                }
+                Some(ChunkEnd::Failed { error, .. }) => return Err(StudyError::Remote(error)),
+                None => {}
             }
             if state.complete() {
                 break;

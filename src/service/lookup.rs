@@ -70,7 +70,7 @@ pub async fn find(state: &AppState, id: &str) -> Result<StudyRow, ApiError> {
 
 /// The stored result of a succeeded study (409-style `NoResult` otherwise).
 pub async fn succeeded_result(state: &AppState, row: &StudyRow) -> Result<String, ApiError> {
-    let status = row.status()?;
+    let status = row.status;
     if status != Status::Succeeded {
         return Err(ApiError::NoResult { status });
     }

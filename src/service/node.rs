@@ -122,7 +122,7 @@ async fn heartbeat(ctx: WorkerContext, reap: bool, mut shutdown: watch::Receiver
                 Ok(rows) => {
                     for r in rows {
                         ctx.bus.updated(&r);
-                        let to = r.status().unwrap_or(Status::Failed);
+                        let to = r.status;
                         state_change(
                             &r.id,
                             &r.kind,

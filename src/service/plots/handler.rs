@@ -26,7 +26,7 @@ pub async fn plot(
     if !names_for_spec(&spec).contains(&name) {
         return Ok(plot_not_found(&row.kind, &file, &spec));
     }
-    let status = row.status()?;
+    let status = row.status;
     if status != crate::service::store::Status::Succeeded {
         return Err(ApiError::NoResult { status });
     }

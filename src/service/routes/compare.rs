@@ -165,7 +165,7 @@ pub async fn overlay_svg(
         });
     }
     for r in rows {
-        let status = r.status()?;
+        let status = r.status;
         if status != Status::Succeeded {
             return Err(ApiError::NoResult { status });
         }

@@ -232,7 +232,7 @@ fn page(title: &str, body: &str) -> String {
 
 /// The SVGs of a succeeded study's plots, drawn (and cached) by the plot handler.
 async fn study_plots(state: &AppState, row: &StudyRow) -> Result<Vec<(String, String)>, ApiError> {
-    if row.status()? != Status::Succeeded {
+    if row.status != Status::Succeeded {
         return Ok(Vec::new());
     }
     let spec: Value = serde_json::from_str(&row.spec)

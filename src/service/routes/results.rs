@@ -107,7 +107,7 @@ pub async fn result(
     })?;
     let fmt = format(&q, &headers)?;
     let row = find(&state, &id).await?;
-    let status = row.status()?;
+    let status = row.status;
     if status != Status::Succeeded {
         return Err(ApiError::NoResult { status });
     }

@@ -94,7 +94,7 @@ pub struct StudyView {
 
 impl StudyView {
     pub fn from_row(row: StudyRow, with_spec: bool) -> Result<Self, ApiError> {
-        let status = row.status()?;
+        let status = row.status;
         let spec = if with_spec {
             Some(
                 serde_json::from_str(&row.spec)
@@ -323,7 +323,7 @@ pub async fn create(
             })
         }
     };
-    let status = row.status()?;
+    let status = row.status;
     let links = Links::for_id(&row.id);
     let location = HeaderValue::from_str(&links.self_)
         .map_err(|e| ApiError::Internal(format!("location header: {e}")))?;
@@ -459,7 +459,7 @@ pub async fn cancel(
         .request_cancel(&id)
         .await?
         .ok_or_else(|| ApiError::StudyNotFound(id.clone()))?;
-    if row.status()? == Status::Running {
+    if row.status == Status::Running {
         state.running.stop(&id, StopReason::User);
     } else if ended_queued {
         state.bus.updated(&row);

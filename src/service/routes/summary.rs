@@ -76,7 +76,7 @@ pub fn effective_spec(stored: &str) -> Result<Value, ApiError> {
 /// The summary of a study (its result is read under a heavy-read permit, without the
 /// time series; a study that has not succeeded has no key numbers).
 pub async fn summarize(state: &AppState, row: &StudyRow) -> Result<Summary, ApiError> {
-    let status = row.status()?;
+    let status = row.status;
     let inputs = effective_spec(&row.spec)?;
     let result = if status == Status::Succeeded {
         let _permit = state.reads.permit().await?;

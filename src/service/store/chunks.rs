@@ -50,7 +50,7 @@ pub struct ChunkInfo {
     pub batch: i64,
     #[serde(rename = "index")]
     pub idx: i64,
-    pub status: String,
+    pub status: ChunkStatus,
     pub simulations: i64,
     #[serde(rename = "done")]
     pub progress_done: i64,
@@ -65,11 +65,22 @@ pub struct ChunkInfo {
     pub finished_at: Option<String>,
 }
 
-/// State of a chunk (the `status` column); its names come from `strum`.
+/// State of a chunk (the `status` column, TEXT); its names come from `strum`.
 #[derive(
-    Debug, Clone, Copy, PartialEq, Eq, strum::IntoStaticStr, strum::EnumString, strum::VariantArray,
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Serialize,
+    strum::IntoStaticStr,
+    strum::EnumString,
+    strum::VariantArray,
+    sqlx::Type,
 )]
+#[serde(rename_all = "lowercase")]
 #[strum(serialize_all = "lowercase")]
+#[sqlx(type_name = "TEXT", rename_all = "lowercase")]
 pub enum ChunkStatus {
     Queued,
     Running,
@@ -101,10 +112,17 @@ pub enum ChunkOutcome {
 pub struct BatchState {
     pub total: i64,
     pub done: i64,
-    /// The first failed or cancelled chunk: (index, error).
-    pub failed: Option<(i64, String)>,
+    /// The first chunk that ended without output.
+    pub ended: Option<ChunkEnd>,
     /// Chunks that are not (or no longer) quick.
     pub slow: i64,
+}
+
+/// How the first chunk of a batch that ended without output ended.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ChunkEnd {
+    Failed { idx: i64, error: String },
+    Cancelled { idx: i64 },
 }
 
 impl BatchState {
@@ -358,7 +376,7 @@ impl Store {
 
     /// Where batch `batch` of `study` stands.
     pub async fn batch_state(&self, study: &str, batch: i64) -> Result<BatchState, StoreError> {
-        let rows: Vec<(String, bool, i64)> = reader!(self, |db| {
+        let rows: Vec<(ChunkStatus, bool, i64)> = reader!(self, |db| {
             sqlx::query_as(
                 "SELECT status, quick, COUNT(*) FROM chunks WHERE study_id = $1 AND batch = $2 \
                  GROUP BY status, quick",
@@ -376,14 +394,14 @@ impl Store {
             if !quick {
                 state.slow += n;
             }
-            match status.parse() {
-                Ok(ChunkStatus::Done) => state.done += n,
-                Ok(ChunkStatus::Failed | ChunkStatus::Cancelled) => bad = true,
-                Ok(ChunkStatus::Queued | ChunkStatus::Running) | Err(_) => {}
+            match status {
+                ChunkStatus::Done => state.done += n,
+                ChunkStatus::Failed | ChunkStatus::Cancelled => bad = true,
+                ChunkStatus::Queued | ChunkStatus::Running => {}
             }
         }
         if bad {
-            let first: Option<(i64, Option<String>, String)> = reader!(self, |db| {
+            let first: Option<(i64, Option<String>, ChunkStatus)> = reader!(self, |db| {
                 sqlx::query_as(
                     "SELECT idx, error, status FROM chunks \
                      WHERE study_id = $1 AND batch = $2 AND status IN ('failed', 'cancelled') \
@@ -394,7 +412,13 @@ impl Store {
                 .fetch_optional(db)
                 .await?
             });
-            state.failed = first.map(|(i, e, s)| (i, e.unwrap_or(s)));
+            state.ended = first.map(|(idx, error, status)| match status {
+                ChunkStatus::Cancelled => ChunkEnd::Cancelled { idx },
+                _ => ChunkEnd::Failed {
+                    idx,
+                    error: error.unwrap_or_else(|| "failed without a message".into()),
+                },
+            });
         }
         Ok(state)
     }

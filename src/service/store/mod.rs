@@ -25,7 +25,7 @@ mod retention;
 mod studies;
 mod types;
 
-pub use chunks::{BatchState, ChunkInfo, ChunkOutcome, ChunkRow, ChunkStatus, NewChunk};
+pub use chunks::{BatchState, ChunkEnd, ChunkInfo, ChunkOutcome, ChunkRow, ChunkStatus, NewChunk};
 pub use error::StoreError;
 pub use nodes::{NodeInfo, NodeRow, NodeState};
 pub use retention::Retained;

@@ -4,8 +4,6 @@ use chrono::{SecondsFormat, Utc};
 use serde::{Deserialize, Serialize};
 use sqlx::FromRow;
 
-use super::StoreError;
-
 /// Lifecycle state of a study. Its names (`as_str`, `Display`, `FromStr`, the list of
 /// all of them) come from `strum`, in the lowercase spelling serde also uses.
 #[derive(
@@ -21,6 +19,7 @@ use super::StoreError;
     strum::Display,
     strum::EnumString,
     strum::VariantArray,
+    sqlx::Type,
 )]
 #[serde(rename_all = "lowercase")]
 #[strum(
@@ -28,6 +27,9 @@ use super::StoreError;
     parse_err_ty = String,
     parse_err_fn = unknown_status
 )]
+// Stored as TEXT in the `status` column (a value the enum does not know fails the
+// row's decoding).
+#[sqlx(type_name = "TEXT", rename_all = "lowercase")]
 pub enum Status {
     Queued,
     Running,
@@ -70,7 +72,7 @@ pub struct StudyRow {
     pub seq: i64,
     pub id: String,
     pub kind: String,
-    pub status: String,
+    pub status: Status,
     pub spec: String,
     pub idempotency_key: Option<String>,
     pub progress_done: i64,
@@ -97,10 +99,6 @@ pub struct StudyRow {
 }
 
 impl StudyRow {
-    pub fn status(&self) -> Result<Status, StoreError> {
-        self.status.parse().map_err(StoreError::Corrupt)
-    }
-
     /// The study's labels.
     pub fn meta(&self) -> crate::service::meta::StudyMeta {
         crate::service::meta::StudyMeta {

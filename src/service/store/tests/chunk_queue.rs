@@ -152,7 +152,9 @@ pub(super) async fn chunks_are_claimed_once_renewed_fenced_and_reused(backend: B
             .is_none());
         s.reap_expired(1).await.unwrap();
         let st2 = s.batch_state(&st.id, 0).await.unwrap();
-        let (i, e) = st2.failed.clone().unwrap();
+        let Some(ChunkEnd::Failed { idx: i, error: e }) = st2.ended.clone() else {
+            panic!("{st2:?}")
+        };
         assert_eq!(i, c2.idx);
         assert!(e.contains("gave up after 1 attempts: node w9"), "{e}");
         writer!(s, |db| sqlx::query(
@@ -217,8 +219,9 @@ pub(super) async fn chunks_are_claimed_once_renewed_fenced_and_reused(backend: B
             .unwrap();
         assert!(s.batch_outputs(&st.id, 0).await.is_err());
         assert_eq!(
-            s.batch_state(&st.id, 1).await.unwrap().failed.map(|f| f.0),
-            Some(0)
+            s.batch_state(&st.id, 1).await.unwrap().ended,
+            Some(ChunkEnd::Cancelled { idx: 0 }),
+            "a chunk cancelled with its study is told apart from a failed one"
         );
         assert!(s.delete(&st.id).await.unwrap());
         assert!(s.chunks_of(&st.id).await.unwrap().is_empty());

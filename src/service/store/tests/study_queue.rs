@@ -60,7 +60,7 @@ pub(super) async fn recovery_requeues_running_studies_and_fails_those_out_of_att
         assert_eq!((a2.id.as_str(), a2.attempts), (a.id.as_str(), 2));
         assert_eq!(s.recover(2).await.unwrap(), (0, 1));
         let row = s.get(&a.id).await.unwrap().unwrap();
-        assert_eq!(row.status().unwrap(), Status::Failed);
+        assert_eq!(row.status, Status::Failed);
         assert!(row.error.unwrap().contains("gave up after 2 attempts"));
     }
     done(all).await;
@@ -191,7 +191,7 @@ pub(super) async fn an_expired_lease_is_taken_over_and_the_old_claim_is_fenced_o
             .is_none_or(|r| r.id != x.id));
         let ended = s.reap_expired(1).await.unwrap();
         let failed = ended.iter().find(|r| r.id == x.id).unwrap();
-        assert_eq!(failed.status().unwrap(), Status::Failed);
+        assert_eq!(failed.status, Status::Failed);
         assert!(failed.error.as_deref().unwrap().contains("node x stopped"));
     }
     done(all).await;
@@ -225,9 +225,9 @@ pub(super) async fn a_cancel_whose_coordinator_died_ends_the_study_when_the_leas
             .is_none());
         let ended = s.reap_expired(3).await.unwrap();
         assert_eq!(ended.len(), 1);
-        assert_eq!(ended[0].status().unwrap(), Status::Cancelled);
+        assert_eq!(ended[0].status, Status::Cancelled);
         let chunks = s.chunks_of(&a.id).await.unwrap();
-        assert_eq!(chunks[0].status, "cancelled");
+        assert_eq!(chunks[0].status, ChunkStatus::Cancelled);
         assert!(s
             .claim_chunk("w", lease(), 3, Lane::Normal)
             .await
@@ -314,7 +314,7 @@ pub(super) async fn the_result_and_the_state_are_written_together(backend: Backe
             .await
             .unwrap()
             .unwrap();
-        assert_eq!(done.status().unwrap(), Status::Succeeded);
+        assert_eq!(done.status, Status::Succeeded);
         assert_eq!(done.progress_done, done.progress_total);
         assert!(s.result(&r.id).await.unwrap().is_some());
         // A second finish (the study is no longer running) changes nothing.
