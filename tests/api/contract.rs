@@ -1,5 +1,9 @@
-//! The OpenAPI document and the served router agree; example specs validate against the
-//! document's schemas.
+//! The OpenAPI document (generated from the types, src/service/openapi/) and the served
+//! router agree; specs and real responses of every kind validate against the document's
+//! schemas with a JSON Schema 2020-12 validator.
+
+use std::collections::BTreeSet;
+use std::time::Duration;
 
 use reqwest::Method;
 use serde_json::{json, Value};
@@ -7,138 +11,30 @@ use serde_json::{json, Value};
 use crate::helpers::{quick_spec, TestServer};
 
 fn doc() -> Value {
-    serde_yaml::from_str(include_str!("../../openapi/openapi.yaml")).expect("openapi.yaml")
+    rockstudy::service::openapi::document()
+        .expect("the document")
+        .clone()
 }
 
-fn resolve<'a>(doc: &'a Value, r: &str) -> &'a Value {
-    let mut cur = doc;
-    for part in r.trim_start_matches("#/").split('/') {
-        cur = &cur[part];
-    }
-    assert!(!cur.is_null(), "dangling $ref {r}");
-    cur
+/// A validator of the document's schema `name` (`#/components/schemas/{name}`): the
+/// document itself with a root `$ref`, so every reference inside resolves locally.
+fn validator(doc: &Value, name: &str) -> jsonschema::Validator {
+    let mut root = doc.clone();
+    root["$ref"] = Value::String(format!("#/components/schemas/{name}"));
+    jsonschema::draft202012::new(&root)
+        .unwrap_or_else(|e| panic!("schema {name} does not compile: {e}"))
 }
 
-fn type_ok(t: &str, v: &Value) -> bool {
-    match t {
-        "object" => v.is_object(),
-        "array" => v.is_array(),
-        "string" => v.is_string(),
-        "boolean" => v.is_boolean(),
-        "null" => v.is_null(),
-        "integer" => v.is_i64() || v.is_u64(),
-        "number" => v.is_number(),
-        _ => false,
-    }
+/// Every violation of `v` against `schema`, as `path: message`.
+fn violations(schema: &jsonschema::Validator, v: &Value) -> Vec<String> {
+    schema
+        .iter_errors(v)
+        .map(|e| format!("{}: {e}", e.instance_path()))
+        .collect()
 }
 
-/// A structural JSON Schema check (the subset the document uses).
-fn check(doc: &Value, schema: &Value, v: &Value, path: &str, errs: &mut Vec<String>) {
-    if let Some(r) = schema["$ref"].as_str() {
-        return check(doc, resolve(doc, r), v, path, errs);
-    }
-    if let Some(one) = schema["oneOf"].as_array() {
-        if let Some(prop) = schema["discriminator"]["propertyName"].as_str() {
-            let tag = v[prop].as_str().unwrap_or("");
-            match schema["discriminator"]["mapping"][tag].as_str() {
-                Some(r) => check(doc, resolve(doc, r), v, path, errs),
-                None => errs.push(format!(
-                    "{path}.{prop}: `{tag}` not in the discriminator mapping"
-                )),
-            }
-        } else {
-            let n = one
-                .iter()
-                .filter(|s| {
-                    let mut e = Vec::new();
-                    check(doc, s, v, path, &mut e);
-                    e.is_empty()
-                })
-                .count();
-            if n != 1 {
-                errs.push(format!("{path}: matches {n} of oneOf"));
-            }
-        }
-        return;
-    }
-    let types: Vec<&str> = match &schema["type"] {
-        Value::String(t) => vec![t.as_str()],
-        Value::Array(a) => a.iter().filter_map(Value::as_str).collect(),
-        _ => vec![],
-    };
-    if !types.is_empty() && !types.iter().any(|t| type_ok(t, v)) {
-        errs.push(format!("{path}: {v} is not of type {types:?}"));
-        return;
-    }
-    if let Some(c) = schema.get("const") {
-        if c != v {
-            errs.push(format!("{path}: {v} != const {c}"));
-        }
-    }
-    if let Some(e) = schema["enum"].as_array() {
-        if !e.contains(v) {
-            errs.push(format!("{path}: {v} not in enum {e:?}"));
-        }
-    }
-    if let (Some(x), Some(min)) = (v.as_f64(), schema["minimum"].as_f64()) {
-        if x < min {
-            errs.push(format!("{path}: {x} < minimum {min}"));
-        }
-    }
-    if let (Some(x), Some(max)) = (v.as_f64(), schema["maximum"].as_f64()) {
-        if x > max {
-            errs.push(format!("{path}: {x} > maximum {max}"));
-        }
-    }
-    if let Some(obj) = v.as_object() {
-        for r in schema["required"].as_array().into_iter().flatten() {
-            let r = r.as_str().unwrap_or("");
-            if !obj.contains_key(r) {
-                errs.push(format!("{path}: missing required `{r}`"));
-            }
-        }
-        let props = schema["properties"].as_object();
-        for (k, val) in obj {
-            let sub = format!("{path}.{k}");
-            match props.and_then(|p| p.get(k)) {
-                Some(s) => check(doc, s, val, &sub, errs),
-                None => match &schema["additionalProperties"] {
-                    Value::Bool(false) => errs.push(format!("{sub}: not allowed by the schema")),
-                    s @ Value::Object(_) => check(doc, s, val, &sub, errs),
-                    _ => {}
-                },
-            }
-        }
-    }
-    if let Some(arr) = v.as_array() {
-        if let Some(n) = schema["minItems"].as_u64() {
-            if (arr.len() as u64) < n {
-                errs.push(format!("{path}: fewer than {n} items"));
-            }
-        }
-        if let Some(n) = schema["maxItems"].as_u64() {
-            if (arr.len() as u64) > n {
-                errs.push(format!("{path}: more than {n} items"));
-            }
-        }
-        if schema["items"].is_object() {
-            for (i, x) in arr.iter().enumerate() {
-                check(doc, &schema["items"], x, &format!("{path}[{i}]"), errs);
-            }
-        }
-    }
-}
-
-fn validate_spec(doc: &Value, v: &Value) -> Vec<String> {
-    let mut errs = Vec::new();
-    check(
-        doc,
-        &json!({"$ref": "#/components/schemas/StudySpec"}),
-        v,
-        "$",
-        &mut errs,
-    );
-    errs
+fn validate(doc: &Value, name: &str, v: &Value) -> Vec<String> {
+    violations(&validator(doc, name), v)
 }
 
 fn tiny_specs() -> Vec<Value> {
@@ -147,96 +43,235 @@ fn tiny_specs() -> Vec<Value> {
         json!({"kind":"sweep","model":"scm","mode":"steady_state","speeds_mph":{"from":8,"to":25,"step":0.05},"duration_s":30,"steady":{"block_cycles":4}}),
         json!({"kind":"sensitivity","speeds_mph":{"from":14,"to":16,"step":1},"duration_s":1,"parameters":{"k":[40000,50000]},"morris":{"ranges":{"k":[30000,50000]},"trajectories":2}}),
         json!({"kind":"optimize","preset":"group1","objective":"min_wheel_load","method":"nelder_mead","constraints":[{"quantity":"static_deflection_in","max":2.5}]}),
+        json!({"kind":"simulate","speed_mph":15,"vehicle_preset":"appendix_viii","vehicle":{"k":40000}}),
+    ]
+}
+
+/// A small study of every kind (seconds each), run through the real server.
+fn one_of_every_kind() -> Vec<Value> {
+    vec![
+        json!({"kind":"simulate","model":"mcm","speed_mph":15,"duration_s":2,"initial":"unloaded"}),
+        json!({"kind":"sweep","model":"mcm","speeds_mph":{"from":10,"to":20,"step":5},"duration_s":3}),
+        json!({"kind":"sweep","model":"scm","mode":"steady_state","speeds_mph":{"from":10,"to":16,"step":3}}),
+        json!({"kind":"sensitivity","model":"mcm","speeds_mph":{"from":12,"to":18,"step":3},"duration_s":3,"parameters":{"c_t":[400],"k":[35000]}}),
+        json!({"kind":"sensitivity","model":"mcm","speeds_mph":{"from":12,"to":18,"step":3},"duration_s":3,"morris":{"ranges":{"k":[30000,60000],"c_t":[0,600]},"trajectories":2,"levels":4,"seed":1}}),
+        json!({"kind":"optimize","model":"mcm","preset":"group1","method":"pattern_search","speeds_mph":{"from":12,"to":18,"step":3},"duration_s":3,"max_evaluations":6}),
+        json!({"kind":"stochastic","model":"scm","speed_mph":17,"track_psd":{"h":0.05},"frequency":{"from_rad_s":0.05,"to_rad_s":25,"points":20}}),
+        json!({"kind":"stochastic","model":"scm","speeds_mph":{"from":5,"to":20,"step":5},"track_psd":{"h":0.05}}),
+        json!({"kind":"stochastic_optimize","model":"scm","speed_mph":17,"method":"rotating_coordinates","design":{"k":[20000,60000],"c_t":[0,800]},"max_evaluations":6}),
+        json!({"kind":"monte_carlo","model":"scm","speed_mph":17,"realizations":4,"duration_s":40,"seed":1,"track_psd":{"h":1.0}}),
+        json!({"kind":"periodic_response","speeds_mph":{"from":11.5,"to":25},"continuation":{"max_points":6}}),
+        json!({"kind":"fleet","model":"mcm","speeds_mph":{"from":14,"to":18,"step":2},"duration_s":3,
+               "uncertain":{"f_t":{"dist":"uniform","low":6000,"high":10000}},"samples":4}),
+        json!({"kind":"sobol","model":"mcm","speeds_mph":{"from":16,"to":18,"step":2},"duration_s":3,
+               "uncertain":{"f_t":{"dist":"uniform","low":6000,"high":10000},"k":{"dist":"normal","sd":2000}},
+               "base_samples":8,"bootstrap":20}),
     ]
 }
 
 #[test]
-fn every_example_spec_validates_against_the_document() {
+fn every_example_spec_and_its_effective_inputs_validate_against_the_document() {
+    // What a client sends, and what a result echoes as `inputs` (every default filled in).
     let doc = doc();
+    let spec = validator(&doc, "StudySpec");
     let examples = rockstudy::study::examples();
     assert!(!examples.is_empty());
-    for (name, spec) in examples {
-        rockstudy::StudySpec::from_value(spec.clone()).expect("library accepts the example");
-        let errs = validate_spec(&doc, &spec);
-        assert!(errs.is_empty(), "example {name}: {errs:?}");
-    }
-    for spec in tiny_specs() {
-        rockstudy::StudySpec::from_value(spec.clone()).expect("library accepts");
-        let errs = validate_spec(&doc, &spec);
-        assert!(errs.is_empty(), "{spec}: {errs:?}");
-    }
-}
-
-#[test]
-fn every_examples_effective_inputs_validate_against_the_document() {
-    // What a result echoes as `inputs` (Result.inputs: StudySpec) is a spec the
-    // document accepts, every default filled in.
-    let doc = doc();
     let mut all = Vec::new();
-    for (name, spec) in rockstudy::study::examples() {
-        let parsed = rockstudy::StudySpec::from_value(spec).expect("valid example");
+    let named = examples
+        .into_iter()
+        .map(|(n, s)| (n.to_string(), s))
+        .chain(tiny_specs().into_iter().map(|s| (s.to_string(), s)));
+    for (name, raw) in named {
+        let parsed = rockstudy::StudySpec::from_value(raw.clone())
+            .unwrap_or_else(|e| panic!("the library rejects {name}: {e}"));
         let inputs = serde_json::to_value(&*parsed).unwrap();
-        for e in validate_spec(&doc, &inputs) {
-            all.push(format!("{name}: {e}"));
+        for e in violations(&spec, &raw) {
+            all.push(format!("{name} (as written): {e}"));
+        }
+        for e in violations(&spec, &inputs) {
+            all.push(format!("{name} (effective inputs): {e}"));
         }
     }
     assert!(all.is_empty(), "{all:#?}");
 }
 
 #[test]
-fn the_schema_checker_rejects_what_the_library_rejects_structurally() {
+fn the_validator_rejects_what_the_library_rejects_structurally() {
     let doc = doc();
+    let spec = validator(&doc, "StudySpec");
     for bad in [
         json!({"kind":"teleport"}),
+        json!({"speed_mph":15}),
         json!({"kind":"simulate"}),
         json!({"kind":"simulate","speed_mph":"fast"}),
+        json!({"kind":"simulate","speed_mph":15,"bogus":1}),
         json!({"kind":"simulate","speed_mph":15,"vehicle":{"mass":1}}),
+        json!({"kind":"simulate","speed_mph":15,"vehicle":{"k":"stiff"}}),
+        json!({"kind":"simulate","speed_mph":15,"vehicle_preset":"appendix_x"}),
+        json!({"kind":"simulate","speed_mph":15,"model":"xyz"}),
+        json!({"kind":"simulate","speed_mph":15,"initial":{"x":[0,0,0,0,0,0],"w":[]}}),
         json!({"kind":"sweep","speeds_mph":{"from":1,"to":2}}),
         json!({"kind":"sweep","speeds_mph":[10, 11, 12]}),
-        json!({"kind":"simulate","speed_mph":15,"model":"xyz"}),
+        json!({"kind":"sweep","speeds_mph":{"from":"8","to":25,"step":1}}),
+        json!({"kind":"fleet","uncertain":{"k":{"dist":"cauchy","scale":1}}}),
+        json!({"kind":"sobol","uncertain":{"k":{"dist":"uniform","low":1}}}),
     ] {
-        assert!(!validate_spec(&doc, &bad).is_empty(), "{bad} passed");
-        assert!(rockstudy::StudySpec::from_value(bad.clone()).is_err());
+        assert!(
+            rockstudy::StudySpec::from_value(bad.clone()).is_err(),
+            "the library accepts {bad}"
+        );
+        assert!(!violations(&spec, &bad).is_empty(), "{bad} passed");
     }
+    // And what it accepts passes.
+    assert!(violations(&spec, &quick_spec()).is_empty());
 }
 
 #[test]
-fn the_kind_enum_and_vehicle_schema_match_the_library() {
+fn the_kind_enum_and_discriminators_match_the_library() {
     let doc = doc();
-    let kinds: Vec<&str> = doc["components"]["schemas"]["Kind"]["enum"]
+    let schemas = &doc["components"]["schemas"];
+    let kinds: Vec<&str> = schemas["Kind"]["enum"]
         .as_array()
         .unwrap()
         .iter()
         .filter_map(Value::as_str)
         .collect();
     assert_eq!(kinds, rockstudy::study::KINDS);
-    let mapping = doc["components"]["schemas"]["StudySpec"]["discriminator"]["mapping"]
-        .as_object()
-        .unwrap();
-    let mut mapped: Vec<&str> = mapping.keys().map(String::as_str).collect();
-    let mut lib = rockstudy::study::KINDS.to_vec();
-    mapped.sort();
-    lib.sort();
-    assert_eq!(mapped, lib);
+    let lib: BTreeSet<&str> = rockstudy::study::KINDS.iter().copied().collect();
+    for name in ["StudySpec", "Result"] {
+        let mapping = schemas[name]["discriminator"]["mapping"]
+            .as_object()
+            .unwrap_or_else(|| panic!("{name} has no discriminator mapping"));
+        let mapped: BTreeSet<&str> = mapping.keys().map(String::as_str).collect();
+        assert_eq!(mapped, lib, "{name}");
+        assert_eq!(
+            schemas[name]["oneOf"].as_array().map(Vec::len),
+            Some(lib.len()),
+            "{name}"
+        );
+        // Each mapped schema requires its own tag.
+        for (kind, r) in mapping {
+            let target = doc
+                .pointer(r.as_str().unwrap().trim_start_matches('#'))
+                .unwrap();
+            assert_eq!(
+                target["properties"]["kind"]["const"], *kind,
+                "{name} {kind}"
+            );
+        }
+    }
     let vehicle = serde_json::to_value(rockstudy::params::VehicleParams::default()).unwrap();
-    let mut errs = Vec::new();
-    check(
-        &doc,
-        &json!({"$ref":"#/components/schemas/VehicleParams"}),
-        &vehicle,
-        "$",
-        &mut errs,
-    );
-    assert!(errs.is_empty(), "{errs:?}");
-    let props = doc["components"]["schemas"]["VehicleParams"]["properties"]
-        .as_object()
-        .unwrap();
+    assert!(validate(&doc, "VehicleParams", &vehicle).is_empty());
+    let props = schemas["VehicleParams"]["properties"].as_object().unwrap();
     for k in props.keys() {
         assert!(
             vehicle.get(k).is_some(),
             "documented vehicle field {k} does not exist"
         );
     }
+    assert_eq!(props.len(), vehicle.as_object().unwrap().len());
+}
+
+#[tokio::test]
+async fn real_responses_of_every_kind_validate_against_the_document() {
+    let doc = doc();
+    let result = validator(&doc, "Result");
+    let study = validator(&doc, "Study");
+    let specs = one_of_every_kind();
+    let covered: BTreeSet<&str> = specs.iter().filter_map(|s| s["kind"].as_str()).collect();
+    let lib: BTreeSet<&str> = rockstudy::study::KINDS.iter().copied().collect();
+    assert_eq!(covered, lib, "a kind has no case here");
+
+    let s = TestServer::spawn().await;
+    let mut all = Vec::new();
+    let mut ids = Vec::new();
+    for spec in &specs {
+        let r = s.submit(spec).await;
+        let status = r.status().as_u16();
+        let accepted: Value = r.json().await.unwrap();
+        assert_eq!(status, 202, "{spec}: {accepted}");
+        for e in validate(&doc, "Accepted", &accepted) {
+            all.push(format!("Accepted: {e}"));
+        }
+        ids.push(accepted["id"].as_str().unwrap().to_string());
+    }
+    for (id, spec) in ids.iter().zip(&specs) {
+        let kind = spec["kind"].as_str().unwrap();
+        let st = s.wait_terminal(id, Duration::from_secs(300)).await;
+        assert_eq!(st["status"], "succeeded", "{spec}: {st}");
+        for e in violations(&study, &s.study(id).await) {
+            all.push(format!("{kind} Study: {e}"));
+        }
+        let body = s.get_json(&format!("/v1/studies/{id}/result")).await;
+        assert_eq!(body["kind"], kind);
+        for e in violations(&result, &body) {
+            all.push(format!("{kind} Result: {e}"));
+        }
+        // The kind's own result schema, directly (the oneOf above would also pass a
+        // result that matched another kind's).
+        let own = doc["components"]["schemas"]["Result"]["discriminator"]["mapping"][kind]
+            .as_str()
+            .unwrap()
+            .rsplit('/')
+            .next()
+            .unwrap()
+            .to_string();
+        for e in validate(&doc, &own, &body) {
+            all.push(format!("{kind} {own}: {e}"));
+        }
+        // The output is typed: it has required members, and a result without one fails.
+        let output = doc["components"]["schemas"][&own]["allOf"][0]["$ref"]
+            .as_str()
+            .and_then(|r| doc.pointer(r.trim_start_matches('#')))
+            .unwrap_or_else(|| panic!("{own} has no output schema"));
+        let required: Vec<&str> = output["required"]
+            .as_array()
+            .map(|a| a.iter().filter_map(Value::as_str).collect())
+            .unwrap_or_default();
+        assert!(!required.is_empty(), "{kind}: the output requires nothing");
+        for member in required {
+            let mut broken = body.clone();
+            broken.as_object_mut().unwrap().remove(member);
+            assert!(
+                !violations(&result, &broken).is_empty(),
+                "{kind}: a result without `{member}` passed"
+            );
+        }
+        let chunks = s.get_json(&format!("/v1/studies/{id}/chunks")).await;
+        for e in validate(&doc, "ChunkList", &chunks) {
+            all.push(format!("{kind} ChunkList: {e}"));
+        }
+    }
+    for e in validate(
+        &doc,
+        "StudyPage",
+        &s.get_json("/v1/studies?limit=500").await,
+    ) {
+        all.push(format!("StudyPage: {e}"));
+    }
+    for e in validate(&doc, "NodeList", &s.get_json("/v1/nodes").await) {
+        all.push(format!("NodeList: {e}"));
+    }
+    let r = s.submit(&json!({"kind":"simulate","speed_mph":-1})).await;
+    assert_eq!(r.status().as_u16(), 422);
+    for e in validate(&doc, "Problem", &r.json::<Value>().await.unwrap()) {
+        all.push(format!("Problem: {e}"));
+    }
+    // A result that lost a required member, or carries a wrong type, is refused.
+    let body = s.get_json(&format!("/v1/studies/{}/result", ids[0])).await;
+    let mut broken = body.clone();
+    broken.as_object_mut().unwrap().remove("inputs");
+    assert!(
+        !violations(&result, &broken).is_empty(),
+        "missing inputs passed"
+    );
+    let mut broken = body;
+    broken["kind"] = json!("sweep");
+    assert!(
+        !violations(&result, &broken).is_empty(),
+        "a simulate result passed as a sweep"
+    );
+    assert!(all.is_empty(), "{all:#?}");
 }
 
 #[test]
@@ -321,6 +356,9 @@ async fn reference_routes_health_metrics_and_openapi() {
     assert_eq!(s.get_json("/readyz").await["status"], "ready");
     let served = s.get_json("/openapi.json").await;
     assert_eq!(served, doc());
+    let checked_in: Value = serde_json::from_str(include_str!("../../openapi/openapi.json"))
+        .expect("openapi/openapi.json");
+    assert_eq!(served, checked_in, "openapi/openapi.json is stale");
     let r = s.get("/metrics").await;
     assert!(r.headers()["content-type"]
         .to_str()

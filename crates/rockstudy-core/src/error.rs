@@ -3,7 +3,7 @@
 use serde::Serialize;
 
 /// One invalid input field: the JSON path of the field and what is wrong with it.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct FieldError {
     /// JSON path of the offending field, e.g. `vehicle.m_c` or `speeds_mph.step`.
     pub field: String,

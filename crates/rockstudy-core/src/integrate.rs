@@ -43,7 +43,7 @@ pub enum Scheme {
 }
 
 /// Statistics of one integration.
-#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, serde::Serialize, schemars::JsonSchema)]
 pub struct Stats {
     pub steps: u64,
     pub rejected: u64,

@@ -9,7 +9,9 @@ use serde::{Deserialize, Serialize};
 use crate::error::Validator;
 
 /// Where the SCM's gib stop (Table 5.1 spring 6) acts.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum ScmGib {
     /// Between car body and bolster at the side-bearing level, z₆ = Y_c + b2θ_c − Y_t + C2θ_t
@@ -22,7 +24,7 @@ pub enum ScmGib {
 }
 
 /// Parameters of the car, trucks and suspension. JSON names are the seed's symbols in snake_case.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct VehicleParams {
     /// Car body mass M_c [lbf·s²/in] (per truck: the planar model carries half the car).
@@ -142,7 +144,7 @@ impl Default for VehicleParams {
 
 /// A named parameter set of the seed (`"vehicle_preset"` in a spec, `GET /v1/vehicles/{preset}`).
 /// The `vehicle` object of a spec overrides single fields on top of it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum VehiclePreset {
     /// Table IV.1, the 100-ton car of the deterministic chapters 4–6 ([`VehicleParams::default`]).

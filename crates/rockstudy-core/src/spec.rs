@@ -7,7 +7,9 @@ use serde::{Deserialize, Serialize};
 use crate::error::Validator;
 
 /// Which vehicle model a study runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum ModelKind {
     /// Multiconfiguration model (ch. 4): 3–4 DOF per configuration, massless wheelsets.
@@ -29,7 +31,9 @@ impl ModelKind {
 }
 
 /// Time integration method.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Method {
     /// Classical fourth-order Runge–Kutta with a fixed step (the seed's method); switching
@@ -41,7 +45,9 @@ pub enum Method {
 }
 
 /// Friction law of the suspension and stabilizer friction elements.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum FrictionModel {
     /// Exact Coulomb friction: event-driven stick and slip (`stick_slip`).
@@ -52,7 +58,7 @@ pub enum FrictionModel {
 }
 
 /// Solver options; echoed in every result.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct SolverSpec {
     pub method: Method,
@@ -112,7 +118,7 @@ impl SolverSpec {
 }
 
 /// Pass/fail thresholds of the run criteria check.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct CriteriaSpec {
     /// Maximum allowed car body roll angle, peak to peak [deg] (AAR M-1001 ch. XI: 6°).
@@ -156,7 +162,7 @@ impl CriteriaSpec {
 }
 
 /// State the run starts from.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 #[serde(untagged)]
 pub enum InitialCondition {
     /// A named start (`"static_equilibrium"`, `"level_equilibrium"`, `"unloaded"`).
@@ -166,7 +172,7 @@ pub enum InitialCondition {
 }
 
 /// The named starts.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum StartKind {
     /// Static equilibrium on the rails as they are at t = 0, moving with them: every
@@ -182,7 +188,7 @@ pub enum StartKind {
 
 /// An explicit start state: coordinates and velocities of the model (MCM
 /// [Z_c, Y_c, θ_c, Z_t, Y_t, θ_t], SCM the nine of `scm`), and the MCM's configuration.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct StartState {
     /// Coordinates [in, rad].

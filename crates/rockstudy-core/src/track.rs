@@ -12,7 +12,9 @@ use crate::error::Validator;
 pub const IN_PER_S_PER_MPH: f64 = 17.6;
 
 /// Shape of the rail profile over one rail length.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum TrackShape {
     /// Rectified sine rails, eq. 5.8.
@@ -26,7 +28,7 @@ pub enum TrackShape {
 
 /// Samples of a measured rail profile over one rail length, equally spaced in distance,
 /// periodic (the sample after the last is the first).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ProfileSamples {
     /// Right rail vertical Z_R [in].
@@ -39,7 +41,9 @@ pub struct ProfileSamples {
 }
 
 /// Alignment input added to the rails' lateral positions.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Alignment {
     /// Only `alignment_in` (eq. 5.8 form; 0 by default).
@@ -58,7 +62,7 @@ impl Alignment {
 }
 
 /// Track input spec (`track` in a study spec).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrackSpec {
     /// Rail length 2L [ft].

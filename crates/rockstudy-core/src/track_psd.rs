@@ -143,7 +143,7 @@ impl std::error::Error for TrackPsdError {}
 /// Fields as in the seed: `a` = A [in²·rad/s], `b` = B (dimensionless, rail-profile type),
 /// `omega_c` = Ω_C [rad/s], `omega_s` = Ω_S [rad/s], `h` (damping of the periodic peak,
 /// h ≤ 1 in the seed; h = 1 is eq. 3.6).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct PsdChannel {
     /// Roughness constant A [in²·rad/s].
     pub a: f64,
@@ -263,7 +263,7 @@ impl PsdChannel {
 /// The three channels of the seed's track input, in the order of eq. 3.13:
 /// u = [Z_cr, Z_v, Z_A] = [cross level (Z_R − Z_L)/2, vertical profile (Z_R + Z_L)/2,
 /// alignment Y].
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct TrackPsd {
     /// Cross level Z_cr.
     pub cross_level: PsdChannel,

@@ -78,7 +78,7 @@ pub async fn metrics(State(state): State<AppState>) -> Result<impl IntoResponse,
     ))
 }
 
-/// GET /openapi.json — openapi/openapi.yaml as JSON.
+/// GET /openapi.json — the generated OpenAPI document (openapi/openapi.json).
 pub async fn openapi() -> Result<Json<Value>, ApiError> {
     openapi::document()
         .map(|v| Json(v.clone()))

@@ -32,7 +32,7 @@ use crate::error::Validator;
 use crate::lyapunov::LyapunovError;
 
 /// Iteration settings.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct LinearizeOptions {
     /// Converged when every element's σ agrees with the σ its equivalent system implies

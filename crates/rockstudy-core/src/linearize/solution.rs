@@ -12,7 +12,7 @@ use super::sigma::Progress;
 use super::StochasticError;
 
 /// Statistics of one element at the solution.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct ElementStats {
     pub name: &'static str,
     pub law: &'static str,

@@ -14,7 +14,9 @@ use serde::{Deserialize, Serialize};
 /// | `TwoSidedPerRadS` | Φ(ω) = S(ω) / 2π | W / 2π | ∫_{−∞}^{∞} Φ dω |
 /// | `OneSidedPerRadS` | G(ω) = S(ω) / π | W / π | ∫_0^∞ G dω |
 /// | `OneSidedPerHz` | G(f) = 2 S(2πf) | 2 W | ∫_0^∞ G df |
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum PsdConvention {
     /// Two-sided, per rad/s, S(ω) = ∫ R(τ) e^(−jωτ) dτ (the seed's eqs. 3.8–3.9); the

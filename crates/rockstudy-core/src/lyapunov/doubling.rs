@@ -8,7 +8,7 @@ use super::error::{check_finite, check_shape, check_square, symmetric_part, Lyap
 use super::schur::RealSchur;
 
 /// Options of the doubling solver [`solve_continuous_lyapunov_doubling`].
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct DoublingOptions {
     /// Maximum number of doublings (each squares the discrete transition matrix).
     pub max_iterations: usize,

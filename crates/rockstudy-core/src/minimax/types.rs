@@ -11,7 +11,9 @@ use serde::{Deserialize, Serialize};
 /// follows kinks in any orientation with the fewest evaluations. Pattern search is the
 /// cheapest on smooth objectives and the only one that batches every move, but like any
 /// coordinate search it can stop short on a kink that no coordinate axis follows.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum OptMethod {
     /// Hooke–Jeeves pattern search: exploratory coordinate moves, pattern moves along the
@@ -34,7 +36,7 @@ pub enum OptMethod {
 }
 
 /// Options of one minimization; they apply to every start.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct OptOptions {
     /// Evaluation budget of each start (distinct points sent to the objective).
@@ -58,7 +60,7 @@ impl Default for OptOptions {
 }
 
 /// One evaluation record.
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, PartialEq, schemars::JsonSchema)]
 pub struct Evaluation {
     /// Index of the start this evaluation belongs to.
     pub start: usize,
@@ -75,7 +77,7 @@ pub struct Evaluation {
 }
 
 /// Why a start (or the whole minimization) stopped.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum StopReason {
     /// The step or simplex size fell below the tolerance.
@@ -87,7 +89,7 @@ pub enum StopReason {
 }
 
 /// The outcome of one start.
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, PartialEq, schemars::JsonSchema)]
 pub struct StartResult {
     /// Index of the start (0 is the caller's `x0`).
     pub start: usize,
@@ -104,7 +106,7 @@ pub struct StartResult {
 }
 
 /// The outcome of [`minimize`](super::minimize).
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, PartialEq, schemars::JsonSchema)]
 pub struct OptResult {
     /// Best point over all starts (earliest start wins ties).
     pub best_x: Vec<f64>,
@@ -148,7 +150,7 @@ impl<E: std::error::Error + 'static> std::error::Error for Aborted<E> {
 }
 
 /// One invalid input of a minimization, found by [`check_problem`](super::check_problem).
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, schemars::JsonSchema)]
 pub struct InputProblem {
     /// The offending input, e.g. `bounds[2]`, `x0`, `starts` or `options.tolerance`.
     pub field: String,

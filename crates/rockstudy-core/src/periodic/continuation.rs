@@ -72,7 +72,7 @@ pub struct CurvePoint<D> {
 }
 
 /// A bifurcation located between two points of the curve.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Bifurcation {
     /// "fold", "period_doubling", "neimark_sacker" or "branch_point" (a real multiplier
     /// through +1 where the speed keeps its direction).

@@ -152,7 +152,7 @@ impl Default for ShootingOptions {
 }
 
 /// What one orbit looks like (over its k periods).
-#[derive(Debug, Clone, Copy, Default, Serialize)]
+#[derive(Debug, Clone, Copy, Default, Serialize, schemars::JsonSchema)]
 pub struct OrbitMeasures {
     /// Amplitude of the θ_c component at the forcing frequency [deg].
     pub amplitude_deg: f64,

@@ -91,7 +91,7 @@ pub fn linearize<M: PeriodicModel>(
 }
 
 /// Floquet multipliers of a monodromy matrix and what they say.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Floquet {
     /// Multipliers as [re, im], by decreasing modulus (neutral ones included).
     pub multipliers: Vec<[f64; 2]>,

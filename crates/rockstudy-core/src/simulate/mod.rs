@@ -22,7 +22,7 @@ use crate::spec::{
 use crate::stick_slip::{FrictionLaw, Phases};
 
 /// Time series of one run, decimated to the output step; equal-length columns, `t_s` first.
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, Serialize, schemars::JsonSchema)]
 pub struct TimeSeries {
     pub t_s: Vec<f64>,
     pub theta_c_rad: Vec<f64>,
@@ -60,7 +60,7 @@ impl TimeSeries {
 }
 
 /// Where and when an extreme of the response happened.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Extreme {
     /// The extreme value (deg for roll angles, fraction of static for wheel loads).
     pub value: f64,
@@ -72,7 +72,7 @@ pub struct Extreme {
 }
 
 /// Extremes behind the criteria.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Extremes {
     /// Largest θ_c [deg].
     pub max_rock_angle: Extreme,
@@ -86,7 +86,7 @@ pub struct Extremes {
 
 /// Pass/fail of the run criteria (docs/MODEL.md §7), on the response after the settling
 /// time; the whole run's verdict is kept beside it.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Criteria {
     /// Start of the evaluated window [s] (0 = the whole run).
     pub settle_s: f64,
@@ -109,7 +109,7 @@ pub struct Criteria {
 }
 
 /// Amplitude and phase of the fundamental of θ_c relative to the cross level.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct SteadyState {
     /// Cycles of the input the estimate is taken over (the last ones of the run).
     pub cycles: u32,
@@ -122,7 +122,7 @@ pub struct SteadyState {
 }
 
 /// Summary measures of one run over a window (computed over every integration step).
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Measures {
     pub max_abs_rock_angle_rad: f64,
     pub max_abs_rock_angle_deg: f64,
@@ -141,7 +141,7 @@ pub struct Measures {
 }
 
 /// The convergence check: a second run with a coarser solver, and how far apart they are.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct ConvergenceCheck {
     /// The check run: "rk4 at twice the step" or "dopri5 at ten times the tolerances"; when
     /// that disagrees, "rk4 at half the step" or "dopri5 at a tenth of the tolerances"
@@ -161,7 +161,7 @@ pub struct ConvergenceCheck {
 }
 
 /// How the run was integrated and how sure its numbers are.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Numerics {
     pub method: Method,
     pub friction: FrictionModel,
@@ -189,7 +189,7 @@ pub struct Numerics {
 }
 
 /// Result of `kind: "simulate"`.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct SimulateResult {
     pub model: ModelKind,
     pub speed_mph: f64,

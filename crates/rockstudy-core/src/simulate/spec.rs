@@ -11,7 +11,7 @@ use crate::spec::{
 use crate::track::TrackSpec;
 
 /// `kind: "simulate"` — one time-domain run at one speed.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SimulateSpec {
     #[serde(default)]

@@ -25,7 +25,7 @@ use crate::uq::stats::{quantile, wilson};
 /// Most cars in one fleet study.
 pub const MAX_SAMPLES: usize = 5000;
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FleetSpec {
     #[serde(default)]
@@ -184,7 +184,7 @@ impl FleetSpec {
 }
 
 /// One speed of a fleet.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct FleetPoint {
     pub speed_mph: f64,
     /// Fraction of cars whose settled roll peak to peak exceeds the criterion.
@@ -197,7 +197,7 @@ pub struct FleetPoint {
     pub min_wheel_load_quantiles: Quantiles,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Quantiles {
     pub p05: f64,
     pub p50: f64,
@@ -215,7 +215,7 @@ impl Quantiles {
 }
 
 /// The speed where a criterion is most likely exceeded.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct HighestRisk {
     pub speed_mph: f64,
     pub p: f64,
@@ -225,7 +225,7 @@ pub struct HighestRisk {
 }
 
 /// Result of `kind: "fleet"`.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct FleetResult {
     pub samples: usize,
     pub sampling: Sampling,

@@ -3,6 +3,7 @@
 //! dispatches to it; adding a kind is its module plus one line of the `studies!`
 //! registration in [`registry`](super::registry).
 
+use schemars::JsonSchema;
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 
@@ -12,13 +13,18 @@ use crate::study::fanout::{self, Batches, Task, TaskOutput};
 use crate::study::RunContext;
 
 /// One study kind: its spec type implements this.
-pub trait Study: Clone + std::fmt::Debug + PartialEq + Serialize + DeserializeOwned {
+///
+/// The spec's [`JsonSchema`] (what it deserializes from) and the output's (what it
+/// serializes to) are the kind's OpenAPI schemas (the service's `openapi` module).
+pub trait Study:
+    Clone + std::fmt::Debug + PartialEq + Serialize + DeserializeOwned + JsonSchema
+{
     /// The `kind` tag of the spec document.
     const KIND: &'static str;
     /// The vehicle preset the spec starts from when it names none (docs/MODEL.md §2.1).
     const PRESET: VehiclePreset = VehiclePreset::AppendixIv;
     /// The result document (serialized as the stored result, without `kind`).
-    type Output: Serialize;
+    type Output: Serialize + JsonSchema;
 
     /// Check every value (paths relative to the spec); all violations at once.
     fn validate(&self, v: &mut Validator);

@@ -27,7 +27,7 @@ use std::sync::Mutex;
 pub use fanout::{run_task, task_simulations, Executor, LocalExecutor, Task, TaskOutput, Variant};
 pub use kind::Study;
 pub use optimize::OptimizeSpec;
-pub use registry::{StudySpec, ValidSpec, KINDS, MAX_SIMULATIONS};
+pub use registry::{output_schemas, StudySpec, ValidSpec, KINDS, MAX_SIMULATIONS};
 pub use sensitivity::SensitivitySpec;
 pub use sweep::SweepSpec;
 

@@ -17,7 +17,9 @@ use crate::study::{RunContext, Study};
 use crate::track::TrackSpec;
 
 /// What is minimized (the max over the speed range of a measure).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Measure {
     /// Max |θ_c| [rad] (the seed's objective E).
@@ -50,7 +52,7 @@ impl Measure {
 }
 
 /// Ready-made design groups of §6.4.2 (bounds chosen in docs/MODEL.md § Optimization).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Preset {
     /// Z1 = [K, K_h, F_t], the existing suspension.
@@ -101,7 +103,7 @@ impl Preset {
 }
 
 /// An explicit constraint on a derived quantity.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Constraint {
     pub quantity: ConstraintQuantity,
@@ -112,7 +114,7 @@ pub struct Constraint {
 }
 
 /// Quantities a constraint may bound.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum ConstraintQuantity {
     /// Static deflection of the vertical spring groups (M_c + M_t) g / 2K [in].
@@ -136,7 +138,7 @@ impl Constraint {
 }
 
 /// `kind: "optimize"`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct OptimizeSpec {
     #[serde(default)]
@@ -334,7 +336,7 @@ pub(crate) fn validate_search(
 }
 
 /// One objective evaluation of the history.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct HistoryRow {
     /// Evaluation number over the whole study (every start), from 1.
     pub evaluation: usize,
@@ -349,14 +351,14 @@ pub struct HistoryRow {
 }
 
 /// Best design found.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Best {
     pub params: BTreeMap<String, f64>,
     pub objective: f64,
 }
 
 /// Result of `kind: "optimize"`.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct OptimizeResult {
     pub method: OptMethod,
     pub objective_measure: Measure,

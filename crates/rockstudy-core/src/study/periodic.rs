@@ -15,7 +15,7 @@ use crate::track::TrackSpec;
 
 /// Speeds of the curve [mph]: it starts from the settled response at `from` and ends once
 /// past `to` (or back below `from`).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CurveSpeeds {
     pub from: f64,
@@ -32,7 +32,7 @@ impl Default for CurveSpeeds {
 }
 
 /// Shooting options (`shooting` in the spec).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct ShootingSpec {
     /// RK4 step [s]; default the model's (SCM 1 ms), rounded down to fill kT exactly.
@@ -60,7 +60,7 @@ impl Default for ShootingSpec {
 }
 
 /// Continuation options (`continuation` in the spec).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct ContinuationSpec {
     /// Arclength steps in weighted inches ⊕ mph: first, smallest, largest.
@@ -84,7 +84,9 @@ pub struct ContinuationSpec {
 }
 
 /// How the curve is traced (`continuation.method`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum CurveMethod {
     #[default]
@@ -110,7 +112,7 @@ impl Default for ContinuationSpec {
 }
 
 /// `kind: "periodic_response"`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PeriodicSpec {
     #[serde(default = "scm")]
@@ -226,7 +228,7 @@ impl PeriodicSpec {
 }
 
 /// One periodic orbit of the curve.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct ResponsePoint {
     pub speed_mph: f64,
     pub omega_rad_s: f64,
@@ -254,7 +256,7 @@ pub struct ResponsePoint {
 }
 
 /// A run of points of equal stability.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct ResponseBranch {
     pub stable: bool,
     /// Friction-locked orbits (every friction element stuck through the period: one of a
@@ -266,7 +268,7 @@ pub struct ResponseBranch {
 }
 
 /// The largest stable response in the range.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct WorstStable {
     pub speed_mph: f64,
     pub amplitude_deg: f64,
@@ -274,7 +276,7 @@ pub struct WorstStable {
 }
 
 /// Result of `kind: "periodic_response"`.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct PeriodicResult {
     pub model: ModelKind,
     pub period_multiple: u32,

@@ -123,6 +123,33 @@ macro_rules! studies {
             }
         }
 
+        /// One schema per kind (`oneOf`, told apart by the `kind` discriminator), each the
+        /// kind's spec with its `kind` tag and `vehicle_preset` (taken out before the
+        /// fields are decoded).
+        impl schemars::JsonSchema for StudySpec {
+            fn schema_name() -> std::borrow::Cow<'static, str> {
+                "StudySpec".into()
+            }
+
+            fn json_schema(g: &mut schemars::SchemaGenerator) -> schemars::Schema {
+                let kinds = vec![$((
+                    <$spec as Study>::KIND,
+                    <$spec as Study>::PRESET,
+                    g.subschema_for::<$spec>(),
+                )),+];
+                spec_one_of(g, kinds)
+            }
+        }
+
+        /// The schema of each kind's output (its result document without the `kind`,
+        /// `inputs` and `warnings` the run adds), in registration order.
+        pub fn output_schemas(g: &mut schemars::SchemaGenerator) -> Vec<(&'static str, schemars::Schema)> {
+            vec![$((
+                <$spec as Study>::KIND,
+                g.subschema_for::<<$spec as Study>::Output>(),
+            )),+]
+        }
+
         $(
             impl From<$spec> for StudySpec {
                 fn from(s: $spec) -> Self {
@@ -146,6 +173,79 @@ studies! {
     Sobol(SobolSpec),
 }
 
+/// The `StudySpec` schema: `oneOf` the kinds' spec schemas with a `kind` discriminator.
+/// Each kind's definition gets its `kind` (a constant, required) and `vehicle_preset`.
+fn spec_one_of(
+    g: &mut schemars::SchemaGenerator,
+    kinds: Vec<(&'static str, VehiclePreset, schemars::Schema)>,
+) -> schemars::Schema {
+    let preset = g.subschema_for::<VehiclePreset>().to_value();
+    let mut one_of = Vec::new();
+    let mut mapping = serde_json::Map::new();
+    for (kind, default, sub) in kinds {
+        let Some(r) = sub.get("$ref").and_then(Value::as_str).map(str::to_string) else {
+            one_of.push(sub.to_value());
+            continue;
+        };
+        let name = r.rsplit('/').next().unwrap_or_default().to_string();
+        if let Some(Value::Object(def)) = g.definitions_mut().get_mut(&name) {
+            tag_kind(def, kind, default, &preset);
+        }
+        one_of.push(serde_json::json!({ "$ref": r }));
+        mapping.insert(kind.to_string(), Value::String(r));
+    }
+    schemars::json_schema!({
+        "description": "A study, tagged by `kind`.",
+        "oneOf": one_of,
+        "discriminator": { "propertyName": "kind", "mapping": mapping },
+    })
+}
+
+/// Put `kind` (first, required) and `vehicle_preset` (after `vehicle`) into a kind's spec
+/// schema.
+fn tag_kind(
+    def: &mut serde_json::Map<String, Value>,
+    kind: &'static str,
+    default: VehiclePreset,
+    preset: &Value,
+) {
+    let mut props = serde_json::Map::new();
+    props.insert(
+        "kind".into(),
+        serde_json::json!({ "type": "string", "const": kind }),
+    );
+    let mut preset_schema = serde_json::json!({
+        "description": format!(
+            "Parameter set the `vehicle` fields override (default {}).",
+            default.name()
+        ),
+    });
+    if let (Some(obj), Value::Object(p)) = (preset_schema.as_object_mut(), preset) {
+        obj.extend(p.clone());
+    }
+    let old = match def.remove("properties") {
+        Some(Value::Object(m)) => m,
+        _ => serde_json::Map::new(),
+    };
+    let has_vehicle = old.contains_key("vehicle");
+    for (k, v) in old {
+        let after_vehicle = k == "vehicle";
+        props.insert(k, v);
+        if after_vehicle {
+            props.insert("vehicle_preset".into(), preset_schema.clone());
+        }
+    }
+    if !has_vehicle {
+        props.insert("vehicle_preset".into(), preset_schema);
+    }
+    def.insert("properties".into(), Value::Object(props));
+    let mut required = vec![Value::from("kind")];
+    if let Some(Value::Array(r)) = def.remove("required") {
+        required.extend(r);
+    }
+    def.insert("required".into(), Value::Array(required));
+}
+
 /// Upper bound of simulations in one study (each at most
 /// [`MAX_DURATION_S`](crate::spec::MAX_DURATION_S)).
 pub const MAX_SIMULATIONS: u64 = 2_000_000;
@@ -167,7 +267,7 @@ impl Serialize for StudySpec {
 /// [`study::run`](super::run) takes. It cannot be built any other way than through
 /// [`StudySpec::validated`] (or the parsers that call it), so holding one proves the checks
 /// passed.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 #[serde(transparent)]
 pub struct ValidSpec(StudySpec);
 

@@ -56,7 +56,7 @@ pub fn param_value(vehicle: &VehicleParams, track: &TrackSpec, name: &str) -> f6
 }
 
 /// Morris screening options.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct MorrisSpec {
     /// Parameter ranges [lo, hi].
@@ -78,7 +78,7 @@ fn default_levels() -> usize {
 }
 
 /// `kind: "sensitivity"`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SensitivitySpec {
     #[serde(default)]
@@ -221,7 +221,7 @@ impl SensitivitySpec {
 }
 
 /// One value of one parameter.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct ValueResult {
     pub value: f64,
     pub peak: Peak,
@@ -231,7 +231,7 @@ pub struct ValueResult {
 }
 
 /// All values of one parameter.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct ParameterResult {
     pub name: String,
     pub baseline_value: f64,
@@ -239,7 +239,7 @@ pub struct ParameterResult {
 }
 
 /// Flat row for tables and CSV.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Row {
     pub parameter: String,
     pub value: f64,
@@ -249,7 +249,7 @@ pub struct Row {
 }
 
 /// Morris elementary effects of one parameter on the peak angle [deg].
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct MorrisEffect {
     pub name: String,
     pub mu: f64,
@@ -258,7 +258,7 @@ pub struct MorrisEffect {
 }
 
 /// Morris screening result.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct MorrisResult {
     pub trajectories: usize,
     pub levels: usize,
@@ -268,7 +268,7 @@ pub struct MorrisResult {
 }
 
 /// Result of `kind: "sensitivity"`.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct SensitivityResult {
     pub baseline: Baseline,
     pub parameters: Vec<ParameterResult>,
@@ -280,7 +280,7 @@ pub struct SensitivityResult {
 }
 
 /// The baseline sweep.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Baseline {
     pub peak: Peak,
     pub points: Vec<SweepPoint>,

@@ -22,7 +22,9 @@ use crate::uq::stats::{sobol_indices, sobol_with_ci};
 use crate::uq::Distribution;
 
 /// The scalar a car is judged by, over the speed range.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum SobolMeasure {
     /// Largest settled roll peak to peak over the speeds [deg].
@@ -51,7 +53,7 @@ impl SobolMeasure {
     }
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SobolSpec {
     #[serde(default)]
@@ -144,7 +146,7 @@ impl SobolSpec {
 }
 
 /// One input's indices.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct SobolIndex {
     pub parameter: String,
     pub first_order: f64,
@@ -154,7 +156,7 @@ pub struct SobolIndex {
 }
 
 /// The indices from the first `base_samples` rows of the design.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct ConvergenceStep {
     pub base_samples: usize,
     pub first_order: BTreeMap<String, f64>,
@@ -162,7 +164,7 @@ pub struct ConvergenceStep {
 }
 
 /// Result of `kind: "sobol"`.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct SobolResult {
     pub measure: SobolMeasure,
     pub base_samples: usize,

@@ -15,7 +15,8 @@ use crate::study::{Counter, RunContext, Study};
 use crate::track::TrackSpec;
 
 /// An inclusive range of speeds [mph].
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, schemars::JsonSchema)]
+#[schemars(deny_unknown_fields)]
 pub struct SpeedRange {
     pub from: f64,
     pub to: f64,
@@ -103,7 +104,9 @@ impl SpeedRange {
 }
 
 /// Sweep mode.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum SweepMode {
     #[default]
@@ -112,7 +115,7 @@ pub enum SweepMode {
 }
 
 /// Settling and jump criteria of steady-state sweeps.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct SteadyOptions {
     /// Input cycles per block; the amplitude of consecutive blocks is compared.
@@ -162,7 +165,7 @@ impl SteadyOptions {
 }
 
 /// `kind: "sweep"`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SweepSpec {
     #[serde(default)]
@@ -230,7 +233,7 @@ impl SweepSpec {
 }
 
 /// One speed of a sweep.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SweepPoint {
     pub speed_mph: f64,
     pub omega_rad_s: f64,
@@ -257,7 +260,7 @@ pub struct SweepPoint {
 }
 
 /// The convergence verdict of one point (see `simulate::Numerics`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct PointNumerics {
     /// The check ran and the measures agree within `solver.convergence_tol`.
     pub converged: bool,
@@ -266,7 +269,7 @@ pub struct PointNumerics {
 }
 
 /// The convergence verdicts of a study's points, aggregated.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct NumericsSummary {
     /// Every point was checked and converged.
     pub converged: bool,
@@ -352,7 +355,7 @@ impl SweepPoint {
 }
 
 /// The highest point of a sweep curve.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Peak {
     pub speed_mph: f64,
     pub omega_rad_s: f64,
@@ -361,14 +364,14 @@ pub struct Peak {
 }
 
 /// Steady-state branches.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Branches {
     pub up: Vec<SweepPoint>,
     pub down: Vec<SweepPoint>,
 }
 
 /// An amplitude discontinuity between neighbouring speeds of a branch.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Jump {
     pub branch: &'static str,
     pub from_speed_mph: f64,
@@ -380,7 +383,7 @@ pub struct Jump {
 }
 
 /// Result of `kind: "sweep"`.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct SweepResult {
     pub model: ModelKind,
     pub mode: SweepMode,
@@ -402,7 +405,7 @@ pub struct SweepResult {
 }
 
 /// A criterion that fails at one speed of a sweep.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Violation {
     /// `roll_peak_to_peak` (settled p-p roll above its maximum) or `wheel_load` (settled
     /// minimum wheel load below its fraction of static).

@@ -5,7 +5,9 @@ use serde::{Deserialize, Serialize};
 use crate::rng::Rng;
 
 /// How the cars of a fleet are drawn.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Sampling {
     /// Latin hypercube: each parameter's N strata hit once (lower variance of means and

@@ -13,7 +13,7 @@ use crate::error::Validator;
 /// One parameter's distribution. `mean` / `mode` default to the nominal value of the
 /// parameter (the spec's vehicle or track), so `{dist: "normal", sd: 2500}` is "the
 /// nominal car with a spread".
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "dist", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Distribution {
     /// Normal, truncated at the parameter's physical bound (see [`Marginal::value`]).
@@ -157,7 +157,7 @@ pub fn std_normal_cdf(z: f64) -> f64 {
 
 /// Rank correlations of pairs of parameters (Gaussian copula): `{"f_t,k": 0.5}`-style
 /// keys are awkward in JSON, so a list of `{between: [a, b], rho}`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Correlation {
     pub between: [String; 2],

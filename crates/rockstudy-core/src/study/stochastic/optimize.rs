@@ -23,7 +23,7 @@ use super::spec::{
 };
 
 /// `kind: "stochastic_optimize"` — minimax of max_ω S_θc(ω) (eq. 8.1).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct StochasticOptimizeSpec {
     #[serde(default = "scm")]
@@ -143,7 +143,7 @@ impl StochasticOptimizeSpec {
 }
 
 /// One evaluation of the stochastic optimization.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct StochasticHistoryRow {
     /// Evaluation number over the whole study (every start), from 1.
     pub evaluation: usize,
@@ -157,7 +157,7 @@ pub struct StochasticHistoryRow {
 }
 
 /// Result of `kind: "stochastic_optimize"`.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct StochasticOptimizeResult {
     pub method: OptMethod,
     pub speed_mph: f64,

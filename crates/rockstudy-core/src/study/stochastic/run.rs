@@ -16,7 +16,7 @@ use super::spec::{FrequencyGrid, StochasticSpec, TrackPsdSpec};
 
 /// Response PSD in the stated convention: integrating `rock_angle` (and `lateral`) over the
 /// abscissa of the convention (ω in rad/s, or f = ω/2π in Hz) gives the variance.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Psd {
     pub convention: PsdConvention,
     pub omega_rad_s: Vec<f64>,
@@ -28,7 +28,7 @@ pub struct Psd {
 }
 
 /// Probabilities from the Gaussian response.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Probabilities {
     /// Either side bearing in contact.
     pub side_bearing_contact: f64,
@@ -41,7 +41,7 @@ pub struct Probabilities {
 }
 
 /// Stationary response at one speed.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct StochasticPoint {
     pub speed_mph: f64,
     pub converged: bool,
@@ -67,7 +67,7 @@ pub struct StochasticPoint {
 }
 
 /// Result of `kind: "stochastic"`.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct StochasticResult {
     pub model: ModelKind,
     /// One speed: the point with its PSD and element statistics.

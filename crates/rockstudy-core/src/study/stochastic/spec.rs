@@ -15,7 +15,7 @@ use crate::track_psd::{
 };
 
 /// Track irregularity spectrum, eq. 3.7 with App. VIII's speed-dependent constants.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrackPsdSpec {
     /// Periodicity factor h: 1 = random only (eq. 3.6), small = strong periodic peak.
@@ -65,7 +65,9 @@ impl TrackPsdSpec {
 }
 
 /// Spacing of a frequency grid.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Spacing {
     #[default]
@@ -74,7 +76,7 @@ pub enum Spacing {
 }
 
 /// Frequency grid of the response PSD [rad/s].
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct FrequencyGrid {
     pub from_rad_s: f64,
@@ -127,7 +129,7 @@ impl FrequencyGrid {
 }
 
 /// `kind: "stochastic"`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct StochasticSpec {
     #[serde(default = "scm")]
