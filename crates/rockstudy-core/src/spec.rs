@@ -61,6 +61,8 @@ pub enum FrictionModel {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct SolverSpec {
+    /// RK4 (fixed step, switching events located inside the step) or Dormand–Prince 5(4)
+    /// with error control.
     pub method: Method,
     /// Friction law (default the exact Coulomb law).
     pub friction: FrictionModel,

@@ -25,6 +25,8 @@ use crate::uq::stats::{quantile, wilson};
 /// Most cars in one fleet study.
 pub const MAX_SAMPLES: usize = 5000;
 
+/// `kind: "fleet"` — the probability that a car of a varied fleet exceeds the criteria,
+/// per speed (docs/MODEL.md §14); every (car, speed) run is an independent task.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FleetSpec {

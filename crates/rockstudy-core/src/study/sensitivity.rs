@@ -63,6 +63,7 @@ pub struct MorrisSpec {
     pub ranges: BTreeMap<String, [f64; 2]>,
     #[serde(default = "default_trajectories")]
     pub trajectories: usize,
+    /// Grid levels of each input (even).
     #[serde(default = "default_levels")]
     pub levels: usize,
     #[serde(default)]

@@ -53,6 +53,9 @@ impl SobolMeasure {
     }
 }
 
+/// `kind: "sobol"` — first-order and total Sobol indices of a fleet measure over the speed
+/// range (Saltelli design, Saltelli 2010 / Jansen estimators, bootstrap intervals;
+/// docs/MODEL.md §14); runs `base_samples` × (inputs + 2) cars.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SobolSpec {
