@@ -70,6 +70,26 @@ fn one_of_every_kind() -> Vec<Value> {
 }
 
 #[test]
+fn the_document_is_valid_openapi_3_1() {
+    // The OpenAPI Initiative's schema of 3.1 documents (its `$id` names the version;
+    // Apache-2.0, from the OpenAPI-Specification repository), checked in.
+    let meta: Value = serde_json::from_str(include_str!("../data/openapi-3.1-schema.json"))
+        .expect("the OAS 3.1 schema");
+    let oas = jsonschema::draft202012::new(&meta).expect("the OAS 3.1 schema compiles");
+    let doc = doc();
+    let errs = violations(&oas, &doc);
+    assert!(
+        errs.is_empty(),
+        "not a valid OpenAPI 3.1 document: {errs:#?}"
+    );
+    // And it does catch a broken one.
+    let mut broken = doc.clone();
+    broken["info"].as_object_mut().unwrap().remove("title");
+    broken["paths"]["/v1/studies"]["post"]["parameters"][0]["in"] = json!("body");
+    assert!(violations(&oas, &broken).len() >= 2);
+}
+
+#[test]
 fn every_example_spec_and_its_effective_inputs_validate_against_the_document() {
     // What a client sends, and what a result echoes as `inputs` (every default filled in).
     let doc = doc();
