@@ -209,6 +209,9 @@ fn tag_kind(
     default: VehiclePreset,
     preset: &Value,
 ) {
+    if def.get("properties").and_then(|p| p.get("kind")).is_some() {
+        return;
+    }
     let mut props = serde_json::Map::new();
     props.insert(
         "kind".into(),

@@ -160,3 +160,40 @@ fn an_unknown_or_mistyped_preset_names_the_field() {
 fn trailing_garbage_is_rejected() {
     assert!(StudySpec::from_json_str(r#"{"kind":"simulate","speed_mph":15} x"#).is_err());
 }
+
+#[test]
+fn the_spec_schema_is_one_schema_per_kind_each_requiring_its_kind_tag() {
+    let mut g = schemars::SchemaGenerator::default();
+    let root = g.subschema_for::<StudySpec>();
+    // Asked twice, the kinds' schemas are tagged once.
+    let _ = g.subschema_for::<StudySpec>();
+    let defs = g.take_definitions(false);
+    assert!(root.get("$ref").is_some(), "{root:?}");
+    let spec = &defs["StudySpec"];
+    let mapping = spec["discriminator"]["mapping"].as_object().unwrap();
+    let kinds: Vec<&str> = mapping.keys().map(String::as_str).collect();
+    assert_eq!(kinds, KINDS);
+    assert_eq!(spec["oneOf"].as_array().unwrap().len(), KINDS.len());
+    for (kind, r) in mapping {
+        let name = r.as_str().unwrap().rsplit('/').next().unwrap();
+        let def = &defs[name];
+        assert_eq!(def["properties"]["kind"]["const"], *kind, "{name}");
+        assert!(def["properties"]["vehicle_preset"].is_object(), "{name}");
+        let required: Vec<&str> = def["required"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(Value::as_str)
+            .collect();
+        assert_eq!(
+            required.iter().filter(|r| **r == "kind").count(),
+            1,
+            "{name}: {required:?}"
+        );
+    }
+    let outputs = output_schemas(&mut g);
+    assert_eq!(
+        outputs.iter().map(|(k, _)| *k).collect::<Vec<_>>(),
+        KINDS.to_vec()
+    );
+}
