@@ -25,7 +25,9 @@ use crate::uq::stats::{quantile, wilson};
 /// Most cars in one fleet study.
 pub const MAX_SAMPLES: usize = 5000;
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// `kind: "fleet"` — the probability that a car of a varied fleet exceeds the criteria,
+/// per speed (docs/MODEL.md §14); every (car, speed) run is an independent task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FleetSpec {
     #[serde(default)]
@@ -184,7 +186,7 @@ impl FleetSpec {
 }
 
 /// One speed of a fleet.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct FleetPoint {
     pub speed_mph: f64,
     /// Fraction of cars whose settled roll peak to peak exceeds the criterion.
@@ -197,7 +199,7 @@ pub struct FleetPoint {
     pub min_wheel_load_quantiles: Quantiles,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Quantiles {
     pub p05: f64,
     pub p50: f64,
@@ -215,7 +217,7 @@ impl Quantiles {
 }
 
 /// The speed where a criterion is most likely exceeded.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct HighestRisk {
     pub speed_mph: f64,
     pub p: f64,
@@ -225,7 +227,7 @@ pub struct HighestRisk {
 }
 
 /// Result of `kind: "fleet"`.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct FleetResult {
     pub samples: usize,
     pub sampling: Sampling,

@@ -29,7 +29,7 @@ pub use fanout::{
 };
 pub use kind::Study;
 pub use optimize::OptimizeSpec;
-pub use registry::{StudySpec, ValidSpec, KINDS, MAX_SIMULATIONS};
+pub use registry::{output_schemas, StudySpec, ValidSpec, KINDS, MAX_SIMULATIONS};
 pub use sensitivity::SensitivitySpec;
 pub use sweep::SweepSpec;
 
