@@ -1097,8 +1097,24 @@ components:
         preset: { type: [string, "null"], enum: [group1, group1_soft, group1_hard, group2, group3, null] }
         objective:
           type: string
-          enum: [max_abs_rock_angle, peak_to_peak_rock_angle, min_wheel_load, max_side_bearing_force]
+          enum: [max_abs_rock_angle, peak_to_peak_rock_angle, min_wheel_load, max_side_bearing_force, fleet_exceedance]
           default: max_abs_rock_angle
+          description: "fleet_exceedance: the largest over the speeds of the fraction of a fleet around each candidate (`uncertain`, `fleet`) that exceeds the criterion (docs/MODEL.md §14)."
+        uncertain:
+          type: object
+          maxProperties: 40
+          description: "objective fleet_exceedance only: each parameter's spread about the candidate's value (a design variable's distribution moves with it)."
+          additionalProperties: { $ref: "#/components/schemas/Distribution" }
+        fleet:
+          type: object
+          additionalProperties: false
+          description: "objective fleet_exceedance only: the cars of every candidate's fleet (the same points of the unit cube for every candidate: common random numbers)."
+          properties:
+            samples: { type: integer, minimum: 2, maximum: 5000, default: 64 }
+            sampling: { $ref: "#/components/schemas/Sampling" }
+            seed: { type: integer, minimum: 0, default: 1 }
+            criterion: { $ref: "#/components/schemas/ExceedanceCriterion" }
+            correlations: { $ref: "#/components/schemas/Correlations" }
         constraints:
           type: array
           items: { $ref: "#/components/schemas/Constraint" }
@@ -1303,19 +1319,40 @@ components:
           maxProperties: 40
           description: Parameter (a vehicle parameter, cross_level_in or alignment_in) → its distribution.
           additionalProperties: { $ref: "#/components/schemas/Distribution" }
-        correlations:
-          type: array
-          description: Correlations of the normal scores (Gaussian copula); the matrix must be positive definite.
-          items:
-            type: object
-            additionalProperties: false
-            required: [between, rho]
-            properties:
-              between: { type: array, items: { type: string }, minItems: 2, maxItems: 2 }
-              rho: { type: number, exclusiveMinimum: -1, exclusiveMaximum: 1 }
+        correlations: { $ref: "#/components/schemas/Correlations" }
         samples: { type: integer, minimum: 2, maximum: 5000, default: 100 }
-        sampling: { type: string, enum: [latin_hypercube, random], default: latin_hypercube }
+        sampling: { $ref: "#/components/schemas/Sampling" }
         seed: { type: integer, minimum: 0, default: 1 }
+        rare_event:
+          type: object
+          additionalProperties: false
+          description: "Subset simulation (Au & Beck 2001; modified Metropolis in standard-normal space) of P(a car exceeds `criterion` at some speed of the range), for probabilities too small for `samples` cars; the result's `rare_event` gives p, its coefficient of variation cv and the levels. Each level's cars are tasks. samples_per_level × p0 must be a whole number of chains ≥ 2 dividing samples_per_level."
+          properties:
+            method: { type: string, enum: [subset_simulation], default: subset_simulation }
+            criterion: { $ref: "#/components/schemas/ExceedanceCriterion" }
+            samples_per_level: { type: integer, minimum: 20, maximum: 20000, default: 1000 }
+            p0: { type: number, minimum: 0.01, maximum: 0.5, default: 0.1 }
+            max_levels: { type: integer, minimum: 1, maximum: 20, default: 6 }
+    Sampling:
+      type: string
+      enum: [latin_hypercube, random, sobol]
+      default: latin_hypercube
+      description: "Design of the cars in the unit cube: Latin hypercube, independent uniform, or Owen-scrambled Sobol' points (seeded; best at a power-of-2 count)."
+    ExceedanceCriterion:
+      type: string
+      enum: [roll_peak_to_peak, wheel_load]
+      default: roll_peak_to_peak
+      description: "roll_peak_to_peak: settled roll p-p above criteria.max_roll_peak_to_peak_deg; wheel_load: settled minimum wheel load below criteria.min_wheel_load_fraction."
+    Correlations:
+      type: array
+      description: Correlations of the normal scores (Gaussian copula); the matrix must be positive definite.
+      items:
+        type: object
+        additionalProperties: false
+        required: [between, rho]
+        properties:
+          between: { type: array, items: { type: string }, minItems: 2, maxItems: 2 }
+          rho: { type: number, exclusiveMinimum: -1, exclusiveMaximum: 1 }
     SobolSpec:
       type: object
       additionalProperties: false
@@ -1340,9 +1377,17 @@ components:
           additionalProperties: { $ref: "#/components/schemas/Distribution" }
         measure: { type: string, enum: [max_roll_peak_to_peak, max_abs_rock_angle, min_wheel_load], default: max_roll_peak_to_peak }
         base_samples: { type: integer, minimum: 8, maximum: 65536, default: 256 }
-        sampling: { type: string, enum: [latin_hypercube, random], default: latin_hypercube }
+        sampling: { $ref: "#/components/schemas/Sampling" }
         bootstrap: { type: integer, minimum: 0, maximum: 10000, default: 200 }
         seed: { type: integer, minimum: 0, default: 1 }
+        morris:
+          type: object
+          additionalProperties: false
+          description: "Morris screening of the same inputs (grid levels at the centres of `levels` equiprobable strata of each marginal); the result's `morris` sets its μ* ranking beside the total indices (top_agrees, influential_agree, rank_correlation)."
+          properties:
+            trajectories: { type: integer, minimum: 1, maximum: 1000, default: 20 }
+            levels: { type: integer, minimum: 2, maximum: 20, multipleOf: 2, default: 4 }
+            seed: { type: integer, minimum: 0, default: 0 }
     Constraint:
       type: object
       additionalProperties: false

@@ -4,7 +4,8 @@
 //! is swept over the speed range (every (car, speed) run an independent task, so a
 //! cluster shares them), and per speed the fractions of cars past the roll and wheel-load
 //! criteria are reported with 95 % Wilson intervals, with quantiles of the response.
-//! docs/MODEL.md §14.
+//! Probabilities too small for N cars (≤ 1e-3) come from an optional subset simulation
+//! (`rare_event`), whose levels are successive batches of cars. docs/MODEL.md §14.
 
 use std::collections::BTreeMap;
 
@@ -19,7 +20,10 @@ use crate::study::sweep::{NumericsSummary, SpeedRange, SweepMode, SweepPoint, Sw
 use crate::study::{RunContext, Study};
 use crate::track::TrackSpec;
 use crate::uq::design::{self, Sampling};
-use crate::uq::dist::{copula_factor, correlate, Correlation, Distribution, Marginal};
+use crate::uq::dist::{
+    copula_factor, correlate, std_normal_cdf, Correlation, Distribution, Marginal,
+};
+use crate::uq::rare::{subset_simulation, SubsetEstimate, SubsetOptions};
 use crate::uq::stats::{quantile, wilson};
 
 /// Most cars in one fleet study.
@@ -57,6 +61,105 @@ pub struct FleetSpec {
     pub sampling: Sampling,
     #[serde(default = "default_seed")]
     pub seed: u64,
+    /// Subset simulation of the probability that a car exceeds a criterion at some speed
+    /// of the range, for probabilities too small for `samples` cars; none: not run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rare_event: Option<RareEventSpec>,
+}
+
+/// Which criterion an exceedance is of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Criterion {
+    /// Settled roll peak to peak above `criteria.max_roll_peak_to_peak_deg`.
+    #[default]
+    RollPeakToPeak,
+    /// Settled minimum wheel load below `criteria.min_wheel_load_fraction`.
+    WheelLoad,
+}
+
+impl Criterion {
+    /// g of a car's sweep and its limit, exceeded when g > limit: the worst roll peak to
+    /// peak over the speeds against its limit, or minus the lowest wheel load against
+    /// minus its limit.
+    pub(crate) fn g_and_limit(self, sweep: &[SweepPoint], c: &CriteriaSpec) -> (f64, f64) {
+        match self {
+            Criterion::RollPeakToPeak => (
+                sweep
+                    .iter()
+                    .map(|p| p.peak_to_peak_rock_angle_deg)
+                    .fold(f64::NEG_INFINITY, f64::max),
+                c.max_roll_peak_to_peak_deg,
+            ),
+            Criterion::WheelLoad => (
+                -sweep
+                    .iter()
+                    .map(|p| p.min_wheel_load_fraction)
+                    .fold(f64::INFINITY, f64::min),
+                -c.min_wheel_load_fraction,
+            ),
+        }
+    }
+
+    /// Whether the car's point at one speed exceeds the criterion.
+    pub(crate) fn exceeded(self, p: &SweepPoint, c: &CriteriaSpec) -> bool {
+        match self {
+            Criterion::RollPeakToPeak => {
+                p.peak_to_peak_rock_angle_deg > c.max_roll_peak_to_peak_deg
+            }
+            Criterion::WheelLoad => p.min_wheel_load_fraction < c.min_wheel_load_fraction,
+        }
+    }
+}
+
+/// How a rare event's probability is estimated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum RareEventMethod {
+    /// Subset simulation (Au & Beck 2001), modified Metropolis in standard-normal space.
+    #[default]
+    SubsetSimulation,
+}
+
+/// `rare_event` of a fleet: P(a car exceeds `criterion` at some speed of the range).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RareEventSpec {
+    #[serde(default)]
+    pub method: RareEventMethod,
+    #[serde(default)]
+    pub criterion: Criterion,
+    /// N: cars of every level.
+    #[serde(default = "default_samples_per_level")]
+    pub samples_per_level: usize,
+    /// Conditional probability of each intermediate level.
+    #[serde(default = "default_p0")]
+    pub p0: f64,
+    /// Most conditional levels after the Monte Carlo one.
+    #[serde(default = "default_max_levels")]
+    pub max_levels: usize,
+}
+
+fn default_samples_per_level() -> usize {
+    SubsetOptions::default().samples_per_level
+}
+
+fn default_p0() -> f64 {
+    SubsetOptions::default().p0
+}
+
+fn default_max_levels() -> usize {
+    SubsetOptions::default().max_levels
+}
+
+impl RareEventSpec {
+    pub fn options(&self) -> SubsetOptions {
+        SubsetOptions {
+            samples_per_level: self.samples_per_level,
+            p0: self.p0,
+            max_levels: self.max_levels,
+        }
+    }
 }
 
 fn default_samples() -> usize {
@@ -117,6 +220,14 @@ impl FleetSpec {
             .collect()
     }
 
+    /// The car (parameter values in name order) at a point `z` of the standard-normal
+    /// space of the inputs: u = Φ(z), then the copula and the marginals as for the design.
+    fn car_at(&self, z: &[f64], m: &[Marginal], l: Option<&nalgebra::DMatrix<f64>>) -> Vec<f64> {
+        let u: Vec<f64> = z.iter().map(|&z| std_normal_cdf(z)).collect();
+        let u = correlate(&u, l);
+        m.iter().zip(&u).map(|(m, &u)| m.value(u)).collect()
+    }
+
     /// The transient sweep of the car with parameter values `x` (name order).
     fn sweep(&self, x: &[f64]) -> SweepSpec {
         let (mut veh, mut tr) = (self.vehicle.clone(), self.track.clone());
@@ -144,6 +255,10 @@ impl FleetSpec {
                 "samples",
                 format!("must be between 2 and {MAX_SAMPLES}, got {}", self.samples),
             );
+        }
+        design::validate(self.sampling, self.samples, self.uncertain.len(), v);
+        if let Some(r) = &self.rare_event {
+            v.nested("rare_event", |v| r.options().validate(v));
         }
         if self.uncertain.is_empty() || self.uncertain.len() > 40 {
             v.error("uncertain", "must name between 1 and 40 parameters");
@@ -238,6 +353,28 @@ pub struct FleetResult {
     /// Interval method of the probabilities.
     pub interval: &'static str,
     pub numerics: NumericsSummary,
+    /// The subset simulation's estimate, when the spec asks for one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rare_event: Option<RareEventResult>,
+}
+
+/// P(a car of the fleet exceeds the criterion at some speed of the range), by subset
+/// simulation.
+#[derive(Debug, Clone, Serialize)]
+pub struct RareEventResult {
+    pub method: RareEventMethod,
+    pub criterion: Criterion,
+    /// The criterion's limit (deg of roll peak to peak, or fraction of static wheel load).
+    pub limit: f64,
+    pub samples_per_level: usize,
+    pub p0: f64,
+    /// The estimate: `p`, its coefficient of variation `cv` (and `cv_upper` for fully
+    /// correlated levels), the levels (thresholds in g: the worst roll p-p over the
+    /// speeds, or minus the lowest wheel load), evaluations (cars).
+    #[serde(flatten)]
+    pub estimate: SubsetEstimate,
+    /// Convergence verdicts of the subset simulation's runs.
+    pub numerics: NumericsSummary,
 }
 
 /// Run a fleet study in process.
@@ -330,6 +467,10 @@ pub(crate) fn drive(spec: &FleetSpec, b: &Batches) -> Result<FleetResult, StudyE
         car_values.insert(name.clone(), cars.iter().map(|c| c.0[i]).collect());
         floored.insert(name.clone(), cars.iter().filter(|c| c.1[i]).count());
     }
+    let rare_event = match &spec.rare_event {
+        Some(r) => Some(rare_event(spec, r, b)?),
+        None => None,
+    };
     Ok(FleetResult {
         samples: spec.samples,
         sampling: spec.sampling,
@@ -338,6 +479,54 @@ pub(crate) fn drive(spec: &FleetSpec, b: &Batches) -> Result<FleetResult, StudyE
         cars: car_values,
         floored,
         interval: "wilson_95",
+        numerics,
+        rare_event,
+    })
+}
+
+/// The subset simulation of `r`: every level's cars (level 0, then one chain step of all
+/// chains at a time) a batch of point tasks through `b`.
+fn rare_event(
+    spec: &FleetSpec,
+    r: &RareEventSpec,
+    b: &Batches,
+) -> Result<RareEventResult, StudyError> {
+    let n = spec.speeds_mph.len();
+    let m = spec.marginals();
+    let l = copula_factor(&spec.names(), &spec.correlations)
+        .ok()
+        .flatten();
+    let (_, limit) = r.criterion.g_and_limit(&[], &spec.criteria);
+    let mut numerics = NumericsSummary::of(std::iter::empty());
+    let estimate = subset_simulation(m.len(), limit, &r.options(), spec.seed, |zs| {
+        let tasks: Vec<Task> = zs
+            .iter()
+            .flat_map(|z| {
+                let x = spec.car_at(z, &m, l.as_ref());
+                fanout::sweep_tasks(&Variant::Design { x }, n).collect::<Vec<_>>()
+            })
+            .collect();
+        let sweeps = fanout::sweeps(b.run(tasks)?, n)?;
+        for s in &sweeps {
+            numerics.add(s);
+        }
+        Ok::<_, StudyError>(
+            sweeps
+                .iter()
+                .map(|s| r.criterion.g_and_limit(s, &spec.criteria).0)
+                .collect(),
+        )
+    })?;
+    Ok(RareEventResult {
+        method: r.method,
+        criterion: r.criterion,
+        limit: match r.criterion {
+            Criterion::RollPeakToPeak => limit,
+            Criterion::WheelLoad => -limit,
+        },
+        samples_per_level: r.samples_per_level,
+        p0: r.p0,
+        estimate,
         numerics,
     })
 }
@@ -350,8 +539,13 @@ impl Study for FleetSpec {
         FleetSpec::validate(self, v)
     }
 
+    /// The fleet, plus the most a subset simulation can run.
     fn total_simulations(&self) -> u64 {
-        self.samples as u64 * self.speeds_mph.len() as u64
+        let rare = self
+            .rare_event
+            .as_ref()
+            .map_or(0, |r| r.options().max_evaluations());
+        (self.samples as u64 + rare) * self.speeds_mph.len() as u64
     }
 
     fn size_field(&self) -> &'static str {

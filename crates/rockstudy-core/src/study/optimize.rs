@@ -1,6 +1,9 @@
 //! Minimax suspension optimization (§6.4): minimize over design variables Z the maximum
 //! over the speed range of a transient response measure (eq. 6.1), with bounds, explicit
 //! constraints, and multi-start direct search (PS, RC as in the seed, plus Nelder–Mead).
+//! `objective: "fleet_exceedance"` designs for a fleet instead of the nominal car: the
+//! largest over the speeds of the fraction of a varied fleet around each candidate that
+//! exceeds a criterion (docs/MODEL.md §14).
 
 use std::collections::BTreeMap;
 
@@ -11,10 +14,14 @@ use crate::minimax::{self, OptMethod, OptOptions};
 use crate::params::VehicleParams;
 use crate::spec::{default_duration, CriteriaSpec, ModelKind, SolverSpec};
 use crate::study::fanout::{self, Batches, Task, TaskOutput, Variant};
+use crate::study::fleet::{Criterion, FleetSpec};
 use crate::study::sensitivity::{apply_param, check_param_name, param_value};
 use crate::study::sweep::{NumericsSummary, SpeedRange, SweepMode, SweepPoint, SweepSpec};
 use crate::study::{RunContext, Study};
 use crate::track::TrackSpec;
+use crate::uq::design::Sampling;
+use crate::uq::stats::wilson;
+use crate::uq::{Correlation, Distribution};
 
 /// What is minimized (the max over the speed range of a measure).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -29,6 +36,9 @@ pub enum Measure {
     MinWheelLoad,
     /// Max side bearing force [lbf].
     MaxSideBearingForce,
+    /// The largest over the speeds of P(exceed the criterion) of a fleet around the
+    /// candidate (`uncertain` the spreads, `fleet` the cars), common random numbers.
+    FleetExceedance,
 }
 
 impl Measure {
@@ -45,6 +55,8 @@ impl Measure {
             Measure::MaxSideBearingForce => {
                 it.map(|p| p.max_side_bearing_force_lbf).fold(0.0, f64::max)
             }
+            // A fleet's, not a sweep's (see `fleet_objective`).
+            Measure::FleetExceedance => f64::NAN,
         }
     }
 }
@@ -180,6 +192,53 @@ pub struct OptimizeSpec {
     /// Stop when the step falls below this fraction of the range.
     #[serde(default = "default_tolerance")]
     pub tolerance: f64,
+    /// `objective: "fleet_exceedance"`: each parameter's spread about the candidate's
+    /// value (a design variable's distribution moves with it; the others stay).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub uncertain: BTreeMap<String, Distribution>,
+    /// `objective: "fleet_exceedance"`: the fleet drawn around every candidate.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fleet: Option<FleetObjective>,
+}
+
+/// The fleet of `objective: "fleet_exceedance"`: the same points of the unit cube (one
+/// seed, common random numbers) for every candidate, so two candidates differ by their
+/// design, not by their draw.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FleetObjective {
+    #[serde(default = "default_fleet_samples")]
+    pub samples: usize,
+    #[serde(default = "default_fleet_sampling")]
+    pub sampling: Sampling,
+    #[serde(default = "default_fleet_seed")]
+    pub seed: u64,
+    #[serde(default)]
+    pub criterion: Criterion,
+    #[serde(default)]
+    pub correlations: Vec<Correlation>,
+}
+
+impl Default for FleetObjective {
+    fn default() -> Self {
+        Self {
+            samples: default_fleet_samples(),
+            sampling: default_fleet_sampling(),
+            seed: default_fleet_seed(),
+            criterion: Criterion::default(),
+            correlations: Vec::new(),
+        }
+    }
+}
+
+fn default_fleet_samples() -> usize {
+    64
+}
+fn default_fleet_sampling() -> Sampling {
+    Sampling::Sobol
+}
+fn default_fleet_seed() -> u64 {
+    1
 }
 
 fn default_method() -> OptMethod {
@@ -221,6 +280,84 @@ impl OptimizeSpec {
             apply_param(&mut veh, &mut tr, name, *v);
         }
         (veh, tr)
+    }
+
+    /// The fleet around design `x`: the candidate's car as nominal, `uncertain` moved
+    /// with the design variables, the `fleet` block's cars.
+    pub(crate) fn fleet_at(&self, vars: &[(String, [f64; 2])], x: &[f64]) -> FleetSpec {
+        let (veh, tr) = self.with_design(vars, x);
+        let uncertain = self
+            .uncertain
+            .iter()
+            .map(|(name, d)| {
+                let delta =
+                    param_value(&veh, &tr, name) - param_value(&self.vehicle, &self.track, name);
+                (name.clone(), d.shifted(delta))
+            })
+            .collect();
+        let f = self.fleet.clone().unwrap_or_default();
+        FleetSpec {
+            model: self.model,
+            speeds_mph: self.speeds_mph,
+            duration_s: self.duration_s,
+            vehicle: veh,
+            track: tr,
+            solver: self.solver.clone(),
+            criteria: self.criteria.clone(),
+            initial: self.initial.clone(),
+            uncertain,
+            correlations: f.correlations,
+            samples: f.samples,
+            sampling: f.sampling,
+            seed: f.seed,
+            rare_event: None,
+        }
+    }
+
+    fn fleet_objective(&self) -> bool {
+        self.objective == Measure::FleetExceedance
+    }
+
+    /// The fleet checks (distributions, correlations, cars) at the lower and the upper
+    /// bounds of every design variable, so each candidate's fleet is a valid one.
+    fn validate_fleet(&self, v: &mut Validator, vars: &[(String, [f64; 2])]) {
+        if self.uncertain.is_empty() {
+            v.error(
+                "uncertain",
+                "objective fleet_exceedance needs the parameters' spreads (uncertain)",
+            );
+            return;
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        for end in [0, 1] {
+            let x: Vec<f64> = vars.iter().map(|(_, b)| b[end]).collect();
+            let mut inner = Validator::new();
+            crate::study::Study::validate(&self.fleet_at(vars, &x), &mut inner);
+            for e in inner.into_errors() {
+                let field = if e.field.starts_with("uncertain") {
+                    e.field.clone()
+                } else if ["samples", "sampling", "correlations"]
+                    .iter()
+                    .any(|f| e.field.starts_with(f))
+                {
+                    format!("fleet.{}", e.field)
+                } else {
+                    continue;
+                };
+                let msg = if vars.is_empty() || end == 0 && !e.field.starts_with("uncertain") {
+                    e.message
+                } else {
+                    format!(
+                        "at the design's {} bounds: {}",
+                        ["lower", "upper"][end],
+                        e.message
+                    )
+                };
+                if seen.insert((field.clone(), msg.clone())) {
+                    v.error(&field, msg);
+                }
+            }
+        }
     }
 
     /// The transient sweep of this study with `vehicle` and `track`.
@@ -269,12 +406,36 @@ impl OptimizeSpec {
             self.initial_step,
             self.tolerance,
         );
+        if self.fleet_objective() {
+            self.validate_fleet(v, &vars);
+        } else {
+            if !self.uncertain.is_empty() {
+                v.error("uncertain", "only with objective fleet_exceedance");
+            }
+            if self.fleet.is_some() {
+                v.error("fleet", "only with objective fleet_exceedance");
+            }
+        }
     }
 
-    /// Upper bound of simulations: every evaluation is one sweep, plus the before/after sweeps.
+    /// Cars of one objective evaluation: the fleet's, or the nominal car alone.
+    fn cars_per_evaluation(&self) -> u64 {
+        if self.fleet_objective() {
+            self.fleet
+                .as_ref()
+                .map_or(default_fleet_samples(), |f| f.samples) as u64
+        } else {
+            1
+        }
+    }
+
+    /// Upper bound of simulations: every evaluation is one sweep (a fleet's: one per car),
+    /// plus the before/after sweeps (and the baseline fleet, when the search skipped it).
     pub fn total_simulations(&self) -> u64 {
         let n = self.speeds_mph.len() as u64;
-        n * (self.starts as u64 * self.max_evaluations as u64 + 2)
+        let cars = self.cars_per_evaluation();
+        let baseline = if self.fleet_objective() { cars } else { 0 };
+        n * (self.starts as u64 * self.max_evaluations as u64 * cars + 2 + baseline)
     }
 }
 
@@ -374,6 +535,61 @@ pub struct OptimizeResult {
     /// Convergence verdicts of every sweep the search evaluated (designs it passed through
     /// included).
     pub search_numerics: NumericsSummary,
+    /// `objective: "fleet_exceedance"`: the fleet's exceedance per speed at the baseline
+    /// and at the best design.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fleet: Option<FleetOutcome>,
+}
+
+/// The fleets of the baseline and the best design.
+#[derive(Debug, Clone, Serialize)]
+pub struct FleetOutcome {
+    pub criterion: Criterion,
+    pub samples: usize,
+    pub sampling: Sampling,
+    pub seed: u64,
+    pub baseline: Vec<SpeedExceedance>,
+    pub best: Vec<SpeedExceedance>,
+}
+
+/// A fleet's exceedance at one speed.
+#[derive(Debug, Clone, Serialize)]
+pub struct SpeedExceedance {
+    pub speed_mph: f64,
+    pub p: f64,
+    /// 95 % Wilson interval.
+    pub ci: [f64; 2],
+}
+
+/// Per speed, the fraction of the fleet's `sweeps` (one per car) past `criterion`.
+fn exceedance(spec: &OptimizeSpec, sweeps: &[Vec<SweepPoint>]) -> Vec<f64> {
+    let criterion = spec.fleet.as_ref().map(|f| f.criterion).unwrap_or_default();
+    let n = spec.speeds_mph.len();
+    let m = sweeps.len().max(1);
+    (0..n)
+        .map(|j| {
+            let k = sweeps
+                .iter()
+                .filter(|s| {
+                    s.get(j)
+                        .is_some_and(|p| criterion.exceeded(p, &spec.criteria))
+                })
+                .count();
+            k as f64 / m as f64
+        })
+        .collect()
+}
+
+/// The point tasks of the fleet around design `x`: each car's variant carries the design
+/// and then the car's uncertain values (`Variant::Design` of length design + uncertain).
+fn fleet_variants(spec: &OptimizeSpec, vars: &[(String, [f64; 2])], x: &[f64]) -> Vec<Variant> {
+    spec.fleet_at(vars, x)
+        .cars()
+        .into_iter()
+        .map(|(car, _)| Variant::Design {
+            x: x.iter().copied().chain(car).collect(),
+        })
+        .collect()
 }
 
 /// Run an optimization in process.
@@ -401,6 +617,10 @@ pub(crate) fn drive(spec: &OptimizeSpec, b: &Batches) -> Result<OptimizeResult, 
         initial_step: spec.initial_step,
         tolerance: spec.tolerance,
     };
+    let fleet = spec.fleet_objective();
+    let cars = spec.cars_per_evaluation() as usize;
+    // Fleet mode: the exceedance per speed of every design evaluated.
+    let mut fleet_log: Vec<(Vec<f64>, Vec<f64>)> = Vec::new();
     let mut before: Option<Vec<SweepPoint>> = None;
     let mut feasible_log: Vec<bool> = Vec::new();
     let mut numerics = NumericsSummary::of(&[]);
@@ -416,20 +636,20 @@ pub(crate) fn drive(spec: &OptimizeSpec, b: &Batches) -> Result<OptimizeResult, 
             // Explicit constraint: an infeasible design is never simulated, but its sweep
             // counts as done.
             let skipped = ok.iter().filter(|f| !**f).count() as u64;
-            b.skip(skipped * n as u64);
+            b.skip(skipped * (n * cars) as u64);
             // The independent trial points of one call (and, the first time, the `before`
             // sweep) make one batch.
             let mut variants = Vec::new();
             if before.is_none() {
                 variants.push(Variant::Base);
             }
-            variants.extend(
-                points
-                    .iter()
-                    .zip(&ok)
-                    .filter(|(_, f)| **f)
-                    .map(|(x, _)| Variant::Design { x: x.clone() }),
-            );
+            for (x, _) in points.iter().zip(&ok).filter(|(_, f)| **f) {
+                if fleet {
+                    variants.extend(fleet_variants(spec, &vars, x));
+                } else {
+                    variants.push(Variant::Design { x: x.clone() });
+                }
+            }
             let tasks = variants
                 .iter()
                 .flat_map(|v| fanout::sweep_tasks(v, n))
@@ -442,13 +662,22 @@ pub(crate) fn drive(spec: &OptimizeSpec, b: &Batches) -> Result<OptimizeResult, 
                 before = Some(b);
             }
             let mut values = Vec::with_capacity(points.len());
-            for &f in &ok {
-                values.push(if f {
+            for (x, &f) in points.iter().zip(&ok) {
+                values.push(if !f {
+                    f64::INFINITY
+                } else if fleet {
+                    let fleet_sweeps = (0..cars).map(|_| next()).collect::<Result<Vec<_>, _>>()?;
+                    for s in &fleet_sweeps {
+                        numerics.add(s);
+                    }
+                    let p = exceedance(spec, &fleet_sweeps);
+                    let worst = p.iter().copied().fold(0.0, f64::max);
+                    fleet_log.push((x.clone(), p));
+                    worst
+                } else {
                     let sweep = next()?;
                     numerics.add(&sweep);
                     spec.objective.of(&sweep)
-                } else {
-                    f64::INFINITY
                 });
             }
             feasible_log.extend(ok);
@@ -464,8 +693,57 @@ pub(crate) fn drive(spec: &OptimizeSpec, b: &Batches) -> Result<OptimizeResult, 
             p
         }
     };
-    let baseline_objective = spec.objective.of(&before);
     let best_x = result.best_x.clone();
+    let mut fleet_outcome = None;
+    let baseline_objective = if fleet {
+        let logged = |x: &[f64], log: &[(Vec<f64>, Vec<f64>)]| {
+            log.iter()
+                .find(|(y, _)| y.as_slice() == x)
+                .map(|(_, p)| p.clone())
+        };
+        // The baseline fleet: from the search, or a batch of its own (the search may have
+        // started elsewhere, or x0 may be infeasible).
+        let base_p = match logged(&x0, &fleet_log) {
+            Some(p) => p,
+            None => {
+                let tasks = fleet_variants(spec, &vars, &x0)
+                    .iter()
+                    .flat_map(|v| fanout::sweep_tasks(v, n).collect::<Vec<_>>())
+                    .collect();
+                let sweeps = fanout::sweeps(b.run(tasks)?, n)?;
+                for s in &sweeps {
+                    numerics.add(s);
+                }
+                exceedance(spec, &sweeps)
+            }
+        };
+        let best_p = logged(&best_x, &fleet_log).unwrap_or_else(|| base_p.clone());
+        let f = spec.fleet.clone().unwrap_or_default();
+        let speeds = spec.speeds_mph.speeds();
+        let rows = |p: &[f64]| -> Vec<SpeedExceedance> {
+            speeds
+                .iter()
+                .zip(p)
+                .map(|(&speed_mph, &p)| SpeedExceedance {
+                    speed_mph,
+                    p,
+                    ci: wilson((p * f.samples as f64).round() as usize, f.samples),
+                })
+                .collect()
+        };
+        let worst = base_p.iter().copied().fold(0.0, f64::max);
+        fleet_outcome = Some(FleetOutcome {
+            criterion: f.criterion,
+            samples: f.samples,
+            sampling: f.sampling,
+            seed: f.seed,
+            baseline: rows(&base_p),
+            best: rows(&best_p),
+        });
+        worst
+    } else {
+        spec.objective.of(&before)
+    };
     let after_tasks = fanout::sweep_tasks(&Variant::Design { x: best_x.clone() }, n).collect();
     let after = fanout::one_sweep(b.run(after_tasks)?, n)?;
     numerics.add(&after);
@@ -527,6 +805,7 @@ pub(crate) fn drive(spec: &OptimizeSpec, b: &Batches) -> Result<OptimizeResult, 
         after,
         numerics: reported,
         search_numerics: numerics,
+        fleet: fleet_outcome,
     })
 }
 
@@ -570,8 +849,14 @@ impl Study for OptimizeSpec {
             Variant::Base => Some(self.sweep(self.vehicle.clone(), self.track.clone())),
             Variant::Design { x } => {
                 let vars = self.design_vars();
-                (x.len() == vars.len() && x.iter().all(|v| v.is_finite())).then(|| {
-                    let (veh, tr) = self.with_design(&vars, x);
+                let nv = vars.len();
+                // A fleet car: the design, then the car's uncertain values.
+                let car = self.fleet_objective() && x.len() == nv + self.uncertain.len();
+                ((x.len() == nv || car) && x.iter().all(|v| v.is_finite())).then(|| {
+                    let (mut veh, mut tr) = self.with_design(&vars, &x[..nv]);
+                    for (name, v) in self.uncertain.keys().zip(&x[nv..]) {
+                        apply_param(&mut veh, &mut tr, name, *v);
+                    }
                     self.sweep(veh, tr)
                 })
             }
@@ -591,6 +876,16 @@ impl Study for OptimizeSpec {
     }
 
     fn warnings(&self, result: &serde_json::Value) -> Vec<String> {
-        crate::study::kind::bound_warnings(&self.design_vars(), result)
+        let mut w = crate::study::kind::bound_warnings(&self.design_vars(), result);
+        // A probability saturated at 1 is flat: the search cannot tell designs apart.
+        let best = result.pointer("/best/objective").and_then(|v| v.as_f64());
+        if self.fleet_objective() && best.is_some_and(|p| p >= 1.0) {
+            w.push(
+                "the whole fleet exceeds the criterion at every design tried (P = 1 is flat, \
+                 so the search could not move): start from a design nearer the criterion"
+                    .into(),
+            );
+        }
+        w
     }
 }

@@ -376,16 +376,17 @@ pub(crate) fn drive(spec: &SensitivitySpec, b: &Batches) -> Result<SensitivityRe
 }
 
 /// Morris (1991) one-at-a-time trajectories on a p-level grid with Δ = p / (2(p − 1)).
-struct MorrisDesign {
+/// Also the Morris cross-check of the `sobol` study.
+pub(crate) struct MorrisDesign {
     /// Every trajectory's k + 1 points in the unit cube, trajectory after trajectory.
-    points: Vec<Vec<f64>>,
+    pub(crate) points: Vec<Vec<f64>>,
     /// Per trajectory, the order in which the coordinates are stepped.
     orders: Vec<Vec<usize>>,
     delta: f64,
 }
 
 /// The trajectories of `m` (deterministic in its seed).
-fn morris_design(m: &MorrisSpec) -> MorrisDesign {
+pub(crate) fn morris_design(m: &MorrisSpec) -> MorrisDesign {
     let k = m.ranges.len();
     let p = m.levels;
     let delta = p as f64 / (2.0 * (p as f64 - 1.0));
@@ -415,8 +416,9 @@ fn morris_design(m: &MorrisSpec) -> MorrisDesign {
     }
 }
 
-/// Elementary effects from the peak angle [deg] at every design point.
-fn morris_effects(m: &MorrisSpec, d: &MorrisDesign, peaks: &[f64]) -> MorrisResult {
+/// Elementary effects from the peak angle [deg] (or any scalar response) at every design
+/// point.
+pub(crate) fn morris_effects(m: &MorrisSpec, d: &MorrisDesign, peaks: &[f64]) -> MorrisResult {
     let names: Vec<&String> = m.ranges.keys().collect();
     let k = names.len();
     let delta = d.delta;

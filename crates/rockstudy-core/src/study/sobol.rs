@@ -2,8 +2,9 @@
 //! (the worst roll over the speed range, or the lowest wheel load) with respect to the
 //! `uncertain` parameters, by the Saltelli design (A, B and A with column i from B) and
 //! the Saltelli 2010 / Jansen estimators, with bootstrap 95 % intervals and the indices
-//! at N/4 and N/2 to show their convergence. Each car is a transient sweep whose runs are
-//! independent tasks. docs/MODEL.md §14.
+//! at N/4 and N/2 to show their convergence; optionally a Morris screening of the same
+//! inputs whose μ* ranking is set beside the total indices. Each car is a transient sweep
+//! whose runs are independent tasks. docs/MODEL.md §14.
 
 use std::collections::BTreeMap;
 
@@ -14,6 +15,7 @@ use crate::params::VehicleParams;
 use crate::spec::{default_duration, CriteriaSpec, InitialCondition, ModelKind, SolverSpec};
 use crate::study::fanout::{self, Batches, Task, TaskOutput, Variant};
 use crate::study::fleet::FleetSpec;
+use crate::study::sensitivity::{morris_design, morris_effects, MorrisEffect, MorrisSpec};
 use crate::study::sweep::{NumericsSummary, SpeedRange, SweepPoint};
 use crate::study::{RunContext, Study};
 use crate::track::TrackSpec;
@@ -83,6 +85,65 @@ pub struct SobolSpec {
     pub bootstrap: usize,
     #[serde(default = "default_seed")]
     pub seed: u64,
+    /// Morris screening of the same inputs, its ranking compared with the total indices;
+    /// none: not run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub morris: Option<SobolMorris>,
+}
+
+/// `morris` of a sobol study: elementary-effect trajectories over the inputs'
+/// distributions (the grid levels are the centres of `levels` equiprobable strata of each
+/// marginal).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SobolMorris {
+    #[serde(default = "default_trajectories")]
+    pub trajectories: usize,
+    #[serde(default = "default_levels")]
+    pub levels: usize,
+    #[serde(default)]
+    pub seed: u64,
+}
+
+fn default_trajectories() -> usize {
+    20
+}
+
+fn default_levels() -> usize {
+    4
+}
+
+/// A total index at or above this counts as influential in the Morris comparison.
+pub const INFLUENTIAL_TOTAL: f64 = 0.05;
+
+impl SobolMorris {
+    /// The sensitivity study's Morris options over the unit cube of `names`.
+    fn as_morris(&self, names: &[String]) -> MorrisSpec {
+        MorrisSpec {
+            ranges: names.iter().map(|n| (n.clone(), [0.0, 1.0])).collect(),
+            trajectories: self.trajectories,
+            levels: self.levels,
+            seed: self.seed,
+        }
+    }
+
+    fn validate(&self, v: &mut Validator) {
+        if !(1..=1000).contains(&self.trajectories) {
+            v.error(
+                "trajectories",
+                format!("must be between 1 and 1000, got {}", self.trajectories),
+            );
+        }
+        if !(2..=20).contains(&self.levels) || self.levels % 2 != 0 {
+            v.error(
+                "levels",
+                format!(
+                    "must be an even number between 2 and 20, got {}",
+                    self.levels
+                ),
+            );
+        }
+    }
 }
 
 fn default_base_samples() -> usize {
@@ -114,7 +175,30 @@ impl SobolSpec {
             samples: self.base_samples,
             sampling: self.sampling,
             seed: self.seed,
+            rare_event: None,
         }
+    }
+
+    fn names(&self) -> Vec<String> {
+        self.uncertain.keys().cloned().collect()
+    }
+
+    /// The Morris cars: each trajectory point of the unit cube, its grid level
+    /// u ∈ [0, 1] taken to the quantile (u (p − 1) + ½) / p of each marginal (the centres of
+    /// p equiprobable strata, so an unbounded normal stays finite).
+    fn morris_cars(&self, mo: &SobolMorris) -> Vec<Vec<f64>> {
+        let m = self.as_fleet().marginals();
+        let p = mo.levels as f64;
+        morris_design(&mo.as_morris(&self.names()))
+            .points
+            .iter()
+            .map(|u| {
+                m.iter()
+                    .zip(u)
+                    .map(|(m, &u)| m.value((u * (p - 1.0) + 0.5) / p))
+                    .collect()
+            })
+            .collect()
     }
 
     fn d(&self) -> usize {
@@ -161,6 +245,28 @@ pub struct ConvergenceStep {
     pub total: BTreeMap<String, f64>,
 }
 
+/// The Morris screening beside the Sobol indices.
+#[derive(Debug, Clone, Serialize)]
+pub struct MorrisCheck {
+    pub trajectories: usize,
+    pub levels: usize,
+    pub seed: u64,
+    /// Elementary effects of the measure (per unit of the quantile grid), by μ*.
+    pub effects: Vec<MorrisEffect>,
+    /// Inputs by Morris μ*, largest first.
+    pub ranking_morris: Vec<String>,
+    /// Inputs by Sobol total index, largest first.
+    pub ranking_sobol_total: Vec<String>,
+    /// The inputs with a total index ≥ 0.05, by total index.
+    pub influential: Vec<String>,
+    /// Whether the largest μ* and the largest total index are the same input.
+    pub top_agrees: bool,
+    /// Whether Morris's first `influential.len()` inputs are the influential ones.
+    pub influential_agree: bool,
+    /// Spearman rank correlation of μ* and the total indices over all inputs.
+    pub rank_correlation: f64,
+}
+
 /// Result of `kind: "sobol"`.
 #[derive(Debug, Clone, Serialize)]
 pub struct SobolResult {
@@ -175,6 +281,9 @@ pub struct SobolResult {
     pub convergence: Vec<ConvergenceStep>,
     pub bootstrap: usize,
     pub numerics: NumericsSummary,
+    /// The Morris cross-check, when the spec asks for one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub morris: Option<MorrisCheck>,
 }
 
 pub fn run(spec: &SobolSpec, ctx: &RunContext) -> Result<SobolResult, StudyError> {
@@ -185,8 +294,15 @@ pub(crate) fn drive(spec: &SobolSpec, b: &Batches) -> Result<SobolResult, StudyE
     let (n, d) = (spec.base_samples, spec.d());
     let speeds = spec.speeds_mph.len();
     let cars = spec.cars();
+    // The Morris trajectories' cars ride in the same batch, after the Saltelli design.
+    let morris_cars = spec
+        .morris
+        .as_ref()
+        .map(|m| spec.morris_cars(m))
+        .unwrap_or_default();
     let tasks: Vec<Task> = cars
         .iter()
+        .chain(&morris_cars)
         .flat_map(|x| {
             fanout::sweep_tasks(&Variant::Design { x: x.clone() }, speeds).collect::<Vec<_>>()
         })
@@ -196,13 +312,17 @@ pub(crate) fn drive(spec: &SobolSpec, b: &Batches) -> Result<SobolResult, StudyE
     for s in &sweeps {
         numerics.add(s);
     }
-    let f: Vec<f64> = sweeps.iter().map(|s| spec.measure.of(s)).collect();
+    let all: Vec<f64> = sweeps.iter().map(|s| spec.measure.of(s)).collect();
+    if all.len() != cars.len() + morris_cars.len() {
+        return Err(fanout::unexpected("point"));
+    }
+    let (f, f_morris) = all.split_at(cars.len());
     let (fa, fb) = (&f[..n], &f[n..2 * n]);
     let fab: Vec<Vec<f64>> = (0..d)
         .map(|i| f[(2 + i) * n..(3 + i) * n].to_vec())
         .collect();
     let est = sobol_with_ci(fa, fb, &fab, n, spec.bootstrap, spec.seed ^ 0x5eed);
-    let names: Vec<String> = spec.uncertain.keys().cloned().collect();
+    let names = spec.names();
     let mut indices: Vec<SobolIndex> = names
         .iter()
         .enumerate()
@@ -231,6 +351,10 @@ pub(crate) fn drive(spec: &SobolSpec, b: &Batches) -> Result<SobolResult, StudyE
     let ab: Vec<f64> = fa.iter().chain(fb).copied().collect();
     let mean = ab.iter().sum::<f64>() / ab.len() as f64;
     let variance = ab.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (ab.len() as f64 - 1.0);
+    let morris = spec
+        .morris
+        .as_ref()
+        .map(|mo| morris_check(mo, &names, f_morris, &indices));
     Ok(SobolResult {
         measure: spec.measure,
         base_samples: n,
@@ -241,7 +365,55 @@ pub(crate) fn drive(spec: &SobolSpec, b: &Batches) -> Result<SobolResult, StudyE
         convergence,
         bootstrap: spec.bootstrap,
         numerics,
+        morris,
     })
+}
+
+/// The Morris effects of `values` (the measure at every trajectory point) and their
+/// ranking against `indices` (sorted by total index).
+fn morris_check(
+    mo: &SobolMorris,
+    names: &[String],
+    values: &[f64],
+    indices: &[SobolIndex],
+) -> MorrisCheck {
+    let m = mo.as_morris(names);
+    let effects = morris_effects(&m, &morris_design(&m), values).effects;
+    let ranking_morris: Vec<String> = effects.iter().map(|e| e.name.clone()).collect();
+    let ranking_sobol_total: Vec<String> = indices.iter().map(|i| i.parameter.clone()).collect();
+    let influential: Vec<String> = indices
+        .iter()
+        .filter(|i| i.total >= INFLUENTIAL_TOTAL)
+        .map(|i| i.parameter.clone())
+        .collect();
+    let mut top_morris: Vec<&String> = ranking_morris.iter().take(influential.len()).collect();
+    top_morris.sort();
+    let mut top_sobol: Vec<&String> = influential.iter().collect();
+    top_sobol.sort();
+    let rank =
+        |list: &[String], name: &str| list.iter().position(|n| n == name).unwrap_or(0) as f64;
+    let k = names.len() as f64;
+    let d2: f64 = names
+        .iter()
+        .map(|n| (rank(&ranking_morris, n) - rank(&ranking_sobol_total, n)).powi(2))
+        .sum();
+    let rank_correlation = if names.len() > 1 {
+        1.0 - 6.0 * d2 / (k * (k * k - 1.0))
+    } else {
+        1.0
+    };
+    MorrisCheck {
+        trajectories: mo.trajectories,
+        levels: mo.levels,
+        seed: mo.seed,
+        top_agrees: ranking_morris.first() == ranking_sobol_total.first(),
+        influential_agree: top_morris == top_sobol,
+        effects,
+        ranking_morris,
+        ranking_sobol_total,
+        influential,
+        rank_correlation,
+    }
 }
 
 impl Study for SobolSpec {
@@ -264,6 +436,10 @@ impl Study for SobolSpec {
                 format!("must be between 8 and 65536, got {}", self.base_samples),
             );
         }
+        design::validate(self.sampling, self.base_samples, 2 * self.d(), v);
+        if let Some(m) = &self.morris {
+            v.nested("morris", |v| m.validate(v));
+        }
         if self.bootstrap > 10_000 {
             v.error(
                 "bootstrap",
@@ -273,7 +449,11 @@ impl Study for SobolSpec {
     }
 
     fn total_simulations(&self) -> u64 {
-        (self.base_samples * (self.d() + 2)) as u64 * self.speeds_mph.len() as u64
+        let morris = self
+            .morris
+            .as_ref()
+            .map_or(0, |m| m.trajectories * (self.d() + 1));
+        (self.base_samples * (self.d() + 2) + morris) as u64 * self.speeds_mph.len() as u64
     }
 
     fn size_field(&self) -> &'static str {

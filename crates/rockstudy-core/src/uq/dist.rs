@@ -95,6 +95,31 @@ impl Distribution {
         }
     }
 
+    /// The same spread about a nominal value moved by `delta` (an `optimize` candidate's
+    /// fleet): explicit means, modes and bounds move with it; defaults follow the nominal
+    /// value anyway.
+    pub fn shifted(&self, delta: f64) -> Self {
+        match *self {
+            Distribution::Normal { mean, sd } => Distribution::Normal {
+                mean: mean.map(|m| m + delta),
+                sd,
+            },
+            Distribution::Lognormal { mean, sd } => Distribution::Lognormal {
+                mean: mean.map(|m| m + delta),
+                sd,
+            },
+            Distribution::Uniform { low, high } => Distribution::Uniform {
+                low: low + delta,
+                high: high + delta,
+            },
+            Distribution::Triangular { low, mode, high } => Distribution::Triangular {
+                low: low + delta,
+                mode: mode.map(|m| m + delta),
+                high: high + delta,
+            },
+        }
+    }
+
     /// The smallest and largest value the distribution can give (before the floor).
     pub fn support(&self, nominal: f64) -> (f64, f64) {
         match *self {
