@@ -143,6 +143,35 @@ fn stochastic(c: &mut Criterion) {
     g.finish();
 }
 
+fn uq(c: &mut Criterion) {
+    use rockstudy::uq::design::{points, Sampling};
+    use rockstudy::uq::rare::{subset_simulation, SubsetOptions};
+    // The designs of a 6-input Sobol study at N = 1024 (A and B: 12 dimensions).
+    let mut g = c.benchmark_group("uq");
+    for (name, s) in [
+        ("design_1024x12_latin_hypercube", Sampling::LatinHypercube),
+        ("design_1024x12_sobol", Sampling::Sobol),
+    ] {
+        g.bench_function(name, |b| b.iter(|| points(s, 1024, 12, 1)));
+    }
+    // Subset simulation's own cost (chains, sorting, γ) on an analytic g: P = 1e-4 in 10
+    // dimensions, N = 1000 per level; on a car the runs dominate it.
+    let opts = SubsetOptions::default();
+    g.bench_function("subset_simulation_1e-4_d10_n1000", |b| {
+        b.iter(|| {
+            subset_simulation(10, 3.719, &opts, 1, |z: &[Vec<f64>]| {
+                Ok::<_, ()>(
+                    z.iter()
+                        .map(|x| x.iter().sum::<f64>() / 10f64.sqrt())
+                        .collect(),
+                )
+            })
+            .expect("analytic g")
+        })
+    });
+    g.finish();
+}
+
 fn sweep_scaling(c: &mut Criterion) {
     let mut g = c.benchmark_group("mcm_sweep_speeds");
     g.sample_size(10);
@@ -164,6 +193,7 @@ criterion_group!(
     sweep_scaling,
     optimization,
     lyapunov,
-    stochastic
+    stochastic,
+    uq
 );
 criterion_main!(benches);

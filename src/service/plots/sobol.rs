@@ -1,5 +1,6 @@
 //! The plot of a `sobol` study: first-order and total indices per input with their 95 %
-//! bootstrap intervals.
+//! bootstrap intervals, and the Morris μ* of the same inputs when the study ran one
+//! (scaled so the largest μ* sits at the largest total index).
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -91,6 +92,37 @@ pub(super) fn sobol(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
                 BLACK.stroke_width(2),
             ))
         }))?;
+    }
+    let effects = r.pointer("/morris/effects").and_then(Value::as_array);
+    if let Some(effects) = effects {
+        let mu = |name: &str| {
+            effects
+                .iter()
+                .find(|e| e.get("name").and_then(Value::as_str) == Some(name))
+                .and_then(|e| num(e, "mu_star"))
+        };
+        let max_mu = effects
+            .iter()
+            .filter_map(|e| num(e, "mu_star"))
+            .fold(0.0_f64, f64::max);
+        let max_total = rows
+            .iter()
+            .filter_map(|x| num(x, "total"))
+            .fold(0.0_f64, f64::max);
+        if max_mu > 0.0 {
+            let c = color(2);
+            chart
+                .draw_series(rows.iter().enumerate().filter_map(|(i, x)| {
+                    let m = mu(x.get("parameter")?.as_str()?)?;
+                    Some(Circle::new(
+                        (i as f64, m / max_mu * max_total),
+                        6,
+                        c.filled(),
+                    ))
+                }))?
+                .label("Morris μ* (scaled)")
+                .legend(legend_box(c.to_rgba()));
+        }
     }
     legend!(chart, SeriesLabelPosition::UpperRight)
 }

@@ -197,6 +197,9 @@ const EXAMPLES: &[(&str, &str)] = example_files![
     "monte-carlo-17mph",
     "periodic-response-scm",
     "fleet-wedge-wear",
+    "fleet-rare-event",
+    "sobol-morris-check",
+    "optimize-fleet-exceedance",
 ];
 
 #[cfg(test)]
