@@ -1273,7 +1273,7 @@ components:
           required: [dist, sd]
           properties:
             dist: { const: normal }
-            mean: { type: number }
+            mean: { type: [number, "null"], description: "null or absent: the nominal value" }
             sd: { type: number, exclusiveMinimum: 0 }
         - type: object
           additionalProperties: false
@@ -1287,7 +1287,7 @@ components:
           required: [dist, sd]
           properties:
             dist: { const: lognormal }
-            mean: { type: number, exclusiveMinimum: 0 }
+            mean: { type: [number, "null"], exclusiveMinimum: 0, description: "null or absent: the nominal value" }
             sd: { type: number, exclusiveMinimum: 0 }
         - type: object
           additionalProperties: false
@@ -1295,7 +1295,7 @@ components:
           properties:
             dist: { const: triangular }
             low: { type: number }
-            mode: { type: number }
+            mode: { type: [number, "null"], description: "null or absent: the nominal value" }
             high: { type: number }
     FleetSpec:
       type: object
