@@ -328,9 +328,19 @@ impl OptimizeSpec {
             );
             return;
         }
+        // At the nominal design first, then at every variable's lower and upper bounds;
+        // each field is reported once, where it first fails.
+        let nominal: Vec<f64> = vars
+            .iter()
+            .map(|(n, [lo, hi])| param_value(&self.vehicle, &self.track, n).clamp(*lo, *hi))
+            .collect();
+        let ends = |end: usize| -> Vec<f64> { vars.iter().map(|(_, b)| b[end]).collect() };
         let mut seen = std::collections::BTreeSet::new();
-        for end in [0, 1] {
-            let x: Vec<f64> = vars.iter().map(|(_, b)| b[end]).collect();
+        for (at, x) in [
+            (None, nominal),
+            (Some("lower"), ends(0)),
+            (Some("upper"), ends(1)),
+        ] {
             let mut inner = Validator::new();
             crate::study::Study::validate(&self.fleet_at(vars, &x), &mut inner);
             for e in inner.into_errors() {
@@ -344,16 +354,11 @@ impl OptimizeSpec {
                 } else {
                     continue;
                 };
-                let msg = if vars.is_empty() || end == 0 && !e.field.starts_with("uncertain") {
-                    e.message
-                } else {
-                    format!(
-                        "at the design's {} bounds: {}",
-                        ["lower", "upper"][end],
-                        e.message
-                    )
-                };
-                if seen.insert((field.clone(), msg.clone())) {
+                if seen.insert(field.clone()) {
+                    let msg = match at {
+                        Some(end) => format!("at the design's {end} bounds: {}", e.message),
+                        None => e.message,
+                    };
                     v.error(&field, msg);
                 }
             }
