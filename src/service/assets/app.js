@@ -485,6 +485,7 @@
       peak_to_peak_rock_angle: "θc peak to peak " + p4(f) + "°",
       min_wheel_load: "min wheel load " + p4(-100 * f) + " % of static",
       max_side_bearing_force: "max side-bearing force " + p4(f) + " lbf",
+      fleet_exceedance: "fleet P(exceed) " + p4(100 * f) + " %",
     }[measure] || p4(f);
     e.textContent = "best so far: " + value + " after " + b.evaluations + " evaluations" +
       (design ? " (" + design + ")" : "");
