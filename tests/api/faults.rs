@@ -5,8 +5,8 @@
 //! a [`Ledger`]: every study answered 202 is later readable and reaches a terminal
 //! state, and nothing answered 503 is half-stored.
 //!
-//! - A full disk: SQLite on a small tmpfs mounted for the test (CI runs as root on this
-//!   machine; without root the test skips, with `CI` set it fails), filled to the last
+//! - A full disk: SQLite on a small tmpfs mounted for the test (`#[ignore]`d, as it needs
+//!   root; `.ci/run` runs it by name, as root on this machine), filled to the last
 //!   byte with a filler file, then given room again — no restart.
 //! - A database made read-only under the server: PostgreSQL's
 //!   `default_transaction_read_only` on the test's scratch database, its sessions
@@ -49,10 +49,9 @@ async fn wait_ready(s: &TestServer, want: u16, timeout: Duration) {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs root (mounts a tmpfs); run by .ci/run"]
 async fn a_full_disk_answers_503_never_loses_an_acknowledged_study_and_recovers_by_itself() {
-    let Some(fs) = Tmpfs::mount("24m") else {
-        return;
-    };
+    let fs = Tmpfs::mount("24m");
     let db = fs.path().join("rockstudy.db").display().to_string();
     let s = TestServer::spawn_with(Options {
         db: Some(db),

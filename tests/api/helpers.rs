@@ -411,7 +411,9 @@ pub struct Tmpfs {
 }
 
 impl Tmpfs {
-    pub fn mount(size: &str) -> Option<Self> {
+    /// Mount a tmpfs of `size`; fails the test when it cannot (not root): the tests that
+    /// need one are `#[ignore]`d and run by `.ci/run`, so a skip never counts as a pass.
+    pub fn mount(size: &str) -> Self {
         let dir = tempfile::tempdir().expect("tempdir");
         let ok = Command::new("mount")
             .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
@@ -419,15 +421,11 @@ impl Tmpfs {
             .stderr(Stdio::null())
             .status()
             .is_ok_and(|s| s.success());
-        if !ok {
-            assert!(
-                std::env::var_os("CI").is_none(),
-                "the storage fault tests need to mount a tmpfs (run as root)"
-            );
-            eprintln!("skipping: cannot mount a tmpfs (not root?)");
-            return None;
-        }
-        Some(Self { dir })
+        assert!(
+            ok,
+            "the storage fault tests need to mount a tmpfs (run as root)"
+        );
+        Self { dir }
     }
 
     pub fn path(&self) -> &Path {
