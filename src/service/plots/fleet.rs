@@ -100,6 +100,30 @@ pub(super) fn exceedance(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Re
                 .legend(|(x0, y0)| Circle::new((x0 + 10, y0), 5, RED.stroke_width(2)));
         }
     }
+    // The subset-simulation estimate is of the whole range (a car exceeding at some
+    // speed), often far below what the fleet's own cars resolve: a level with its value.
+    if let Some(re) = r.get("rare_event") {
+        if let (Some(p), Some(cv)) = (num(re, "p"), num(re, "cv")) {
+            let what = match re.get("criterion").and_then(Value::as_str) {
+                Some("wheel_load") => "wheel load",
+                _ => "roll",
+            };
+            let c = RGBColor(90, 90, 90);
+            chart
+                .draw_series(DashedLineSeries::new(
+                    vec![(x.0, 100.0 * p), (x.1, 100.0 * p)],
+                    4,
+                    4,
+                    c.stroke_width(2),
+                ))?
+                .label(format!(
+                    "subset simulation: P({what} exceeded at some speed) = {p:.2e} (cv {cv:.2})"
+                ))
+                .legend(move |(x0, y0)| {
+                    PathElement::new(vec![(x0, y0), (x0 + 20, y0)], c.stroke_width(2))
+                });
+        }
+    }
     legend!(chart, SeriesLabelPosition::UpperLeft)
 }
 

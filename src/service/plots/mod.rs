@@ -58,6 +58,35 @@ mod tests {
     }
 
     #[test]
+    fn a_fleet_plot_shows_its_rare_event_estimate_and_a_sobol_plot_its_morris_check() {
+        let pt = |s: f64| {
+            serde_json::json!({"speed_mph": s, "p_roll_exceed": 0.0, "p_roll_exceed_ci": [0.0, 0.05],
+                "p_wheel_load_exceed": 0.0, "p_wheel_load_exceed_ci": [0.0, 0.05]})
+        };
+        let mut r = serde_json::json!({"points": [pt(16.0), pt(18.0)],
+            "highest_risk": {"speed_mph": 16.0, "p": 0.0}});
+        let plain = render("exceedance", &r).unwrap();
+        assert!(!plain.contains("subset simulation"));
+        r["rare_event"] =
+            serde_json::json!({"criterion": "roll_peak_to_peak", "p": 5.4e-4, "cv": 0.5});
+        let svg = render("exceedance", &r).unwrap();
+        assert!(
+            svg.contains("subset simulation: P(roll exceeded at some speed) = 5.40e-4 (cv 0.50)"),
+            "{svg}"
+        );
+        let idx = |p: &str, f: f64, t: f64| {
+            serde_json::json!({"parameter": p, "first_order": f, "first_order_ci": [f - 0.1, f + 0.1],
+                "total": t, "total_ci": [t - 0.1, t + 0.1]})
+        };
+        let mut r = serde_json::json!({"indices": [idx("f_t", 0.6, 0.7), idx("k", 0.2, 0.3)]});
+        assert!(!render("sobol", &r).unwrap().contains("Morris"));
+        r["morris"] = serde_json::json!({"effects": [
+            {"name": "f_t", "mu_star": 2.0}, {"name": "k", "mu_star": 1.0}]});
+        let svg = render("sobol", &r).unwrap();
+        assert!(svg.contains("Morris μ* (scaled)"), "{svg}");
+    }
+
+    #[test]
     fn a_response_curve_draws_stable_solid_unstable_dashed_and_its_folds() {
         let p = |s: f64, a: f64, stable: bool| serde_json::json!({"speed_mph": s, "max_abs_rock_angle_deg": a, "stable": stable});
         let r = serde_json::json!({
