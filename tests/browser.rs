@@ -734,6 +734,13 @@ async fn a_steady_sweep_report_draws_both_branches_and_the_criteria() {
         assert!(dom.contains(text), "the rendered report has no {text:?}");
     }
     assert!(dom.matches("<svg").count() >= 3, "three inline plots");
+    // The download opens offline: nothing in the rendered page points outside it.
+    for bad in ["http://", "https://", "src=\"/", "href=\"/", "url("] {
+        assert!(
+            !dom.contains(bad),
+            "the rendered report refers outside itself: {bad}"
+        );
+    }
 }
 
 /// A running optimization shows its best design so far in the study view.
