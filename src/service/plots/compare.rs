@@ -196,15 +196,13 @@ fn by_speed(
     if all().next().is_none() {
         return Err(missing("sweep points"));
     }
-    let lines: Vec<(f64, String)> = match limit {
-        Some(f) => {
-            let ls = limits(series, |r| f(r).0);
-            ls.into_iter()
-                .filter_map(|l| series.iter().map(|(_, r)| f(r)).find(|(v, _)| *v == l))
-                .collect()
+    // Every distinct limit of the studies (their criteria may differ), first seen first.
+    let mut lines: Vec<(f64, String)> = Vec::new();
+    for (v, label) in series.iter().filter_map(|(_, r)| limit.map(|f| f(r))) {
+        if v.is_finite() && !lines.iter().any(|(w, _)| *w == v) {
+            lines.push((v, label));
         }
-        None => Vec::new(),
-    };
+    }
     let x = range(all().map(|p| p.0), false);
     let y = range(all().map(|p| p.1).chain(lines.iter().map(|l| l.0)), true);
     let mut chart = chart_frame(root, name, x, y, "speed [mph]", y_desc)?;

@@ -87,21 +87,19 @@ pub(super) fn rock_angle(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Re
     let limit = criteria(r).roll_p2p_deg;
     // The roll criterion as a band `limit` wide centred on the judged window's mid roll:
     // the trace leaves it on both sides exactly when its peak to peak exceeds the limit.
-    let window: Vec<f64> = t
-        .iter()
-        .zip(&theta)
-        .filter(|(t, _)| **t >= settle)
-        .map(|(_, v)| *v)
-        .collect();
     let extreme = |k: &str| {
         r.pointer(&format!("/extremes/{k}/value"))
             .and_then(Value::as_f64)
     };
+    // The judged window's extremes as the run measured them (every step), else from the
+    // samples after the settling time.
     let (lo, hi) = match (extreme("min_rock_angle"), extreme("max_rock_angle")) {
         (Some(lo), Some(hi)) => (lo, hi),
-        _ => window
+        _ => t
             .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            .zip(&theta)
+            .filter(|(t, _)| **t >= settle)
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), (_, v)| {
                 (a.min(*v), b.max(*v))
             }),
     };
