@@ -14,10 +14,10 @@ use serde::{Deserialize, Serialize};
 use crate::error::{StudyError, Validator};
 use crate::params::VehicleParams;
 use crate::spec::{default_duration, CriteriaSpec, InitialCondition, ModelKind, SolverSpec};
-use crate::study::fanout::{self, Batches, Task, TaskOutput, Variant};
+use crate::study::fanout::{self, Batches, Task, Variant};
 use crate::study::sensitivity::{apply_param, check_param_name, param_value};
 use crate::study::sweep::{NumericsSummary, SpeedRange, SweepMode, SweepPoint, SweepSpec};
-use crate::study::{RunContext, Study};
+use crate::study::Study;
 use crate::track::TrackSpec;
 use crate::uq::design::{self, Sampling};
 use crate::uq::dist::{
@@ -383,11 +383,6 @@ pub struct RareEventResult {
     pub numerics: NumericsSummary,
 }
 
-/// Run a fleet study in process.
-pub fn run(spec: &FleetSpec, ctx: &RunContext) -> Result<FleetResult, StudyError> {
-    fanout::in_one_piece(spec, ctx, drive)
-}
-
 /// Driver: one batch, every (car, speed) an independent point task.
 pub(crate) fn drive(spec: &FleetSpec, b: &Batches) -> Result<FleetResult, StudyError> {
     let n = spec.speeds_mph.len();
@@ -562,10 +557,6 @@ impl Study for FleetSpec {
         &self.vehicle
     }
 
-    fn whole(&self, ctx: &RunContext) -> Result<FleetResult, StudyError> {
-        run(self, ctx)
-    }
-
     fn fans_out(&self) -> bool {
         true
     }
@@ -574,25 +565,16 @@ impl Study for FleetSpec {
         drive(self, b)
     }
 
-    fn task(&self, task: &Task, ctx: &RunContext) -> Option<Result<TaskOutput, StudyError>> {
-        let Task::Point { variant, speed } = task else {
-            return None;
-        };
-        let sweep = match variant {
+    /// A car: its uncertain values.
+    fn point_sweep(&self, variant: &Variant) -> Option<SweepSpec> {
+        match variant {
             Variant::Design { x }
                 if x.len() == self.uncertain.len() && x.iter().all(|v| v.is_finite()) =>
             {
                 Some(self.sweep(x))
             }
             _ => None,
-        };
-        Some(fanout::point_output(
-            Self::KIND,
-            sweep,
-            variant,
-            *speed,
-            ctx,
-        ))
+        }
     }
 
     fn plots(&self) -> Vec<&'static str> {

@@ -2,6 +2,13 @@
 //! `Command` delegates to one module per command). [`StudySpec`](super::StudySpec) only
 //! dispatches to it; adding a kind is its module plus one line of the `studies!`
 //! registration in [`registry`](super::registry).
+//!
+//! The kinds that run transient sweeps (sweep, sensitivity, optimize, fleet, sobol) each
+//! declare the sweep's fields (`model`, `speeds_mph`, `duration_s`, `vehicle`, `track`,
+//! `solver`, `criteria`, `initial`) rather than flattening one shared struct: serde's
+//! `flatten` buffers the fields and loses the path of an error inside them
+//! (dtolnay/path-to-error#9), and every spec error must name its field. What they share is
+//! code instead: [`Study::point_sweep`] and the default [`Study::task`] / [`Study::whole`].
 
 use schemars::JsonSchema;
 use serde::de::DeserializeOwned;
@@ -9,15 +16,16 @@ use serde::Serialize;
 
 use crate::error::{StudyError, Validator};
 use crate::params::{VehicleParams, VehiclePreset};
-use crate::study::fanout::{self, Batches, Task, TaskOutput};
-use crate::study::RunContext;
+use crate::study::fanout::{self, Batches, Task, TaskOutput, Variant};
+use crate::study::sweep::SweepSpec;
+use crate::study::{RunContext, StudySpec};
 
 /// One study kind: its spec type implements this.
 ///
 /// The spec's [`JsonSchema`] (what it deserializes from) and the output's (what it
 /// serializes to) are the kind's OpenAPI schemas (the service's `openapi` module).
 pub trait Study:
-    Clone + std::fmt::Debug + PartialEq + Serialize + DeserializeOwned + JsonSchema
+    Clone + std::fmt::Debug + PartialEq + Serialize + DeserializeOwned + JsonSchema + Into<StudySpec>
 {
     /// The `kind` tag of the spec document.
     const KIND: &'static str;
@@ -38,8 +46,12 @@ pub trait Study:
     /// The study's vehicle (after its preset).
     fn vehicle(&self) -> &VehicleParams;
 
-    /// The study in one piece, in this process: what a [`Task::Whole`] runs.
-    fn whole(&self, ctx: &RunContext) -> Result<Self::Output, StudyError>;
+    /// The study in one piece, in this process: what a [`Task::Whole`] runs. A kind that
+    /// fans out runs its [`Study::drive`] with every task run here; one that does not
+    /// overrides this.
+    fn whole(&self, ctx: &RunContext) -> Result<Self::Output, StudyError> {
+        fanout::in_one_piece(self, ctx, |s, b| s.drive(b))
+    }
 
     /// Whether [`Study::drive`] fans out into independent tasks (a cluster shares those);
     /// otherwise the study is one [`Task::Whole`].
@@ -57,11 +69,27 @@ pub trait Study:
         )))
     }
 
-    /// Run one task other than [`Task::Whole`] (a speed point of a variant, a
-    /// realization). `None`: the task does not belong to this kind.
-    fn task(&self, task: &Task, ctx: &RunContext) -> Option<Result<TaskOutput, StudyError>> {
-        let _ = (task, ctx);
+    /// The transient sweep whose speed points a [`Task::Point`] of `variant` runs (the
+    /// base car, a design, a parameter value, a fleet car); `None`: the variant is not
+    /// one of this study's.
+    fn point_sweep(&self, variant: &Variant) -> Option<SweepSpec> {
+        let _ = variant;
         None
+    }
+
+    /// Run one task other than [`Task::Whole`]: by default a [`Task::Point`], the speed
+    /// point of [`Study::point_sweep`]. `None`: the task does not belong to this kind.
+    fn task(&self, task: &Task, ctx: &RunContext) -> Option<Result<TaskOutput, StudyError>> {
+        let Task::Point { variant, speed } = task else {
+            return None;
+        };
+        Some(fanout::point_output(
+            Self::KIND,
+            self.point_sweep(variant),
+            variant,
+            *speed,
+            ctx,
+        ))
     }
 
     /// Whether a result of this spec has a CSV table: decided from the spec, so a client

@@ -550,11 +550,6 @@ fn realization_with(
     })
 }
 
-/// Run a Monte Carlo study in process.
-pub fn run(spec: &MonteCarloSpec, ctx: &RunContext) -> Result<MonteCarloResult, StudyError> {
-    fanout::in_one_piece(spec, ctx, drive)
-}
-
 /// Driver of a Monte Carlo study: the linearization, one batch of realization tasks, and
 /// the statistics over them.
 pub(crate) fn drive(spec: &MonteCarloSpec, b: &Batches) -> Result<MonteCarloResult, StudyError> {
@@ -698,10 +693,6 @@ impl Study for MonteCarloSpec {
 
     fn vehicle(&self) -> &VehicleParams {
         &self.vehicle
-    }
-
-    fn whole(&self, ctx: &RunContext) -> Result<MonteCarloResult, StudyError> {
-        run(self, ctx)
     }
 
     fn fans_out(&self) -> bool {

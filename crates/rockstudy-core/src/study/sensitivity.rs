@@ -8,11 +8,11 @@ use serde::{Deserialize, Serialize};
 use crate::error::{StudyError, Validator};
 use crate::params::{VehicleParams, PARAM_NAMES};
 use crate::spec::{default_duration, CriteriaSpec, ModelKind, SolverSpec};
-use crate::study::fanout::{self, Batches, Task, TaskOutput, Variant};
+use crate::study::fanout::{self, Batches, Variant};
 use crate::study::sweep::{
     self, NumericsSummary, Peak, SpeedRange, SweepMode, SweepPoint, SweepSpec,
 };
-use crate::study::{RunContext, Study};
+use crate::study::Study;
 use crate::track::TrackSpec;
 
 /// Track parameters a study may vary besides the vehicle's.
@@ -287,11 +287,6 @@ pub struct Baseline {
     pub points: Vec<SweepPoint>,
 }
 
-/// Run a sensitivity study in process.
-pub fn run(spec: &SensitivitySpec, ctx: &RunContext) -> Result<SensitivityResult, StudyError> {
-    fanout::in_one_piece(spec, ctx, drive)
-}
-
 /// Driver of a sensitivity study: one batch holding the baseline sweep, every (parameter,
 /// value) sweep and every Morris trajectory point's sweep, all independent.
 pub(crate) fn drive(spec: &SensitivitySpec, b: &Batches) -> Result<SensitivityResult, StudyError> {
@@ -485,10 +480,6 @@ impl Study for SensitivitySpec {
         &self.vehicle
     }
 
-    fn whole(&self, ctx: &RunContext) -> Result<SensitivityResult, StudyError> {
-        run(self, ctx)
-    }
-
     fn fans_out(&self) -> bool {
         true
     }
@@ -497,11 +488,9 @@ impl Study for SensitivitySpec {
         drive(self, b)
     }
 
-    fn task(&self, task: &Task, ctx: &RunContext) -> Option<Result<TaskOutput, StudyError>> {
-        let Task::Point { variant, speed } = task else {
-            return None;
-        };
-        let sweep = match variant {
+    /// The baseline, a parameter value of the one-at-a-time study, a Morris point.
+    fn point_sweep(&self, variant: &Variant) -> Option<SweepSpec> {
+        match variant {
             Variant::Base => Some(self.sweep(self.vehicle.clone(), self.track.clone())),
             Variant::Param { name, value }
                 if self
@@ -521,14 +510,7 @@ impl Study for SensitivitySpec {
                 _ => None,
             },
             _ => None,
-        };
-        Some(fanout::point_output(
-            Self::KIND,
-            sweep,
-            variant,
-            *speed,
-            ctx,
-        ))
+        }
     }
 
     /// One-at-a-time rows (parameter, value, peak, change); a Morris-only study gives its

@@ -13,11 +13,11 @@ use serde::{Deserialize, Serialize};
 use crate::error::{StudyError, Validator};
 use crate::params::VehicleParams;
 use crate::spec::{default_duration, CriteriaSpec, InitialCondition, ModelKind, SolverSpec};
-use crate::study::fanout::{self, Batches, Task, TaskOutput, Variant};
+use crate::study::fanout::{self, Batches, Task, Variant};
 use crate::study::fleet::FleetSpec;
 use crate::study::sensitivity::{morris_design, morris_effects, MorrisEffect, MorrisSpec};
-use crate::study::sweep::{NumericsSummary, SpeedRange, SweepPoint};
-use crate::study::{RunContext, Study};
+use crate::study::sweep::{NumericsSummary, SpeedRange, SweepPoint, SweepSpec};
+use crate::study::Study;
 use crate::track::TrackSpec;
 use crate::uq::design::{self, Sampling};
 use crate::uq::stats::{sobol_indices, sobol_with_ci};
@@ -291,10 +291,6 @@ pub struct SobolResult {
     pub morris: Option<MorrisCheck>,
 }
 
-pub fn run(spec: &SobolSpec, ctx: &RunContext) -> Result<SobolResult, StudyError> {
-    fanout::in_one_piece(spec, ctx, drive)
-}
-
 pub(crate) fn drive(spec: &SobolSpec, b: &Batches) -> Result<SobolResult, StudyError> {
     let (n, d) = (spec.base_samples, spec.d());
     let speeds = spec.speeds_mph.len();
@@ -469,10 +465,6 @@ impl Study for SobolSpec {
         &self.vehicle
     }
 
-    fn whole(&self, ctx: &RunContext) -> Result<SobolResult, StudyError> {
-        run(self, ctx)
-    }
-
     fn fans_out(&self) -> bool {
         true
     }
@@ -481,8 +473,8 @@ impl Study for SobolSpec {
         drive(self, b)
     }
 
-    fn task(&self, task: &Task, ctx: &RunContext) -> Option<Result<TaskOutput, StudyError>> {
-        self.as_fleet().task(task, ctx)
+    fn point_sweep(&self, variant: &Variant) -> Option<SweepSpec> {
+        self.as_fleet().point_sweep(variant)
     }
 
     /// One row per input: indices and their intervals.

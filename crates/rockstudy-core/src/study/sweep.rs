@@ -10,7 +10,7 @@ use crate::params::VehicleParams;
 use crate::simulate::SimulateSpec;
 use crate::simulate::{self, ModelState, SimulateResult};
 use crate::spec::{default_duration, CriteriaSpec, ModelKind, SolverSpec};
-use crate::study::fanout::{self, Batches, Task, TaskOutput, Variant};
+use crate::study::fanout::{self, Batches, Variant};
 use crate::study::{Counter, RunContext, Study};
 use crate::track::TrackSpec;
 
@@ -692,19 +692,8 @@ impl Study for SweepSpec {
         transient(self, b)
     }
 
-    fn task(&self, task: &Task, ctx: &RunContext) -> Option<Result<TaskOutput, StudyError>> {
-        let Task::Point { variant, speed } = task else {
-            return None;
-        };
-        let sweep =
-            (self.mode == SweepMode::Transient && *variant == Variant::Base).then(|| self.clone());
-        Some(fanout::point_output(
-            Self::KIND,
-            sweep,
-            variant,
-            *speed,
-            ctx,
-        ))
+    fn point_sweep(&self, variant: &Variant) -> Option<SweepSpec> {
+        (self.mode == SweepMode::Transient && *variant == Variant::Base).then(|| self.clone())
     }
 
     /// One row per speed; a steady-state sweep gives both branches, told apart by the

@@ -15,9 +15,7 @@ mod spec;
 mod tests;
 
 pub(crate) use optimize::default_speed;
-pub use optimize::{
-    optimize, StochasticHistoryRow, StochasticOptimizeResult, StochasticOptimizeSpec,
-};
+pub use optimize::{optimize, StochasticOptimizeResult, StochasticOptimizeSpec};
 pub use peak::{rocking_peak, InEveryConvention, PsdPeak};
 pub use run::{exceedance, run, Probabilities, Psd, StochasticPoint, StochasticResult};
 pub(crate) use spec::scm;

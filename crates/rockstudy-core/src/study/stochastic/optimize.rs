@@ -11,7 +11,9 @@ use crate::lyapunov::PsdConvention;
 use crate::minimax::{self, OptMethod, OptOptions};
 use crate::params::VehicleParams;
 use crate::spec::ModelKind;
-use crate::study::optimize::{validate_design, validate_search};
+use crate::study::optimize::{
+    design_map, history_rows, validate_design, validate_search, Best, EvaluationRow,
+};
 use crate::study::{Counter, RunContext};
 use crate::track::TrackSpec;
 
@@ -142,20 +144,6 @@ impl StochasticOptimizeSpec {
     }
 }
 
-/// One evaluation of the stochastic optimization.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
-pub struct StochasticHistoryRow {
-    /// Evaluation number over the whole study (every start), from 1.
-    pub evaluation: usize,
-    pub start: usize,
-    /// Evaluation number within its start, from 1 (`max_evaluations` caps it per start).
-    pub evaluation_in_start: usize,
-    pub objective: f64,
-    pub best_so_far: f64,
-    #[serde(flatten)]
-    pub params: BTreeMap<String, f64>,
-}
-
 /// Result of `kind: "stochastic_optimize"`.
 #[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct StochasticOptimizeResult {
@@ -165,7 +153,7 @@ pub struct StochasticOptimizeResult {
     pub baseline_objective: f64,
     pub reduction_pct: f64,
     pub evaluations: usize,
-    pub history: Vec<StochasticHistoryRow>,
+    pub history: Vec<EvaluationRow>,
     pub before: Psd,
     pub after: Psd,
     pub before_point: StochasticPoint,
@@ -247,39 +235,13 @@ pub fn optimize(
     let sol1 = solve(&with(&result.best_x))?;
     let psd1 = psd_of(&sol1, &spec.frequency, spec.convention)?;
     counter.tick(1);
-    let names: Vec<&String> = vars.iter().map(|(n, _)| n).collect();
-    let to_map = |x: &[f64]| -> BTreeMap<String, f64> {
-        names
-            .iter()
-            .zip(x)
-            .map(|(n, v)| ((*n).clone(), *v))
-            .collect()
-    };
-    let mut best = f64::INFINITY;
-    let history = result
-        .history
-        .iter()
-        .enumerate()
-        .map(|(i, e)| StochasticHistoryRow {
-            evaluation: i + 1,
-            start: e.start,
-            evaluation_in_start: e.evaluation + 1,
-            objective: e.objective,
-            // The best over every start so far: each start's own restarts at its first
-            // evaluation, which made the line wrap back across the plot.
-            best_so_far: {
-                best = best.min(e.best_so_far);
-                best
-            },
-            params: to_map(&e.x),
-        })
-        .collect();
+    let history = history_rows(&result.history, &vars);
     counter.finish();
     Ok(StochasticOptimizeResult {
         method: spec.method,
         speed_mph: spec.speed_mph,
-        best: crate::study::optimize::Best {
-            params: to_map(&result.best_x),
+        best: Best {
+            params: design_map(&vars, &result.best_x),
             objective: result.best_objective,
         },
         baseline_objective,

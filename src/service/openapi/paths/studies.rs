@@ -1,44 +1,10 @@
-//! The operations of the API: paths, parameters and responses.
+//! Operations on studies: submit, list, read, follow, cancel, and their results, reports,
+//! chunks and plots.
 
-use serde_json::{json, Map, Value};
-
-/// Every path item, in the order the document lists them.
-pub(super) fn paths() -> Map<String, Value> {
-    let mut m = Map::new();
-    m.insert("/v1/studies".into(), v1_studies());
-    m.insert("/v1/studies/{id}".into(), v1_studies_id());
-    m.insert("/v1/studies/{id}/result".into(), v1_studies_id_result());
-    m.insert("/v1/studies/{id}/events".into(), v1_studies_id_events());
-    m.insert("/v1/events".into(), v1_events());
-    m.insert("/v1/studies/{id}/report".into(), v1_studies_id_report());
-    m.insert("/v1/compare".into(), v1_compare());
-    m.insert(
-        "/v1/compare/plots/{name}.svg".into(),
-        v1_compare_plots_name_svg(),
-    );
-    m.insert("/v1/compare/report".into(), v1_compare_report());
-    m.insert("/v1/studies/{id}/cancel".into(), v1_studies_id_cancel());
-    m.insert("/v1/studies/{id}/chunks".into(), v1_studies_id_chunks());
-    m.insert("/v1/nodes".into(), v1_nodes());
-    m.insert(
-        "/v1/studies/{id}/plots/{name}.svg".into(),
-        v1_studies_id_plots_name_svg(),
-    );
-    m.insert("/v1/vehicles/default".into(), v1_vehicles_default());
-    m.insert("/v1/vehicles/{preset}".into(), v1_vehicles_preset());
-    m.insert("/v1/examples".into(), v1_examples());
-    m.insert("/".into(), root());
-    m.insert("/dashboard/app.js".into(), dashboard_app_js());
-    m.insert("/dashboard/style.css".into(), dashboard_style_css());
-    m.insert("/healthz".into(), healthz());
-    m.insert("/readyz".into(), readyz());
-    m.insert("/metrics".into(), metrics());
-    m.insert("/openapi.json".into(), openapi_json());
-    m
-}
+use serde_json::{json, Value};
 
 /// `/v1/studies`
-fn v1_studies() -> Value {
+pub(super) fn v1_studies() -> Value {
     json!({
         "post": {
             "tags": ["studies"],
@@ -194,7 +160,7 @@ fn v1_studies() -> Value {
 }
 
 /// `/v1/studies/{id}`
-fn v1_studies_id() -> Value {
+pub(super) fn v1_studies_id() -> Value {
     json!({
         "parameters": [{ "$ref": "#/components/parameters/Id" }],
         "get": {
@@ -268,7 +234,7 @@ fn v1_studies_id() -> Value {
 }
 
 /// `/v1/studies/{id}/result`
-fn v1_studies_id_result() -> Value {
+pub(super) fn v1_studies_id_result() -> Value {
     json!({
         "parameters": [{ "$ref": "#/components/parameters/Id" }],
         "get": {
@@ -325,7 +291,7 @@ fn v1_studies_id_result() -> Value {
 }
 
 /// `/v1/studies/{id}/events`
-fn v1_studies_id_events() -> Value {
+pub(super) fn v1_studies_id_events() -> Value {
     json!({
         "parameters": [{ "$ref": "#/components/parameters/Id" }],
         "get": {
@@ -354,7 +320,7 @@ fn v1_studies_id_events() -> Value {
 }
 
 /// `/v1/events`
-fn v1_events() -> Value {
+pub(super) fn v1_events() -> Value {
     json!({
         "get": {
             "tags": ["studies"],
@@ -383,7 +349,7 @@ fn v1_events() -> Value {
 }
 
 /// `/v1/studies/{id}/report`
-fn v1_studies_id_report() -> Value {
+pub(super) fn v1_studies_id_report() -> Value {
     json!({
         "parameters": [{ "$ref": "#/components/parameters/Id" }],
         "get": {
@@ -409,112 +375,8 @@ fn v1_studies_id_report() -> Value {
     })
 }
 
-/// `/v1/compare`
-fn v1_compare() -> Value {
-    json!({
-        "get": {
-            "tags": ["studies"],
-            "operationId": "compareStudies",
-            "summary": "Compare studies side by side",
-            "description": "Per study its labels, effective inputs, key numbers, criteria and \
-                numerics verdicts; every leaf of the effective specs that is not the same in \
-                all of them (`differences`; arrays of more than 16 values compared whole); the \
-                overlay plots they share (every study succeeded: all sweeps → `sweep`, \
-                `roll_p2p`, `wheel_load`; all periodic responses → `response_curve`; all runs \
-                → `rock_angle`).",
-            "security": [{ "bearer": [] }, {}],
-            "parameters": [{ "$ref": "#/components/parameters/Ids" }],
-            "responses": {
-                "200": {
-                    "description": "The comparison.",
-                    "content": {
-                        "application/json": {
-                            "schema": { "$ref": "#/components/schemas/Comparison" }
-                        }
-                    }
-                },
-                "400": { "$ref": "#/components/responses/BadRequest" },
-                "401": { "$ref": "#/components/responses/Unauthorized" },
-                "404": { "$ref": "#/components/responses/NotFound" },
-                "503": { "$ref": "#/components/responses/Unavailable" }
-            }
-        }
-    })
-}
-
-/// `/v1/compare/plots/{name}.svg`
-fn v1_compare_plots_name_svg() -> Value {
-    json!({
-        "parameters": [
-            {
-                "name": "name",
-                "in": "path",
-                "required": true,
-                "description": "`sweep`, `roll_p2p`, `wheel_load` (sweeps: max |θc|, θc peak \
-                    to peak with the roll criterion, minimum wheel load with the wheel-load \
-                    criterion vs speed, both branches of steady-state ones), `response_curve` \
-                    (periodic responses: stable solid, unstable dashed) or `rock_angle` (runs: \
-                    θc vs time).",
-                "schema": { "type": "string" }
-            },
-            { "$ref": "#/components/parameters/Ids" }
-        ],
-        "get": {
-            "tags": ["studies"],
-            "operationId": "getComparePlot",
-            "summary": "An overlay plot of several studies, one series per study",
-            "security": [{ "bearer": [] }, {}],
-            "responses": {
-                "200": {
-                    "description": "The plot; its legend and `<title>` name each study (name \
-                        and short id).",
-                    "content": { "image/svg+xml": { "schema": { "type": "string" } } }
-                },
-                "400": { "$ref": "#/components/responses/BadRequest" },
-                "401": { "$ref": "#/components/responses/Unauthorized" },
-                "404": { "$ref": "#/components/responses/NotFound" },
-                "409": {
-                    "description": "A study has not succeeded (the detail names its status).",
-                    "content": {
-                        "application/problem+json": {
-                            "schema": { "$ref": "#/components/schemas/Problem" }
-                        }
-                    }
-                },
-                "503": { "$ref": "#/components/responses/Unavailable" }
-            }
-        }
-    })
-}
-
-/// `/v1/compare/report`
-fn v1_compare_report() -> Value {
-    json!({
-        "get": {
-            "tags": ["studies"],
-            "operationId": "getCompareReport",
-            "summary": "A self-contained HTML report comparing studies",
-            "description": "Like a study's report, for several: the key numbers and verdicts \
-                side by side, the parameter differences, the overlay plots, then each study's \
-                section.",
-            "security": [{ "bearer": [] }, {}],
-            "parameters": [{ "$ref": "#/components/parameters/Ids" }],
-            "responses": {
-                "200": {
-                    "description": "The report.",
-                    "content": { "text/html": { "schema": { "type": "string" } } }
-                },
-                "400": { "$ref": "#/components/responses/BadRequest" },
-                "401": { "$ref": "#/components/responses/Unauthorized" },
-                "404": { "$ref": "#/components/responses/NotFound" },
-                "503": { "$ref": "#/components/responses/Unavailable" }
-            }
-        }
-    })
-}
-
 /// `/v1/studies/{id}/cancel`
-fn v1_studies_id_cancel() -> Value {
+pub(super) fn v1_studies_id_cancel() -> Value {
     json!({
         "parameters": [{ "$ref": "#/components/parameters/Id" }],
         "post": {
@@ -543,7 +405,7 @@ fn v1_studies_id_cancel() -> Value {
 }
 
 /// `/v1/studies/{id}/chunks`
-fn v1_studies_id_chunks() -> Value {
+pub(super) fn v1_studies_id_chunks() -> Value {
     json!({
         "parameters": [{ "$ref": "#/components/parameters/Id" }],
         "get": {
@@ -573,35 +435,8 @@ fn v1_studies_id_chunks() -> Value {
     })
 }
 
-/// `/v1/nodes`
-fn v1_nodes() -> Value {
-    json!({
-        "get": {
-            "tags": ["cluster"],
-            "operationId": "listNodes",
-            "summary": "The nodes (API and worker processes) heard from in the last day",
-            "description": "Every `rockstudy serve` and `rockstudy worker` process registers \
-                itself and heartbeats. `state` is `alive` (heartbeat within one lease), `lost` \
-                (silent for longer: its leased work is taken over by other nodes) or `stopped`.",
-            "security": [{ "bearer": [] }, {}],
-            "responses": {
-                "200": {
-                    "description": "Nodes, newest first, with the work each holds now.",
-                    "content": {
-                        "application/json": {
-                            "schema": { "$ref": "#/components/schemas/NodeList" }
-                        }
-                    }
-                },
-                "401": { "$ref": "#/components/responses/Unauthorized" },
-                "503": { "$ref": "#/components/responses/Unavailable" }
-            }
-        }
-    })
-}
-
 /// `/v1/studies/{id}/plots/{name}.svg`
-fn v1_studies_id_plots_name_svg() -> Value {
+pub(super) fn v1_studies_id_plots_name_svg() -> Value {
     json!({
         "parameters": [
             { "$ref": "#/components/parameters/Id" },
@@ -653,276 +488,6 @@ fn v1_studies_id_plots_name_svg() -> Value {
                     }
                 },
                 "503": { "$ref": "#/components/responses/Unavailable" }
-            }
-        }
-    })
-}
-
-/// `/v1/vehicles/default`
-fn v1_vehicles_default() -> Value {
-    json!({
-        "get": {
-            "tags": ["reference"],
-            "operationId": "getDefaultVehicle",
-            "summary": "The default vehicle parameters (no token needed)",
-            "responses": {
-                "200": {
-                    "description": "Vehicle parameters.",
-                    "content": {
-                        "application/json": {
-                            "schema": { "$ref": "#/components/schemas/VehicleParams" }
-                        }
-                    }
-                }
-            }
-        }
-    })
-}
-
-/// `/v1/vehicles/{preset}`
-fn v1_vehicles_preset() -> Value {
-    json!({
-        "parameters": [
-            {
-                "name": "preset",
-                "in": "path",
-                "required": true,
-                "schema": { "$ref": "#/components/schemas/VehiclePreset" }
-            }
-        ],
-        "get": {
-            "tags": ["reference"],
-            "operationId": "getVehiclePreset",
-            "summary": "The parameters of a vehicle preset (no token needed)",
-            "responses": {
-                "200": {
-                    "description": "Vehicle parameters.",
-                    "content": {
-                        "application/json": {
-                            "schema": { "$ref": "#/components/schemas/VehicleParams" }
-                        }
-                    }
-                },
-                "404": {
-                    "description": "No such preset (`vehicle-preset-not-found`; the detail \
-                        lists the presets).",
-                    "content": {
-                        "application/problem+json": {
-                            "schema": { "$ref": "#/components/schemas/Problem" }
-                        }
-                    }
-                }
-            }
-        }
-    })
-}
-
-/// `/v1/examples`
-fn v1_examples() -> Value {
-    json!({
-        "get": {
-            "tags": ["reference"],
-            "operationId": "listExamples",
-            "summary": "The example specs (no token needed)",
-            "responses": {
-                "200": {
-                    "description": "Examples by name.",
-                    "content": {
-                        "application/json": {
-                            "schema": {
-                                "type": "object",
-                                "required": ["items"],
-                                "properties": {
-                                    "items": {
-                                        "type": "array",
-                                        "items": {
-                                            "type": "object",
-                                            "required": ["name", "spec"],
-                                            "properties": {
-                                                "name": { "type": "string" },
-                                                "spec": {
-                                                    "$ref": "#/components/schemas/StudySpec"
-                                                }
-                                            }
-                                        }
-                                    }
-                                }
-                            }
-                        }
-                    }
-                }
-            }
-        }
-    })
-}
-
-/// `/`
-fn root() -> Value {
-    json!({
-        "get": {
-            "tags": ["dashboard"],
-            "operationId": "dashboard",
-            "summary": "The design-review dashboard (HTML; assets embedded, see \
-                docs/DASHBOARD.md)",
-            "responses": {
-                "200": {
-                    "description": "The page.",
-                    "headers": {
-                        "Content-Security-Policy": {
-                            "description": "Only the page's own script, style sheet, API calls \
-                                and plot images; no inline code; `frame-ancestors 'none'`.",
-                            "schema": { "type": "string" }
-                        },
-                        "X-Frame-Options": {
-                            "description": "`DENY`: the page is never framed.",
-                            "schema": { "type": "string" }
-                        }
-                    },
-                    "content": { "text/html": { "schema": { "type": "string" } } }
-                }
-            }
-        }
-    })
-}
-
-/// `/dashboard/app.js`
-fn dashboard_app_js() -> Value {
-    json!({
-        "get": {
-            "tags": ["dashboard"],
-            "operationId": "dashboardScript",
-            "summary": "The dashboard's script",
-            "responses": {
-                "200": {
-                    "description": "JavaScript.",
-                    "content": { "text/javascript": { "schema": { "type": "string" } } }
-                }
-            }
-        }
-    })
-}
-
-/// `/dashboard/style.css`
-fn dashboard_style_css() -> Value {
-    json!({
-        "get": {
-            "tags": ["dashboard"],
-            "operationId": "dashboardStyle",
-            "summary": "The dashboard's style sheet",
-            "responses": {
-                "200": {
-                    "description": "CSS.",
-                    "content": { "text/css": { "schema": { "type": "string" } } }
-                }
-            }
-        }
-    })
-}
-
-/// `/healthz`
-fn healthz() -> Value {
-    json!({
-        "get": {
-            "tags": ["operations"],
-            "operationId": "healthz",
-            "summary": "Liveness",
-            "responses": {
-                "200": {
-                    "description": "The process is up.",
-                    "content": {
-                        "application/json": {
-                            "schema": {
-                                "type": "object",
-                                "properties": { "status": { "type": "string", "const": "ok" } }
-                            }
-                        }
-                    }
-                }
-            }
-        }
-    })
-}
-
-/// `/readyz`
-fn readyz() -> Value {
-    json!({
-        "get": {
-            "tags": ["operations"],
-            "operationId": "readyz",
-            "summary": "Readiness (the database answers and takes this node's writes)",
-            "description": "Writes this node's heartbeat and reads it back through another \
-                connection, as every other node sees it.",
-            "responses": {
-                "200": {
-                    "description": "Ready.",
-                    "content": {
-                        "application/json": {
-                            "schema": {
-                                "type": "object",
-                                "properties": {
-                                    "status": { "type": "string", "const": "ready" }
-                                }
-                            }
-                        }
-                    }
-                },
-                "503": {
-                    "description": "Not ready (`not-ready`): the database does not answer, \
-                        takes no writes (disk full, read-only, restarting), does not show this \
-                        node's heartbeat (writes not committed: the node would show `lost`), or \
-                        the node is shutting down.",
-                    "headers": { "Retry-After": { "schema": { "type": "integer" } } },
-                    "content": {
-                        "application/problem+json": {
-                            "schema": { "$ref": "#/components/schemas/Problem" }
-                        }
-                    }
-                }
-            }
-        }
-    })
-}
-
-/// `/metrics`
-fn metrics() -> Value {
-    json!({
-        "get": {
-            "tags": ["operations"],
-            "operationId": "metrics",
-            "summary": "Prometheus metrics",
-            "description": "`rockstudy_queue_depth`, `rockstudy_running`, `rockstudy_workers`, \
-                `rockstudy_studies{status}` (in the database), \
-                `rockstudy_studies_{succeeded,failed,cancelled}_total` (ended in this process), \
-                `rockstudy_requeued_on_start_total`, `rockstudy_study_duration_seconds` \
-                (histogram); the cluster: `rockstudy_nodes{state}` (alive, lost, stopped), \
-                `rockstudy_cluster_slots` (compute slots of the alive nodes), \
-                `rockstudy_chunks{status}` (in the database), \
-                `rockstudy_chunk_runs_total{outcome}` (in this process); retention: \
-                `rockstudy_retention_deleted_total{reason}` (age, bytes; in this process), \
-                `rockstudy_stored_bytes` (at the last retention pass).",
-            "responses": {
-                "200": {
-                    "description": "Text exposition format 0.0.4.",
-                    "content": { "text/plain": { "schema": { "type": "string" } } }
-                },
-                "503": { "$ref": "#/components/responses/Unavailable" }
-            }
-        }
-    })
-}
-
-/// `/openapi.json`
-fn openapi_json() -> Value {
-    json!({
-        "get": {
-            "tags": ["operations"],
-            "operationId": "openapi",
-            "summary": "This document as JSON",
-            "responses": {
-                "200": {
-                    "description": "OpenAPI 3.1 document.",
-                    "content": { "application/json": { "schema": { "type": "object" } } }
-                }
             }
         }
     })

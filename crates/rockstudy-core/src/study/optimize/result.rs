@@ -1,0 +1,141 @@
+//! The result of `kind: "optimize"` and its parts.
+
+use std::collections::BTreeMap;
+
+use serde::Serialize;
+
+use crate::minimax::{Evaluation, OptMethod};
+use crate::study::fleet::Criterion;
+use crate::study::sweep::{NumericsSummary, SweepPoint};
+use crate::uq::design::Sampling;
+
+use super::Measure;
+
+/// One objective evaluation of the history.
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+pub struct HistoryRow {
+    /// Evaluation number over the whole study (every start), from 1.
+    pub evaluation: usize,
+    pub start: usize,
+    /// Evaluation number within its start, from 1 (`max_evaluations` caps it per start).
+    pub evaluation_in_start: usize,
+    pub objective: f64,
+    pub best_so_far: f64,
+    pub feasible: bool,
+    #[serde(flatten)]
+    pub params: BTreeMap<String, f64>,
+}
+
+/// Best design found.
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+pub struct Best {
+    pub params: BTreeMap<String, f64>,
+    pub objective: f64,
+}
+
+/// Result of `kind: "optimize"`.
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+pub struct OptimizeResult {
+    pub method: OptMethod,
+    pub objective_measure: Measure,
+    pub best: Best,
+    pub baseline: Best,
+    pub baseline_objective: f64,
+    pub reduction_pct: f64,
+    pub evaluations: usize,
+    pub stopped: String,
+    pub history: Vec<HistoryRow>,
+    pub before: Vec<SweepPoint>,
+    pub after: Vec<SweepPoint>,
+    /// Convergence verdicts of the reported sweeps (`before`, `after`).
+    pub numerics: NumericsSummary,
+    /// Convergence verdicts of every sweep the search evaluated (designs it passed through
+    /// included).
+    pub search_numerics: NumericsSummary,
+    /// `objective: "fleet_exceedance"`: the fleet's exceedance per speed at the baseline
+    /// and at the best design.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fleet: Option<FleetOutcome>,
+}
+
+/// The fleets of the baseline and the best design.
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+pub struct FleetOutcome {
+    pub criterion: Criterion,
+    pub samples: usize,
+    pub sampling: Sampling,
+    pub seed: u64,
+    pub baseline: Vec<SpeedExceedance>,
+    pub best: Vec<SpeedExceedance>,
+}
+
+/// A fleet's exceedance at one speed.
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+pub struct SpeedExceedance {
+    pub speed_mph: f64,
+    pub p: f64,
+    /// 95 % Wilson interval.
+    pub ci: [f64; 2],
+}
+
+/// An evaluation of a search as its history reports it (the row of
+/// `stochastic_optimize`; `optimize` adds whether the design was feasible).
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+pub struct EvaluationRow {
+    /// Evaluation number over the whole study (every start), from 1.
+    pub evaluation: usize,
+    pub start: usize,
+    /// Evaluation number within its start, from 1 (`max_evaluations` caps it per start).
+    pub evaluation_in_start: usize,
+    pub objective: f64,
+    pub best_so_far: f64,
+    #[serde(flatten)]
+    pub params: BTreeMap<String, f64>,
+}
+
+impl EvaluationRow {
+    pub(crate) fn with_feasible(self, feasible: bool) -> HistoryRow {
+        HistoryRow {
+            evaluation: self.evaluation,
+            start: self.start,
+            evaluation_in_start: self.evaluation_in_start,
+            objective: self.objective,
+            best_so_far: self.best_so_far,
+            feasible,
+            params: self.params,
+        }
+    }
+}
+
+/// The design `x` by variable name.
+pub(crate) fn design_map(vars: &[(String, [f64; 2])], x: &[f64]) -> BTreeMap<String, f64> {
+    vars.iter()
+        .map(|(n, _)| n.clone())
+        .zip(x.iter().copied())
+        .collect()
+}
+
+/// The rows of a search's history, numbered over the whole study.
+pub(crate) fn history_rows(
+    history: &[Evaluation],
+    vars: &[(String, [f64; 2])],
+) -> Vec<EvaluationRow> {
+    let mut best = f64::INFINITY;
+    history
+        .iter()
+        .enumerate()
+        .map(|(i, e)| EvaluationRow {
+            evaluation: i + 1,
+            start: e.start,
+            evaluation_in_start: e.evaluation + 1,
+            objective: e.objective,
+            // The best over every start so far: each start's own restarts at its first
+            // evaluation, which made the line wrap back across the plot.
+            best_so_far: {
+                best = best.min(e.best_so_far);
+                best
+            },
+            params: design_map(vars, &e.x),
+        })
+        .collect()
+}
