@@ -4,8 +4,9 @@
 use serde::Serialize;
 use serde_json::Value;
 
-/// The `downloads` member of a study.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+/// Which downloads the study offers, decided from its spec (single study only): `csv`
+/// only when the kind has a table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, schemars::JsonSchema)]
 pub struct Downloads {
     /// The result as JSON (every succeeded study).
     pub json: bool,

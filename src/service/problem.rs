@@ -12,17 +12,18 @@ pub const PROBLEM_JSON: &str = "application/problem+json";
 /// Base of the `type` URIs; each problem kind has its own fragment.
 const TYPE_BASE: &str = "https://rockstudy.dev/problems/";
 
-/// A problem document.
-#[derive(Debug, Clone, Serialize)]
+/// RFC 9457 problem details.
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Problem {
     #[serde(rename = "type")]
+    #[schemars(extend("format" = "uri"))]
     pub type_uri: String,
     pub title: String,
     pub status: u16,
     pub detail: String,
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub errors: Vec<FieldError>,
-    /// Extension member of 409 answers: the study's status.
+    /// In 409 answers of the result route, the study's status.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub study_status: Option<Status>,
 }

@@ -272,6 +272,11 @@ async fn real_responses_of_every_kind_validate_against_the_document() {
     for e in validate(&doc, "NodeList", &s.get_json("/v1/nodes").await) {
         all.push(format!("NodeList: {e}"));
     }
+    // Studies of different kinds side by side.
+    let compare = format!("/v1/compare?ids={},{}", ids[0], ids[1]);
+    for e in validate(&doc, "Comparison", &s.get_json(&compare).await) {
+        all.push(format!("Comparison: {e}"));
+    }
     let r = s.submit(&json!({"kind":"simulate","speed_mph":-1})).await;
     assert_eq!(r.status().as_u16(), 422);
     for e in validate(&doc, "Problem", &r.json::<Value>().await.unwrap()) {

@@ -1,7 +1,8 @@
 //! The OpenAPI 3.1 document, generated: the schemas of the study specs and results are
 //! derived from the core's types (`schemars::JsonSchema`, JSON Schema 2020-12, which
-//! OpenAPI 3.1 uses as it is), the operations and the service's own bodies are described
-//! in [`paths`] and [`components`]. Served at `GET /openapi.json`; checked in as
+//! OpenAPI 3.1 uses as it is), and so are the service's own bodies (the study, its page,
+//! chunks, nodes, problems, comparisons, events; [`components::schemas`]); the operations
+//! are described in [`paths`]. Served at `GET /openapi.json`; checked in as
 //! `openapi/openapi.json` (a test fails when that file is stale; `ROCKSTUDY_BLESS=1 cargo
 //! test --release --lib openapi` rewrites it).
 //!
@@ -12,6 +13,7 @@
 
 mod components;
 mod paths;
+pub(crate) mod schema;
 
 use std::collections::BTreeSet;
 use std::sync::OnceLock;
@@ -73,7 +75,15 @@ pub fn generate() -> Value {
         .map(|(name, _)| name.clone())
         .collect();
 
-    let mut schemas = components::schemas();
+    // The service's own bodies, as they are written; a name must not collide with one
+    // of the core's.
+    let mut schemas = components::schemas(&mut generator(Contract::Serialize));
+    if let Some(name) = schemas
+        .keys()
+        .find(|n| spec_defs.contains_key(*n) || out_defs.contains_key(*n))
+    {
+        panic!("the service body schema `{name}` has the name of a core type's");
+    }
     schemas.insert(
         "Kind".into(),
         json!({ "type": "string", "enum": study::KINDS }),

@@ -5,10 +5,12 @@ use serde::Serialize;
 use serde_json::Value;
 
 /// One entry of a study's `plots` list.
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, PartialEq, schemars::JsonSchema)]
 pub struct PlotLink {
+    #[schemars(extend("examples" = ["sweep"]))]
     pub name: String,
     pub title: String,
+    #[schemars(extend("examples" = ["/v1/studies/3f0c.../plots/sweep.svg"]))]
     pub url: String,
 }
 

@@ -65,8 +65,9 @@ pub async fn rows_of(
 }
 
 /// `GET /v1/compare` answer.
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, schemars::JsonSchema)]
 pub struct Comparison {
+    #[schemars(schema_with = "crate::service::openapi::schema::uuids")]
     pub ids: Vec<String>,
     pub studies: Vec<Summary>,
     /// Every leaf of the effective specs that is not the same in all of them.
@@ -76,7 +77,8 @@ pub struct Comparison {
     pub links: CompareLinks,
 }
 
-#[derive(Debug, Serialize)]
+/// Where the comparison and its report are.
+#[derive(Debug, Serialize, schemars::JsonSchema)]
 pub struct CompareLinks {
     #[serde(rename = "self")]
     pub self_: String,

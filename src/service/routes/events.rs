@@ -15,6 +15,7 @@ use axum::extract::{ConnectInfo, Path, State};
 use axum::http::Extensions;
 use axum::response::sse::{Event, KeepAlive, Sse};
 use futures::stream::{self, Stream};
+use serde::Serialize;
 use serde_json::{json, Value};
 use tokio::sync::{broadcast, watch};
 use tokio::time::Instant;
@@ -102,15 +103,43 @@ fn best_of(s: &Snapshot) -> Value {
         .unwrap_or(Value::Null)
 }
 
+/// The data of a `state` event.
+#[derive(Serialize, schemars::JsonSchema)]
+pub struct StateEvent<'a> {
+    pub id: &'a str,
+    pub status: Status,
+    pub progress: EventProgress,
+    pub attempts: i64,
+    pub error: Option<&'a str>,
+}
+
+/// A study's progress in an event: `best` is always there (null when there is none), so a
+/// client following the stream clears what it shows when it goes.
+#[derive(Serialize, schemars::JsonSchema)]
+pub struct EventProgress {
+    #[schemars(range(min = 0))]
+    pub done: i64,
+    #[schemars(range(min = 0))]
+    pub total: i64,
+    #[schemars(with = "Option<rockstudy_core::study::Interim>")]
+    pub best: Value,
+}
+
 fn state_event(s: &Snapshot) -> Event {
-    let data = json!({
-        "id": s.id,
-        "status": s.status,
-        "progress": { "done": s.done, "total": s.total, "best": best_of(s) },
-        "attempts": s.attempts,
-        "error": s.error,
-    });
-    Event::default().event("state").data(data.to_string())
+    let data = StateEvent {
+        id: &s.id,
+        status: s.status,
+        progress: EventProgress {
+            done: s.done,
+            total: s.total,
+            best: best_of(s),
+        },
+        attempts: s.attempts,
+        error: s.error.as_deref(),
+    };
+    Event::default()
+        .event("state")
+        .data(serde_json::to_string(&data).unwrap_or_default())
 }
 
 impl Cursor {

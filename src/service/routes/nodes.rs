@@ -15,17 +15,20 @@ use crate::service::AppState;
 const FORGET_MS: i64 = 24 * 3600 * 1000;
 
 /// A node as the API shows it.
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, schemars::JsonSchema)]
+#[schemars(rename = "Node")]
 pub struct NodeView {
     #[serde(flatten)]
     pub node: NodeRow,
     /// `alive` (heartbeat within a lease), `lost` (silent longer: its work is taken over
     /// when the leases expire) or `stopped` (shut down cleanly).
     pub state: NodeState,
+    #[schemars(schema_with = "crate::service::openapi::schema::date_time")]
     pub last_heartbeat: String,
 }
 
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, schemars::JsonSchema)]
+#[schemars(rename = "NodeList", description = "The nodes of the cluster.")]
 pub struct Nodes {
     pub nodes: Vec<NodeView>,
 }
@@ -63,17 +66,25 @@ pub async fn nodes(State(state): State<AppState>) -> Result<Json<Nodes>, ApiErro
     Ok(Json(Nodes { nodes }))
 }
 
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, schemars::JsonSchema)]
+#[schemars(
+    rename = "ChunkList",
+    description = "A study's chunks in plan order (batch, index)."
+)]
 pub struct Chunks {
+    #[schemars(schema_with = "crate::service::openapi::schema::uuid")]
     pub study: String,
     pub chunks: Vec<ChunkView>,
 }
 
-#[derive(Debug, Serialize)]
+/// A chunk of a study's plan.
+#[derive(Debug, Serialize, schemars::JsonSchema)]
+#[schemars(rename = "Chunk")]
 pub struct ChunkView {
     #[serde(flatten)]
     pub chunk: ChunkInfo,
     /// Lease deadline of a running chunk.
+    #[schemars(schema_with = "crate::service::openapi::schema::date_time_or_null")]
     pub lease_expires_at: Option<String>,
 }
 

@@ -29,17 +29,22 @@ const MAX_PAGE: i64 = 500;
 const MAX_IDEMPOTENCY_KEY: usize = 255;
 const DRAIN_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(5);
 
-#[derive(Debug, Serialize)]
+/// Simulations done of the study's total.
+#[derive(Debug, Serialize, schemars::JsonSchema)]
 pub struct Progress {
+    #[schemars(range(min = 0))]
     pub done: i64,
+    #[schemars(range(min = 0))]
     pub total: i64,
-    /// A running optimization's best design so far: `{evaluations, best_objective,
-    /// best_design}` (omitted for other studies).
+    /// A running optimization's best design so far (optimize studies, once the first
+    /// objective call is done; kept after the end; omitted for other studies).
     #[serde(skip_serializing_if = "Option::is_none")]
+    #[schemars(with = "Option<rockstudy_core::study::Interim>")]
     pub best: Option<Value>,
 }
 
-#[derive(Debug, Serialize)]
+/// Where the study's resources are.
+#[derive(Debug, Serialize, schemars::JsonSchema)]
 pub struct Links {
     #[serde(rename = "self")]
     pub self_: String,
@@ -63,31 +68,47 @@ impl Links {
 }
 
 /// A study as the API shows it.
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, schemars::JsonSchema)]
+#[schemars(rename = "Study")]
 pub struct StudyView {
+    #[schemars(schema_with = "crate::service::openapi::schema::uuid")]
     pub id: String,
+    #[schemars(schema_with = "crate::service::openapi::schema::kind")]
     pub kind: String,
     /// Labels: `name` (≤ 200 characters), `tags` (≤ 20 of ≤ 40), `notes` (≤ 10 000).
+    #[schemars(length(max = 200))]
     pub name: Option<String>,
+    #[schemars(length(max = 20), inner(length(min = 1, max = 40)))]
     pub tags: Vec<String>,
+    #[schemars(length(max = 10000))]
     pub notes: Option<String>,
     pub status: Status,
     pub progress: Progress,
+    /// Runs started (reruns after a crash count).
     pub attempts: i64,
+    /// Why the study failed (`time limit: ...`, numerical failure, gave up after N
+    /// attempts...).
     pub error: Option<String>,
     pub cancel_requested: bool,
+    #[schemars(schema_with = "crate::service::openapi::schema::date_time")]
     pub created_at: String,
+    #[schemars(schema_with = "crate::service::openapi::schema::date_time_or_null")]
     pub started_at: Option<String>,
+    #[schemars(schema_with = "crate::service::openapi::schema::date_time_or_null")]
     pub finished_at: Option<String>,
-    /// Id of the node coordinating the study (while running; afterwards the last one).
+    /// Id of the node coordinating the study (the last one once it has ended); see GET
+    /// /v1/nodes.
     pub node: Option<String>,
+    /// The spec as submitted (single study only).
     #[serde(skip_serializing_if = "Option::is_none")]
+    #[schemars(schema_with = "crate::service::openapi::schema::study_spec")]
     pub spec: Option<Value>,
     pub links: Links,
-    /// The study's SVG plots (GET /v1/studies/{id} only; see docs/DASHBOARD.md).
+    /// The study's SVG plots (single study only; listed from the spec, served once it has
+    /// succeeded; see docs/DASHBOARD.md).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub plots: Option<Vec<crate::service::plots::PlotLink>>,
-    /// Which downloads the study offers (GET /v1/studies/{id} only).
+    /// Which downloads the study offers (single study only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub downloads: Option<crate::service::downloads::Downloads>,
 }
@@ -139,8 +160,9 @@ impl StudyView {
 }
 
 /// Body of 202 Accepted.
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, schemars::JsonSchema)]
 pub struct Accepted {
+    #[schemars(schema_with = "crate::service::openapi::schema::uuid")]
     pub id: String,
     pub status: Status,
     pub links: Links,
@@ -345,7 +367,8 @@ pub async fn create(
 }
 
 /// Page of the list endpoint.
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, schemars::JsonSchema)]
+#[schemars(rename = "StudyPage")]
 pub struct Page {
     pub items: Vec<StudyView>,
     pub next_cursor: Option<String>,

@@ -15,31 +15,39 @@ use crate::service::AppState;
 use crate::StudySpec;
 
 /// One key number.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct KeyNumber {
+    /// With its unit, e.g. `peak max |θc| [deg]`.
     pub label: String,
+    #[schemars(schema_with = "crate::service::openapi::schema::any")]
     pub value: Value,
 }
 
 /// A verdict: `pass`/`converged` is `null` when the result does not say.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Verdict {
+    /// Pass / converged; null when the result does not say.
     pub ok: Option<bool>,
     pub detail: String,
 }
 
 /// A study as compared and reported.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[schemars(rename = "StudySummary")]
 pub struct Summary {
+    #[schemars(schema_with = "crate::service::openapi::schema::uuid")]
     pub id: String,
     pub name: Option<String>,
     pub tags: Vec<String>,
     pub notes: Option<String>,
+    #[schemars(schema_with = "crate::service::openapi::schema::kind")]
     pub kind: String,
     pub status: Status,
+    #[schemars(schema_with = "crate::service::openapi::schema::date_time")]
     pub created_at: String,
     /// The effective spec: the stored one with every default spelled out (vehicle,
     /// track, solver, criteria, …).
+    #[schemars(schema_with = "crate::service::openapi::schema::effective_spec")]
     pub inputs: Value,
     pub key_numbers: Vec<KeyNumber>,
     pub criteria: Verdict,
@@ -340,8 +348,9 @@ pub fn numerics(r: &Value) -> Verdict {
 }
 
 /// One leaf in which studies differ.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct Difference {
+    #[schemars(extend("examples" = ["vehicle.c_t"]))]
     pub path: String,
     /// One value per study (`null` where a study does not have the leaf).
     pub values: Vec<Value>,

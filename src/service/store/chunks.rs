@@ -45,23 +45,35 @@ pub struct ChunkRow {
 }
 
 /// A chunk as the API shows it (no tasks, no output).
-#[derive(Debug, Clone, FromRow, Serialize)]
+#[derive(Debug, Clone, FromRow, Serialize, schemars::JsonSchema)]
 pub struct ChunkInfo {
+    /// Batch of the study's driver (an optimization has one per iteration).
+    #[schemars(range(min = 0))]
     pub batch: i64,
     #[serde(rename = "index")]
+    #[schemars(range(min = 0))]
     pub idx: i64,
     pub status: ChunkStatus,
+    #[schemars(range(min = 0))]
     pub simulations: i64,
+    /// Simulations finished in the current run.
     #[serde(rename = "done")]
+    #[schemars(range(min = 0))]
     pub progress_done: i64,
+    /// Runs started; more than 1 after a node died holding the chunk.
+    #[schemars(range(min = 0))]
     pub attempts: i64,
+    /// Id of the node that ran (or runs) the chunk.
     #[serde(rename = "node")]
     pub node_id: Option<String>,
     #[serde(skip)]
     pub lease_expires_ms: Option<i64>,
     pub error: Option<String>,
+    #[schemars(schema_with = "crate::service::openapi::schema::date_time")]
     pub created_at: String,
+    #[schemars(schema_with = "crate::service::openapi::schema::date_time_or_null")]
     pub started_at: Option<String>,
+    #[schemars(schema_with = "crate::service::openapi::schema::date_time_or_null")]
     pub finished_at: Option<String>,
 }
 
@@ -77,8 +89,10 @@ pub struct ChunkInfo {
     strum::EnumString,
     strum::VariantArray,
     sqlx::Type,
+    schemars::JsonSchema,
 )]
 #[serde(rename_all = "lowercase")]
+#[schemars(description = "State of a chunk.")]
 #[strum(serialize_all = "lowercase")]
 #[sqlx(type_name = "TEXT", rename_all = "lowercase")]
 pub enum ChunkStatus {

@@ -21,18 +21,25 @@ pub struct NodeInfo {
 }
 
 /// One row of `nodes` with the work the node holds now.
-#[derive(Debug, Clone, FromRow, Serialize)]
+#[derive(Debug, Clone, FromRow, Serialize, schemars::JsonSchema)]
 pub struct NodeRow {
+    #[schemars(schema_with = "crate::service::openapi::schema::uuid")]
     pub id: String,
+    /// --node-name, or host:pid.
     pub name: String,
     pub host: String,
     pub pid: i64,
+    #[schemars(extend("enum" = ["api", "worker", "api+worker"]))]
     pub role: String,
+    /// Compute slots (chunks run at the same time).
+    #[schemars(range(min = 0))]
     pub slots: i64,
     pub version: String,
+    #[schemars(schema_with = "crate::service::openapi::schema::date_time")]
     pub started_at: String,
     #[serde(skip)]
     pub heartbeat_ms: i64,
+    #[schemars(schema_with = "crate::service::openapi::schema::date_time_or_null")]
     pub stopped_at: Option<String>,
     /// Studies this node coordinates now.
     #[sqlx(skip)]
@@ -158,9 +165,18 @@ impl Store {
 
 /// Liveness of a node; its names come from `strum` (and serde, in the same spelling).
 #[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Serialize, strum::IntoStaticStr, strum::VariantArray,
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Serialize,
+    strum::IntoStaticStr,
+    strum::VariantArray,
+    schemars::JsonSchema,
 )]
 #[serde(rename_all = "lowercase")]
+#[schemars(description = "Liveness of a node.")]
 #[strum(serialize_all = "lowercase")]
 pub enum NodeState {
     Alive,

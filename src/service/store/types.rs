@@ -20,8 +20,10 @@ use sqlx::FromRow;
     strum::EnumString,
     strum::VariantArray,
     sqlx::Type,
+    schemars::JsonSchema,
 )]
 #[serde(rename_all = "lowercase")]
+#[schemars(description = "Lifecycle state of a study.")]
 #[strum(
     serialize_all = "lowercase",
     parse_err_ty = String,

@@ -93,8 +93,11 @@ pub trait Executor: Sync {
     }
 }
 
-/// What a running optimization can already show: its best design so far.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// What a running optimization can already show: its best design so far (the study's
+/// `progress.best`, written with the lease renewals, so at most a second or so behind the
+/// search).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[schemars(rename = "BestSoFar")]
 pub struct Interim {
     /// Objective evaluations so far, over every start.
     pub evaluations: u64,
