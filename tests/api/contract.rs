@@ -432,3 +432,183 @@ async fn the_healthcheck_subcommand_probes_healthz() {
     .unwrap();
     assert!(!bad.success());
 }
+
+/// The schema of the spec member at dotted `path` (`solver.step_s`, `uncertain.f_t.mean`,
+/// `design[0]`) under `schema`, following `$ref`, `allOf` / `anyOf` / `oneOf` branches,
+/// properties, map values and array items.
+fn schema_at<'a>(doc: &'a Value, schema: &'a Value, path: &[&str]) -> Option<&'a Value> {
+    if let Some(r) = schema.get("$ref").and_then(Value::as_str) {
+        return schema_at(doc, doc.pointer(r.trim_start_matches('#'))?, path);
+    }
+    let Some((first, rest)) = path.split_first() else {
+        return Some(schema);
+    };
+    for key in ["allOf", "anyOf", "oneOf"] {
+        for branch in schema
+            .get(key)
+            .and_then(Value::as_array)
+            .into_iter()
+            .flatten()
+        {
+            if let Some(s) = schema_at(doc, branch, path) {
+                return Some(s);
+            }
+        }
+    }
+    let (name, index) = match first.split_once('[') {
+        Some((n, i)) => (n, Some(i.trim_end_matches(']'))),
+        None => (*first, None),
+    };
+    let member = schema
+        .pointer(&format!("/properties/{name}"))
+        .or_else(|| schema.get("additionalProperties").filter(|s| s.is_object()))?;
+    match index {
+        Some(_) => schema_at(doc, member.get("items")?, rest),
+        None => schema_at(doc, member, rest),
+    }
+}
+
+/// Every number (and null) leaf of a spec document, with its dotted path.
+fn leaves(v: &Value, path: String, out: &mut Vec<String>) {
+    match v {
+        Value::Object(m) => {
+            for (k, x) in m {
+                let p = if path.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{path}.{k}")
+                };
+                leaves(x, p, out);
+            }
+        }
+        Value::Array(a) => {
+            for (i, x) in a.iter().enumerate() {
+                leaves(x, format!("{path}[{i}]"), out);
+            }
+        }
+        Value::Number(_) | Value::Null => out.push(path),
+        _ => {}
+    }
+}
+
+/// Set the leaf at dotted `path`.
+fn set_at(v: &mut Value, path: &str, x: Value) {
+    let mut cur = v;
+    for part in path.split('.') {
+        cur = match part.split_once('[') {
+            Some((n, i)) => &mut cur[n][i.trim_end_matches(']').parse::<usize>().unwrap()],
+            None => &mut cur[part],
+        };
+    }
+    *cur = x;
+}
+
+/// The errors of parsing and validating `spec` at exactly `field`.
+fn errors_at(spec: &Value, field: &str) -> Vec<String> {
+    match rockstudy::StudySpec::from_value(spec.clone()) {
+        Ok(_) => Vec::new(),
+        Err(e) => e
+            .fields()
+            .iter()
+            .filter(|f| f.field == field)
+            .map(|f| f.message.clone())
+            .collect(),
+    }
+}
+
+/// Every range the document declares on a spec field is the one the validator enforces:
+/// at an inclusive bound the field has no range error, just past any bound it has an error
+/// — so a schema narrower or wider than the `Validator` fails here. Checked on every
+/// member of the examples' effective specs (every default spelled out).
+#[test]
+fn the_documented_ranges_are_the_validators() {
+    let doc = doc();
+    let range_error =
+        |m: &String| m.starts_with("must be between") || m.starts_with("must be a finite");
+    let mut checked = BTreeSet::new();
+    let mut wrong = Vec::new();
+    for (name, example) in rockstudy::study::examples() {
+        let kind = example["kind"].as_str().unwrap().to_string();
+        let effective =
+            serde_json::to_value(&*rockstudy::StudySpec::from_value(example).unwrap()).unwrap();
+        let own = doc["components"]["schemas"]["StudySpec"]["discriminator"]["mapping"][&kind]
+            .as_str()
+            .and_then(|r| doc.pointer(r.trim_start_matches('#')))
+            .unwrap_or_else(|| panic!("no spec schema of {kind}"));
+        let mut paths = Vec::new();
+        leaves(&effective, String::new(), &mut paths);
+        for path in paths {
+            let parts: Vec<&str> = path.split('.').collect();
+            let Some(s) = schema_at(&doc, own, &parts) else {
+                continue;
+            };
+            let integer = s["type"] == "integer"
+                || s["type"]
+                    .as_array()
+                    .is_some_and(|t| t.contains(&json!("integer")));
+            for (key, lower, inclusive) in [
+                ("minimum", true, true),
+                ("maximum", false, true),
+                ("exclusiveMinimum", true, false),
+            ] {
+                let Some(b) = s.get(key).and_then(Value::as_f64) else {
+                    continue;
+                };
+                // usize's own `minimum: 0` is the type's, not a validator's.
+                if integer && key == "minimum" && b == 0.0 {
+                    continue;
+                }
+                if !checked.insert((kind.clone(), path.clone(), key)) {
+                    continue;
+                }
+                let past = if integer {
+                    if lower {
+                        b - 1.0
+                    } else {
+                        b + 1.0
+                    }
+                } else {
+                    let d = (b.abs() * 1e-6).max(1e-300);
+                    if lower {
+                        b - d
+                    } else {
+                        b + d
+                    }
+                };
+                let num = |x: f64| if integer { json!(x as i64) } else { json!(x) };
+                let mut at = effective.clone();
+                set_at(&mut at, &path, num(b));
+                let at_errors: Vec<String> = errors_at(&at, &path)
+                    .into_iter()
+                    .filter(range_error)
+                    .collect();
+                if inclusive && !at_errors.is_empty() {
+                    wrong.push(format!(
+                        "{name}: {path} = {b} (its {key}) is refused: {at_errors:?}"
+                    ));
+                }
+                let mut out = effective.clone();
+                set_at(&mut out, &path, num(if inclusive { past } else { b }));
+                if errors_at(&out, &path).is_empty() {
+                    wrong.push(format!("{name}: {path} past its {key} {b} is accepted"));
+                }
+            }
+        }
+    }
+    assert!(wrong.is_empty(), "{wrong:#?}");
+    // Not vacuous: the documented bounds reach the solver, track, criteria, vehicle,
+    // sweep, stochastic and optimization fields.
+    let fields: BTreeSet<&str> = checked.iter().map(|(_, p, _)| p.as_str()).collect();
+    for f in [
+        "solver.rtol",
+        "track.cross_level_in",
+        "criteria.settle_s",
+        "vehicle.m_c",
+        "vehicle.f_t",
+        "speeds_mph.from",
+        "starts",
+    ] {
+        assert!(fields.contains(f), "{f} was not checked: {fields:?}");
+    }
+    assert!(checked.len() >= 60, "only {} bounds checked", checked.len());
+}

@@ -54,6 +54,7 @@ pub struct VehicleParams {
     /// King pin to spring group f [in].
     pub f: f64,
     /// Bolster c.g. to friction shoe centre h [in] (lever of the lateral suspension).
+    #[schemars(range(min = -100.0, max = 100.0))]
     pub h: f64,
     /// Half distance of the wheel-rail contact points W_B [in].
     pub w_b: f64,
@@ -312,25 +313,33 @@ impl VehicleParams {
         Some(p)
     }
 
+    /// Parameters that must be > 0 (masses, inertias, stiffnesses, lengths, g); the
+    /// OpenAPI document's `exclusiveMinimum` of each is read from this list.
+    pub const POSITIVE: &'static [&'static str] = &[
+        "m_c", "i_c", "m_t", "i_t", "m_w", "i_w", "k", "k_h", "k_h_gib", "k_p", "k_b", "k_g",
+        "k_pl", "k_r", "k_rl", "d", "e", "f", "w_b", "r1", "r2", "b1", "b2", "g",
+    ];
+
+    /// Parameters that must be >= 0 (damping, friction, clearances); the document's
+    /// `minimum` 0 of each is read from this list.
+    pub const NON_NEGATIVE: &'static [&'static str] = &[
+        "c1",
+        "c2",
+        "c_t",
+        "c_c",
+        "f_t",
+        "f_c",
+        "side_bearing_clearance",
+        "gib_clearance",
+        "flangeway_clearance",
+    ];
+
     /// Check physical bounds; errors are reported under the current path of `v` (e.g. `vehicle`).
     pub fn validate(&self, v: &mut Validator) {
-        for name in [
-            "m_c", "i_c", "m_t", "i_t", "m_w", "i_w", "k", "k_h", "k_h_gib", "k_p", "k_b", "k_g",
-            "k_pl", "k_r", "k_rl", "d", "e", "f", "w_b", "r1", "r2", "b1", "b2", "g",
-        ] {
+        for name in Self::POSITIVE {
             v.positive(name, self.get(name).unwrap_or(f64::NAN));
         }
-        for name in [
-            "c1",
-            "c2",
-            "c_t",
-            "c_c",
-            "f_t",
-            "f_c",
-            "side_bearing_clearance",
-            "gib_clearance",
-            "flangeway_clearance",
-        ] {
+        for name in Self::NON_NEGATIVE {
             v.non_negative(name, self.get(name).unwrap_or(f64::NAN));
         }
         if !self.h.is_finite() || self.h.abs() > 100.0 {

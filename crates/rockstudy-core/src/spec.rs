@@ -68,20 +68,26 @@ pub struct SolverSpec {
     pub friction: FrictionModel,
     /// Fixed step of RK4 [s]; `None` = model default (MCM 0.005 s, SCM 0.001 s: the
     /// largest steps converged to 1 % with the exact friction law, docs/MODEL.md §6).
+    #[schemars(range(min = 1e-6, max = 0.01))]
     pub step_s: Option<f64>,
     /// Relative tolerance of the adaptive method.
+    #[schemars(range(min = 1e-12, max = 1e-2))]
     pub rtol: f64,
     /// Absolute tolerance of the adaptive method.
+    #[schemars(range(min = 1e-14, max = 1e-2))]
     pub atol: f64,
     /// Width of the regularized friction law [in/s] (`friction: "regularized"` only).
+    #[schemars(range(min = 1e-6, max = 10.0))]
     pub friction_width_in_s: f64,
     /// Step of the returned time series [s] (the summary measures use every step).
+    #[schemars(range(min = 1e-4, max = 10.0))]
     pub output_step_s: f64,
     /// Check convergence with a second, coarser run (RK4 at twice the step, Dopri5 at ten
     /// times the tolerances) and report the difference in `numerics` (docs/MODEL.md §6).
     pub verify: bool,
     /// Largest relative difference of the roll measures between the two runs for
     /// `numerics.converged` (docs/MODEL.md §6).
+    #[schemars(range(min = 1e-6, max = 1.0))]
     pub convergence_tol: f64,
 }
 
@@ -124,11 +130,14 @@ impl SolverSpec {
 #[serde(default, deny_unknown_fields)]
 pub struct CriteriaSpec {
     /// Maximum allowed car body roll angle, peak to peak [deg] (AAR M-1001 ch. XI: 6°).
+    #[schemars(range(min = 0.0, max = 90.0))]
     pub max_roll_peak_to_peak_deg: f64,
     /// Minimum allowed vertical wheel load as a fraction of static (AAR M-1001 ch. XI: 0.10).
+    #[schemars(range(min = 0.0, max = 1.0))]
     pub min_wheel_load_fraction: f64,
     /// Settling time [s]: criteria and the headline measures are taken over t ≥ settle_s
     /// (docs/MODEL.md §7); the whole run's are reported under `whole_run`.
+    #[schemars(range(min = 0.0, max = MAX_DURATION_S))]
     pub settle_s: f64,
 }
 

@@ -66,14 +66,19 @@ impl Alignment {
 #[serde(default, deny_unknown_fields)]
 pub struct TrackSpec {
     /// Rail length 2L [ft].
+    #[schemars(range(min = 1.0, max = 1000.0))]
     pub rail_length_ft: f64,
     /// Joint dip Z_R0 = Z_L0 of eq. 5.8 [in].
+    #[schemars(range(min = 0.0, max = 6.0))]
     pub cross_level_in: f64,
     /// Right rail amplitude Z_R0 [in], overriding `cross_level_in` for the right rail.
+    #[schemars(range(min = 0.0, max = 6.0))]
     pub right_rail_in: Option<f64>,
     /// Left rail amplitude Z_L0 [in], overriding `cross_level_in` for the left rail.
+    #[schemars(range(min = 0.0, max = 6.0))]
     pub left_rail_in: Option<f64>,
     /// Alignment amplitude Y_R0 = Y_L0 of eq. 5.8 [in].
+    #[schemars(range(min = 0.0, max = 6.0))]
     pub alignment_in: f64,
     /// Profile shape.
     pub shape: TrackShape,

@@ -53,13 +53,36 @@ fn generator(contract: Contract) -> schemars::SchemaGenerator {
         .into_generator()
 }
 
+/// The bounds `VehicleParams::validate` checks, on its schema's properties (the lists are
+/// the validator's, so the two cannot drift).
+fn vehicle_bounds(defs: &mut Map<String, Value>) {
+    let Some(props) = defs
+        .get_mut("VehicleParams")
+        .and_then(|s| s.get_mut("properties"))
+        .and_then(Value::as_object_mut)
+    else {
+        return;
+    };
+    for (names, key) in [
+        (VehicleParams::POSITIVE, "exclusiveMinimum"),
+        (VehicleParams::NON_NEGATIVE, "minimum"),
+    ] {
+        for name in names {
+            if let Some(p) = props.get_mut(*name).and_then(Value::as_object_mut) {
+                p.insert(key.into(), json!(0));
+            }
+        }
+    }
+}
+
 /// Build the document from the types and the operations.
 pub fn generate() -> Value {
     // Specs as they are read.
     let mut specs = generator(Contract::Deserialize);
     let _ = specs.subschema_for::<StudySpec>();
     let _ = specs.subschema_for::<VehicleParams>();
-    let spec_defs = specs.take_definitions(true);
+    let mut spec_defs = specs.take_definitions(true);
+    vehicle_bounds(&mut spec_defs);
     let mapping = spec_defs["StudySpec"]["discriminator"]["mapping"].clone();
 
     // Results as they are written.
@@ -68,7 +91,8 @@ pub fn generate() -> Value {
         .into_iter()
         .map(|(kind, s)| (kind, s.to_value()))
         .collect();
-    let out_defs = outs.take_definitions(true);
+    let mut out_defs = outs.take_definitions(true);
+    vehicle_bounds(&mut out_defs);
     let renamed: BTreeSet<String> = out_defs
         .iter()
         .filter(|(name, s)| spec_defs.get(*name).is_some_and(|d| d != *s))

@@ -37,18 +37,23 @@ use crate::lyapunov::LyapunovError;
 pub struct LinearizeOptions {
     /// Converged when every element's σ agrees with the σ its equivalent system implies
     /// to this fraction (plus 1e-3 of the largest σ of its kind).
+    #[schemars(range(min = 1e-12, max = 0.1))]
     pub tolerance: f64,
     /// Budget of evaluations of the fixed-point map (each a mean solve and a Lyapunov solve).
+    #[schemars(range(min = 1, max = 10000))]
     pub max_iterations: usize,
     /// Relaxation β of the σ update (1 = none): the first and largest one; the adaptive
     /// iteration halves it on growth or an unusable iterate and doubles it back.
+    #[schemars(range(min = 0.01, max = 1.0))]
     pub relaxation: f64,
     /// Adapt β (default); `false` keeps it fixed and stops at the first unusable iterate.
     pub adaptive: bool,
     /// Anderson acceleration depth (previous iterates used); 0 = plain relaxed iteration.
+    #[schemars(range(min = 0, max = 20))]
     pub anderson_depth: usize,
     /// Width of the friction regularization [in/s], as in the time-domain solver (so the
     /// Monte Carlo check compares like with like); 0 = pure Coulomb, eq. 7.32.
+    #[schemars(range(min = 0.0, max = 10.0))]
     pub friction_width_in_s: f64,
 }
 

@@ -16,8 +16,10 @@ use crate::track::TrackSpec;
 pub struct SimulateSpec {
     #[serde(default)]
     pub model: ModelKind,
+    #[schemars(range(min = 0.5, max = 150.0))]
     pub speed_mph: f64,
     #[serde(default = "default_duration")]
+    #[schemars(range(min = 0.01, max = crate::spec::MAX_DURATION_S))]
     pub duration_s: f64,
     #[serde(default)]
     pub vehicle: VehicleParams,

@@ -34,18 +34,22 @@ pub struct MonteCarloSpec {
     #[serde(default = "scm")]
     pub model: ModelKind,
     #[serde(default = "default_speed")]
+    #[schemars(range(min = 0.5, max = 150.0))]
     pub speed_mph: f64,
     #[serde(default)]
     pub vehicle: VehicleParams,
     #[serde(default)]
     pub track_psd: TrackPsdSpec,
     #[serde(default = "default_n")]
+    #[schemars(range(min = 2, max = 10000))]
     pub realizations: usize,
     /// Simulated time per realization [s].
     #[serde(default = "default_duration")]
+    #[schemars(range(min = 1.0, max = 3600.0))]
     pub duration_s: f64,
     /// Initial transient discarded from the statistics [s].
     #[serde(default = "default_discard")]
+    #[schemars(range(min = 0.0, max = 3600.0))]
     pub discard_s: f64,
     #[serde(default)]
     pub seed: u64,
@@ -56,6 +60,7 @@ pub struct MonteCarloSpec {
     pub solver: SolverSpec,
     /// Welch segment length [s] (Hann window, 50 % overlap).
     #[serde(default = "default_segment")]
+    #[schemars(range(min = 1.0, max = 3600.0))]
     pub segment_s: f64,
     /// Upper frequency of the reported PSD [rad/s].
     #[serde(default = "default_wmax")]

@@ -18,7 +18,9 @@ use crate::track::TrackSpec;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, schemars::JsonSchema)]
 #[schemars(deny_unknown_fields)]
 pub struct SpeedRange {
+    #[schemars(range(min = 0.5, max = 150.0))]
     pub from: f64,
+    #[schemars(range(min = 0.5, max = 150.0))]
     pub to: f64,
     pub step: f64,
 }
@@ -119,16 +121,22 @@ pub enum SweepMode {
 #[serde(default, deny_unknown_fields)]
 pub struct SteadyOptions {
     /// Input cycles per block; the amplitude of consecutive blocks is compared.
+    #[schemars(range(min = 1, max = 100))]
     pub block_cycles: u32,
     /// Relative change of the block amplitude below which the point has settled.
+    #[schemars(range(min = 1e-6, max = 1.0))]
     pub tolerance: f64,
     /// Simulated time per speed before the settling test starts [s].
+    #[schemars(range(min = 0.0, max = 600.0))]
     pub min_duration_s: f64,
     /// Cap of simulated time per speed [s]; a point that has not settled is flagged.
+    #[schemars(range(min = 0.1, max = 600.0))]
     pub max_duration_s: f64,
     /// A jump is an amplitude change between neighbouring speeds of more than this ratio…
+    #[schemars(range(min = 1.0, max = 100.0))]
     pub jump_ratio: f64,
     /// …and more than this many degrees.
+    #[schemars(range(min = 0.0, max = 90.0))]
     pub jump_min_deg: f64,
 }
 
@@ -176,6 +184,7 @@ pub struct SweepSpec {
     pub speeds_mph: SpeedRange,
     /// Simulated time per speed (transient mode) [s].
     #[serde(default = "default_duration")]
+    #[schemars(range(min = 0.01, max = crate::spec::MAX_DURATION_S))]
     pub duration_s: f64,
     #[serde(default)]
     pub vehicle: VehicleParams,

@@ -188,6 +188,7 @@ pub struct OptimizeSpec {
     #[serde(default = "default_method")]
     pub method: OptMethod,
     #[serde(default = "default_starts")]
+    #[schemars(range(min = 1, max = 100))]
     pub starts: usize,
     #[serde(default)]
     pub seed: u64,
@@ -196,9 +197,11 @@ pub struct OptimizeSpec {
     pub max_evaluations: usize,
     /// Initial step as a fraction of each variable's range.
     #[serde(default = "default_initial_step")]
+    #[schemars(range(min = 1e-4, max = 1.0))]
     pub initial_step: f64,
     /// Stop when the step falls below this fraction of the range.
     #[serde(default = "default_tolerance")]
+    #[schemars(range(min = 1e-6, max = 1.0))]
     pub tolerance: f64,
     /// `objective: "fleet_exceedance"`: each parameter's spread about the candidate's
     /// value (a design variable's distribution moves with it; the others stay).

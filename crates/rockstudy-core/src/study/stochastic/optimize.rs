@@ -31,6 +31,7 @@ pub struct StochasticOptimizeSpec {
     #[serde(default = "scm")]
     pub model: ModelKind,
     #[serde(default = "default_speed")]
+    #[schemars(range(min = 0.5, max = 150.0))]
     pub speed_mph: f64,
     #[serde(default)]
     pub vehicle: VehicleParams,
@@ -52,14 +53,18 @@ pub struct StochasticOptimizeSpec {
     #[serde(default = "default_method")]
     pub method: OptMethod,
     #[serde(default = "one")]
+    #[schemars(range(min = 1, max = 100))]
     pub starts: usize,
     #[serde(default)]
     pub seed: u64,
     #[serde(default = "default_evals")]
+    #[schemars(range(min = 1, max = 100000))]
     pub max_evaluations: usize,
     #[serde(default = "default_step")]
+    #[schemars(range(min = 1e-4, max = 1.0))]
     pub initial_step: f64,
     #[serde(default = "default_tol")]
+    #[schemars(range(min = 1e-6, max = 1.0))]
     pub tolerance: f64,
 }
 

@@ -19,12 +19,16 @@ use crate::track_psd::{
 #[serde(default, deny_unknown_fields)]
 pub struct TrackPsdSpec {
     /// Periodicity factor h: 1 = random only (eq. 3.6), small = strong periodic peak.
+    #[schemars(range(min = 1e-3, max = 10.0))]
     pub h: f64,
     /// A = a_per_mph · V [in²·rad/s].
+    #[schemars(range(min = 0.0, max = 1.0))]
     pub a_per_mph: f64,
     /// Ω_C = omega_c_per_mph · V [rad/s].
+    #[schemars(range(min = 1e-3, max = 10.0))]
     pub omega_c_per_mph: f64,
     /// Ω_S = omega_s_per_mph · V [rad/s].
+    #[schemars(range(min = 1e-3, max = 10.0))]
     pub omega_s_per_mph: f64,
 }
 
@@ -79,7 +83,9 @@ pub enum Spacing {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct FrequencyGrid {
+    #[schemars(range(min = 1e-4, max = 1e4))]
     pub from_rad_s: f64,
+    #[schemars(range(min = 1e-4, max = 1e4))]
     pub to_rad_s: f64,
     pub points: usize,
     pub spacing: Spacing,
@@ -135,6 +141,7 @@ pub struct StochasticSpec {
     #[serde(default = "scm")]
     pub model: ModelKind,
     #[serde(default)]
+    #[schemars(range(min = 0.5, max = 150.0))]
     pub speed_mph: Option<f64>,
     #[serde(default)]
     pub speeds_mph: Option<SpeedRange>,
