@@ -175,9 +175,13 @@ fn run(path: &str, csv: bool) -> ExitCode {
             }
             if csv {
                 match spec.table(&result) {
-                    Some(t) => out(&t),
-                    None => {
+                    Ok(Some(t)) => out(&t),
+                    Ok(None) => {
                         eprintln!("error: this result has no table");
+                        return ExitCode::from(1);
+                    }
+                    Err(e) => {
+                        eprintln!("error: {e}");
                         return ExitCode::from(1);
                     }
                 }

@@ -35,6 +35,7 @@ fn check(name: &str) {
         out.status,
         String::from_utf8_lossy(&out.stderr)
     );
+    round_trips(name, &spec, &out.stdout);
     let digest = hex(&Sha256::digest(&out.stdout));
     let path = digest_path(name);
     if std::env::var_os("ROCKSTUDY_BLESS").is_some() {
@@ -53,6 +54,43 @@ fn check(name: &str) {
             "{name}: result changed (sha256 {digest}, recorded {}); new output in {}",
             recorded.trim(),
             actual.display()
+        );
+    }
+}
+
+/// The example's result decodes into its kind's typed output, and encoding that again
+/// gives the same JSON text (members in the same order, every number the same) as the
+/// result without what the run adds (`kind`, `inputs`, `warnings`): nothing a plot or a
+/// CSV table reads is lost or changed by decoding. A kind whose output is not decoded yet
+/// (`periodic_response`) is skipped.
+fn round_trips(name: &str, spec: &Path, stdout: &[u8]) {
+    let text = std::fs::read_to_string(spec).expect("example spec");
+    let spec = rockstudy::StudySpec::from_json_str(&text).unwrap_or_else(|e| panic!("{name}: {e}"));
+    let result: serde_json::Value =
+        serde_json::from_slice(stdout).unwrap_or_else(|e| panic!("{name}: result JSON: {e}"));
+    let again = match spec.reencode(&result) {
+        Ok(Some(v)) => v,
+        Ok(None) => return,
+        Err(e) => panic!("{name}: {e}"),
+    };
+    let mut bare = result;
+    if let Some(obj) = bare.as_object_mut() {
+        for k in ["kind", "inputs", "warnings"] {
+            obj.shift_remove(k);
+        }
+    }
+    let (want, got) = (bare.to_string(), again.to_string());
+    if want != got {
+        let at = want
+            .bytes()
+            .zip(got.bytes())
+            .position(|(a, b)| a != b)
+            .unwrap_or(want.len().min(got.len()));
+        let from = at.saturating_sub(80);
+        panic!(
+            "{name}: the decoded result re-encodes differently at byte {at}:\n  result: …{}\n  again:  …{}",
+            String::from_utf8_lossy(&want.as_bytes()[from..(at + 80).min(want.len())]),
+            String::from_utf8_lossy(&got.as_bytes()[from..(at + 80).min(got.len())])
         );
     }
 }

@@ -303,9 +303,12 @@ impl Table {
         if let Some((names, columns)) = top.columns {
             return Ok(Some(Table::Columns { names, columns }));
         }
-        Ok(spec
+        // The rest decodes into the kind's typed result; a document that does not is
+        // reported, not taken for a result without a table.
+        let table = spec
             .table(&Value::Object(top.rest))
-            .map(|t| Table::Text(t.into())))
+            .map_err(de::Error::custom)?;
+        Ok(table.map(|t| Table::Text(t.into())))
     }
 
     /// The CSV as a body, written in pieces as it is sent; `permit` is held until done.
@@ -677,16 +680,25 @@ mod tests {
             ours.lines().count() > 2 * (PIECE / 200),
             "more than one piece"
         );
-        // Odd cells, ragged columns, members that are no columns, a sweep table.
+        // Odd cells, ragged columns, members that are no columns.
         for v in [
             serde_json::json!({"time_series":{"a":[1,-2,3.5,null,true,"x,y","q\"","r\rs",[1,2],{"k":1}],
                 "b":[1e300,-0.0],"note":"not a column","c":{"nested":[1]}}}),
             serde_json::json!({"time_series":{}}),
             serde_json::json!({"time_series":{"only":[1,null,"",2]}}),
+        ] {
+            assert_eq!(csv_of(&v), crate::study::csv::to_csv(&v), "{v}");
+        }
+        // Without a time series the table comes from the typed result: a document that is
+        // no simulate result is an error, not a missing table.
+        for v in [
             serde_json::json!({"time_series":null,"points":[{"speed_mph":10,"x":1},{"speed_mph":11,"y":"a"}]}),
             serde_json::json!({"kind":"stochastic","psd":[1,2]}),
         ] {
-            assert_eq!(csv_of(&v), crate::study::csv::to_csv(&v), "{v}");
+            let e = Table::decode(&v.to_string(), &spec)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("a `simulate` result does not decode"), "{e}");
         }
     }
 

@@ -43,7 +43,9 @@ pub enum Scheme {
 }
 
 /// Statistics of one integration.
-#[derive(Debug, Clone, Copy, Default, serde::Serialize, schemars::JsonSchema)]
+#[derive(
+    Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
 pub struct Stats {
     pub steps: u64,
     pub rejected: u64,

@@ -12,10 +12,10 @@ use super::sigma::Progress;
 use super::StochasticError;
 
 /// Statistics of one element at the solution.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct ElementStats {
-    pub name: &'static str,
-    pub law: &'static str,
+    pub name: String,
+    pub law: String,
     /// Mean deflection μ [in] (displacement laws).
     pub mean: f64,
     /// Standard deviation of the deflection [in] or of its rate [in/s] (rate laws).
@@ -114,8 +114,8 @@ pub(super) fn finish(
                 &setup.rows[k].0
             };
             ElementStats {
-                name: e.name,
-                law: law_name(e.law),
+                name: e.name.to_string(),
+                law: law_name(e.law).to_string(),
                 mean: if is_rate(e.law) {
                     0.0
                 } else {

@@ -60,7 +60,7 @@ impl Default for OptOptions {
 }
 
 /// One evaluation record.
-#[derive(Debug, Clone, Serialize, PartialEq, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq, schemars::JsonSchema)]
 pub struct Evaluation {
     /// Index of the start this evaluation belongs to.
     pub start: usize,
@@ -89,7 +89,7 @@ pub enum StopReason {
 }
 
 /// The outcome of one start.
-#[derive(Debug, Clone, Serialize, PartialEq, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq, schemars::JsonSchema)]
 pub struct StartResult {
     /// Index of the start (0 is the caller's `x0`).
     pub start: usize,
@@ -106,7 +106,7 @@ pub struct StartResult {
 }
 
 /// The outcome of [`minimize`](super::minimize).
-#[derive(Debug, Clone, Serialize, PartialEq, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq, schemars::JsonSchema)]
 pub struct OptResult {
     /// Best point over all starts (earliest start wins ties).
     pub best_x: Vec<f64>,
@@ -150,7 +150,7 @@ impl<E: std::error::Error + 'static> std::error::Error for Aborted<E> {
 }
 
 /// One invalid input of a minimization, found by [`check_problem`](super::check_problem).
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct InputProblem {
     /// The offending input, e.g. `bounds[2]`, `x0`, `starts` or `options.tolerance`.
     pub field: String,

@@ -115,7 +115,7 @@ impl Numerics {
         self.error_estimate = Some(est);
         self.converged = est <= s.convergence_tol && same_verdict;
         self.check = Some(ConvergenceCheck {
-            reference: check.describe(s.method),
+            reference: check.describe(s.method).to_string(),
             max_abs_rock_angle: max_abs,
             peak_to_peak_rock_angle: p2p,
             steady_amplitude: amp,

@@ -22,7 +22,7 @@ use crate::spec::{
 use crate::stick_slip::{FrictionLaw, Phases};
 
 /// Time series of one run, decimated to the output step; equal-length columns, `t_s` first.
-#[derive(Debug, Clone, Default, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Default, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct TimeSeries {
     pub t_s: Vec<f64>,
     pub theta_c_rad: Vec<f64>,
@@ -60,7 +60,7 @@ impl TimeSeries {
 }
 
 /// Where and when an extreme of the response happened.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct Extreme {
     /// The extreme value (deg for roll angles, fraction of static for wheel loads).
     pub value: f64,
@@ -72,7 +72,7 @@ pub struct Extreme {
 }
 
 /// Extremes behind the criteria.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct Extremes {
     /// Largest θ_c [deg].
     pub max_rock_angle: Extreme,
@@ -81,12 +81,12 @@ pub struct Extremes {
     /// Smallest wheel load / static wheel load, either wheel.
     pub min_wheel_load: Extreme,
     /// Wheel of `min_wheel_load`: "right" or "left".
-    pub min_wheel_load_wheel: &'static str,
+    pub min_wheel_load_wheel: String,
 }
 
 /// Pass/fail of the run criteria (docs/MODEL.md §7), on the response after the settling
 /// time; the whole run's verdict is kept beside it.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct Criteria {
     /// Start of the evaluated window [s] (0 = the whole run).
     pub settle_s: f64,
@@ -109,7 +109,7 @@ pub struct Criteria {
 }
 
 /// Amplitude and phase of the fundamental of θ_c relative to the cross level.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct SteadyState {
     /// Cycles of the input the estimate is taken over (the last ones of the run).
     pub cycles: u32,
@@ -122,7 +122,7 @@ pub struct SteadyState {
 }
 
 /// Summary measures of one run over a window (computed over every integration step).
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct Measures {
     pub max_abs_rock_angle_rad: f64,
     pub max_abs_rock_angle_deg: f64,
@@ -141,12 +141,12 @@ pub struct Measures {
 }
 
 /// The convergence check: a second run with a coarser solver, and how far apart they are.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct ConvergenceCheck {
     /// The check run: "rk4 at twice the step" or "dopri5 at ten times the tolerances"; when
     /// that disagrees, "rk4 at half the step" or "dopri5 at a tenth of the tolerances"
     /// decides.
-    pub reference: &'static str,
+    pub reference: String,
     /// Relative differences of the roll measures between the two runs (floors: 0.05° for
     /// angles, 0.1° for the peak to peak).
     pub max_abs_rock_angle: f64,
@@ -161,7 +161,7 @@ pub struct ConvergenceCheck {
 }
 
 /// How the run was integrated and how sure its numbers are.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct Numerics {
     pub method: Method,
     pub friction: FrictionModel,
@@ -189,7 +189,7 @@ pub struct Numerics {
 }
 
 /// Result of `kind: "simulate"`.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct SimulateResult {
     pub model: ModelKind,
     pub speed_mph: f64,
@@ -357,7 +357,7 @@ impl Acc {
                 max_rock_angle: extreme(max_th, max_th.0.to_degrees()),
                 min_rock_angle: extreme(min_th, min_th.0.to_degrees()),
                 min_wheel_load: extreme((min_wheel.0, min_wheel.1, min_wheel.2), min_wheel.0),
-                min_wheel_load_wheel: if min_wheel.3 { "right" } else { "left" },
+                min_wheel_load_wheel: if min_wheel.3 { "right" } else { "left" }.to_string(),
             },
         }
     }

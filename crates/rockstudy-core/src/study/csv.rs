@@ -7,6 +7,7 @@
 
 use std::borrow::Cow;
 
+use serde::Serialize;
 use serde_json::Value;
 
 /// The text of a cell before quoting: a string as it is, `null` empty, anything else as its
@@ -128,6 +129,43 @@ fn flatten<'a>(prefix: &str, v: &'a Value, out: &mut Vec<(String, &'a Value)>) {
         }
         Value::Array(_) => {}
         scalar => out.push((prefix.to_string(), scalar)),
+    }
+}
+
+/// CSV of typed rows (a sweep's points, a history, the indices of a Sobol study): each row
+/// encoded as the result document holds it, then as [`rows_to_csv`], so the table is the
+/// one the document's rows give. `None` only if a row cannot be encoded (a result type
+/// whose rows are plain structs cannot fail).
+pub fn typed_rows<T: Serialize>(rows: &[T]) -> Option<String> {
+    let rows = rows
+        .iter()
+        .map(serde_json::to_value)
+        .collect::<Result<Vec<_>, _>>()
+        .ok()?;
+    Some(rows_to_csv(&rows))
+}
+
+/// Typed rows each with a first column `label` set to `value` (the points of a sweep
+/// branch tagged with the branch's name), for [`rows_to_csv`].
+pub fn typed_labelled<T: Serialize>(rows: &[T], label: &str, value: &str) -> Option<Vec<Value>> {
+    rows.iter()
+        .map(|r| {
+            let mut o = serde_json::Map::new();
+            o.insert(label.to_string(), Value::String(value.to_string()));
+            if let Value::Object(src) = serde_json::to_value(r).ok()? {
+                o.extend(src);
+            }
+            Some(Value::Object(o))
+        })
+        .collect()
+}
+
+/// CSV of a typed object of equally long arrays (a time series, a PSD), as
+/// [`columns_to_csv`] of its encoding.
+pub fn typed_columns<T: Serialize>(obj: &T) -> Option<String> {
+    match serde_json::to_value(obj).ok()? {
+        Value::Object(o) => Some(columns_to_csv(&o)),
+        _ => None,
     }
 }
 

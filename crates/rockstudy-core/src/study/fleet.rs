@@ -305,7 +305,7 @@ impl FleetSpec {
 }
 
 /// One speed of a fleet.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct FleetPoint {
     pub speed_mph: f64,
     /// Fraction of cars whose settled roll peak to peak exceeds the criterion.
@@ -318,7 +318,7 @@ pub struct FleetPoint {
     pub min_wheel_load_quantiles: Quantiles,
 }
 
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct Quantiles {
     pub p05: f64,
     pub p50: f64,
@@ -336,17 +336,17 @@ impl Quantiles {
 }
 
 /// The speed where a criterion is most likely exceeded.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct HighestRisk {
     pub speed_mph: f64,
     pub p: f64,
     pub ci: [f64; 2],
     /// `roll_peak_to_peak` or `wheel_load`.
-    pub criterion: &'static str,
+    pub criterion: String,
 }
 
 /// Result of `kind: "fleet"`.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct FleetResult {
     pub samples: usize,
     pub sampling: Sampling,
@@ -357,7 +357,7 @@ pub struct FleetResult {
     /// Deviates set to a parameter's physical bound (normal tails), per parameter.
     pub floored: BTreeMap<String, usize>,
     /// Interval method of the probabilities.
-    pub interval: &'static str,
+    pub interval: String,
     pub numerics: NumericsSummary,
     /// The subset simulation's estimate, when the spec asks for one.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -366,7 +366,7 @@ pub struct FleetResult {
 
 /// P(a car of the fleet exceeds the criterion at some speed of the range), by subset
 /// simulation.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct RareEventResult {
     pub method: RareEventMethod,
     pub criterion: Criterion,
@@ -457,7 +457,7 @@ pub(crate) fn drive(spec: &FleetSpec, b: &Batches) -> Result<FleetResult, StudyE
                     speed_mph: s,
                     p,
                     ci,
-                    criterion,
+                    criterion: criterion.to_string(),
                 }),
             },
         )
@@ -479,7 +479,7 @@ pub(crate) fn drive(spec: &FleetSpec, b: &Batches) -> Result<FleetResult, StudyE
         highest_risk,
         cars: car_values,
         floored,
-        interval: "wilson_95",
+        interval: "wilson_95".to_string(),
         numerics,
         rare_event,
     })
@@ -575,6 +575,11 @@ impl Study for FleetSpec {
             }
             _ => None,
         }
+    }
+
+    /// One row per speed (quantiles as dotted columns).
+    fn table_of(&self, result: &FleetResult) -> Option<String> {
+        crate::study::csv::typed_rows(&result.points)
     }
 
     fn plots(&self) -> Vec<&'static str> {

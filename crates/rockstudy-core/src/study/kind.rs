@@ -31,7 +31,16 @@ pub trait Study:
     const KIND: &'static str;
     /// The vehicle preset the spec starts from when it names none (docs/MODEL.md §2.1).
     const PRESET: VehiclePreset = VehiclePreset::AppendixIv;
-    /// The result document (serialized as the stored result, without `kind`).
+    /// The result document (serialized as the stored result, without `kind`, `inputs` and
+    /// `warnings`, which the run adds and decoding ignores).
+    ///
+    /// Every kind's output is also `Deserialize`, so that the registry decodes a stored
+    /// result once into it and the CSV table and plots read typed fields. The bound is not
+    /// written here because one kind, `periodic_response`, does not have it yet (its result
+    /// types are being reworked on another branch); the `studies!` list in
+    /// [`registry`](super::registry) marks it `untyped`, and every other kind fails to
+    /// compile there unless its output is `DeserializeOwned`. When periodic's output derives
+    /// `Deserialize`, the bound moves here: `Serialize + DeserializeOwned + JsonSchema`.
     type Output: Serialize + JsonSchema;
 
     /// Check every value (paths relative to the spec); all violations at once.
@@ -98,7 +107,23 @@ pub trait Study:
         true
     }
 
-    /// The CSV table of a result document of this spec (`None` when it has none).
+    /// The CSV table of a result of this spec (`None` when it has none). By default the
+    /// main table of the encoded result ([`csv::to_csv`](super::csv::to_csv)); a kind
+    /// whose table is not that one overrides this and builds its rows from the typed
+    /// fields.
+    fn table_of(&self, result: &Self::Output) -> Option<String> {
+        if self.has_table() {
+            // Encoding a result that was encoded once already cannot fail.
+            encode(result).ok().and_then(|v| super::csv::to_csv(&v))
+        } else {
+            None
+        }
+    }
+
+    /// The CSV table read from the result *document*: only for a kind registered `untyped`
+    /// in [`registry`](super::registry) (`periodic_response`, whose output cannot be
+    /// decoded yet); every other kind's table is [`Study::table_of`], on the decoded
+    /// result, and this is never called for it.
     fn table(&self, result: &serde_json::Value) -> Option<String> {
         if self.has_table() {
             super::csv::to_csv(result)
@@ -152,6 +177,27 @@ pub(crate) fn bound_warnings(
 /// Encode a typed result as the stored document.
 pub(crate) fn encode<T: Serialize>(result: &T) -> Result<serde_json::Value, StudyError> {
     serde_json::to_value(result).map_err(|e| StudyError::Internal(format!("result encoding: {e}")))
+}
+
+/// Decode a stored result document of kind `kind` into its typed output. The document's
+/// other members (`kind`, `inputs`, `warnings`) are ignored; an error names the path of the
+/// member that does not fit (`history[3].objective: invalid type ...`).
+pub fn decode<T: DeserializeOwned>(
+    kind: &str,
+    result: &serde_json::Value,
+) -> Result<T, StudyError> {
+    serde_path_to_error::deserialize(result).map_err(|e| {
+        let path = e.path().to_string();
+        StudyError::Internal(format!(
+            "a `{kind}` result does not decode: {}{}",
+            if path == "." {
+                String::new()
+            } else {
+                format!("{path}: ")
+            },
+            e.into_inner()
+        ))
+    })
 }
 
 /// Run the kind `S`: its driver when it fans out, else one [`Task::Whole`].

@@ -11,6 +11,7 @@ pub mod fanout;
 pub mod fleet;
 pub mod kind;
 pub mod monte_carlo;
+pub mod nonfinite;
 pub mod optimize;
 pub mod periodic;
 pub mod registry;

@@ -278,14 +278,14 @@ impl MonteCarloSpec {
 }
 
 /// A value with its 95 % confidence interval.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct Estimate {
     pub value: f64,
     pub ci95: [f64; 2],
 }
 
 /// RMS of θ_c.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct RmsComparison {
     pub monte_carlo: Estimate,
     pub linearization: f64,
@@ -294,7 +294,7 @@ pub struct RmsComparison {
 }
 
 /// Welch PSD of θ_c beside the linearization's, one-sided per rad/s.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct PsdComparison {
     pub convention: PsdConvention,
     pub omega_rad_s: Vec<f64>,
@@ -307,7 +307,7 @@ pub struct PsdComparison {
 }
 
 /// How the realizations were integrated, aggregated over them.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct MonteCarloNumerics {
     pub method: Method,
     /// Friction law of the realizations (the exact stick–slip law by default).
@@ -342,7 +342,7 @@ pub struct MonteCarloNumerics {
 }
 
 /// Result of `kind: "monte_carlo"`.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct MonteCarloResult {
     pub speed_mph: f64,
     pub realizations: usize,

@@ -33,12 +33,51 @@ pub(crate) trait AnyStudy: Sync {
     fn drive_value(&self, b: &Batches) -> Result<Value, StudyError>;
     fn task(&self, task: &Task, ctx: &RunContext) -> Option<Result<TaskOutput, StudyError>>;
     fn has_table(&self) -> bool;
-    fn table(&self, result: &Value) -> Option<String>;
+    fn table(&self, result: &Value) -> Result<Option<String>, StudyError>;
+    fn reencode(&self, result: &Value) -> Result<Option<Value>, StudyError>;
     fn plots(&self) -> Vec<&'static str>;
     fn warnings(&self, result: &Value) -> Vec<String>;
 }
 
-impl<S: Study + Sync> AnyStudy for S {
+/// How the registry reads a stored result of a kind back: decoded into the kind's
+/// [`Study::Output`] (every kind but one), or as the document itself (a kind registered
+/// `untyped`, whose output is not `Deserialize` yet). Implemented by `studies!`.
+pub(crate) trait Codec: Study {
+    /// The CSV table of a stored result document.
+    fn table_value(&self, result: &Value) -> Result<Option<String>, StudyError>;
+    /// The document decoded into the output and encoded again (`None`: an untyped kind).
+    fn reencode_value(result: &Value) -> Result<Option<Value>, StudyError>;
+}
+
+/// Implements [`Codec`] for one registered kind.
+macro_rules! codec {
+    ($spec:ty) => {
+        impl Codec for $spec {
+            fn table_value(&self, result: &Value) -> Result<Option<String>, StudyError> {
+                let out: <$spec as Study>::Output = kind::decode(<$spec as Study>::KIND, result)?;
+                Ok(Study::table_of(self, &out))
+            }
+            fn reencode_value(result: &Value) -> Result<Option<Value>, StudyError> {
+                let out: <$spec as Study>::Output = kind::decode(<$spec as Study>::KIND, result)?;
+                kind::encode(&out).map(Some)
+            }
+        }
+    };
+    // The kind's output is not `Deserialize` yet (periodic_response: its result types are
+    // being reworked on another branch); its table reads the document, as before.
+    ($spec:ty, untyped) => {
+        impl Codec for $spec {
+            fn table_value(&self, result: &Value) -> Result<Option<String>, StudyError> {
+                Ok(Study::table(self, result))
+            }
+            fn reencode_value(_: &Value) -> Result<Option<Value>, StudyError> {
+                Ok(None)
+            }
+        }
+    };
+}
+
+impl<S: Study + Codec + Sync> AnyStudy for S {
     fn kind(&self) -> &'static str {
         S::KIND
     }
@@ -66,8 +105,11 @@ impl<S: Study + Sync> AnyStudy for S {
     fn has_table(&self) -> bool {
         Study::has_table(self)
     }
-    fn table(&self, result: &Value) -> Option<String> {
-        Study::table(self, result)
+    fn table(&self, result: &Value) -> Result<Option<String>, StudyError> {
+        Codec::table_value(self, result)
+    }
+    fn reencode(&self, result: &Value) -> Result<Option<Value>, StudyError> {
+        S::reencode_value(result)
     }
     fn plots(&self) -> Vec<&'static str> {
         Study::plots(self)
@@ -79,7 +121,9 @@ impl<S: Study + Sync> AnyStudy for S {
 
 /// Declares [`StudySpec`] over the registered kinds, in order.
 macro_rules! studies {
-    ($($variant:ident($spec:ty)),+ $(,)?) => {
+    ($($variant:ident($spec:ty) $($untyped:ident)?),+ $(,)?) => {
+        $(codec!($spec $(, $untyped)?);)+
+
         /// A study spec: one of the registered kinds (tagged by `kind` in JSON).
         #[derive(Debug, Clone, PartialEq)]
         pub enum StudySpec {
@@ -168,7 +212,8 @@ studies! {
     Stochastic(StochasticSpec),
     StochasticOptimize(StochasticOptimizeSpec),
     MonteCarlo(MonteCarloSpec),
-    PeriodicResponse(PeriodicSpec),
+    // Not typed yet: its output does not derive `Deserialize` (see `codec!`).
+    PeriodicResponse(PeriodicSpec) untyped,
     Fleet(FleetSpec),
     Sobol(SobolSpec),
 }
@@ -426,9 +471,19 @@ impl StudySpec {
         self.as_study().has_table()
     }
 
-    /// The CSV table of a result document of this spec.
-    pub fn table(&self, result: &Value) -> Option<String> {
+    /// The CSV table of a result document of this spec (`None`: it has none), built from
+    /// the result decoded into the kind's output; an error when the document is not a
+    /// result of this kind.
+    pub fn table(&self, result: &Value) -> Result<Option<String>, StudyError> {
         self.as_study().table(result)
+    }
+
+    /// A result document of this spec decoded into the kind's typed output and encoded
+    /// again: the document without `kind`, `inputs` and `warnings` when nothing was lost
+    /// on the way (the examples test checks it of every example). `None` for a kind whose
+    /// output is not decoded yet (`periodic_response`).
+    pub fn reencode(&self, result: &Value) -> Result<Option<Value>, StudyError> {
+        self.as_study().reencode(result)
     }
 
     /// The plot names a result of this spec offers.

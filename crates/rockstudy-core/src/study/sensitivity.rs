@@ -222,7 +222,7 @@ impl SensitivitySpec {
 }
 
 /// One value of one parameter.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct ValueResult {
     pub value: f64,
     pub peak: Peak,
@@ -232,7 +232,7 @@ pub struct ValueResult {
 }
 
 /// All values of one parameter.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct ParameterResult {
     pub name: String,
     pub baseline_value: f64,
@@ -240,7 +240,7 @@ pub struct ParameterResult {
 }
 
 /// Flat row for tables and CSV.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct Row {
     pub parameter: String,
     pub value: f64,
@@ -250,7 +250,7 @@ pub struct Row {
 }
 
 /// Morris elementary effects of one parameter on the peak angle [deg].
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct MorrisEffect {
     pub name: String,
     pub mu: f64,
@@ -259,7 +259,7 @@ pub struct MorrisEffect {
 }
 
 /// Morris screening result.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct MorrisResult {
     pub trajectories: usize,
     pub levels: usize,
@@ -269,7 +269,7 @@ pub struct MorrisResult {
 }
 
 /// Result of `kind: "sensitivity"`.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct SensitivityResult {
     pub baseline: Baseline,
     pub parameters: Vec<ParameterResult>,
@@ -281,7 +281,7 @@ pub struct SensitivityResult {
 }
 
 /// The baseline sweep.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct Baseline {
     pub peak: Peak,
     pub points: Vec<SweepPoint>,
@@ -515,12 +515,11 @@ impl Study for SensitivitySpec {
 
     /// One-at-a-time rows (parameter, value, peak, change); a Morris-only study gives its
     /// elementary effects (parameter, μ, μ*, σ) instead.
-    fn table(&self, result: &serde_json::Value) -> Option<String> {
+    fn table_of(&self, result: &SensitivityResult) -> Option<String> {
         if self.parameters.is_empty() {
-            let effects = result.pointer("/morris/effects")?.as_array()?;
-            Some(crate::study::csv::rows_to_csv(effects))
+            crate::study::csv::typed_rows(&result.morris.as_ref()?.effects)
         } else {
-            crate::study::csv::to_csv(result)
+            crate::study::csv::typed_rows(&result.rows)
         }
     }
 

@@ -38,6 +38,13 @@ impl Study for SimulateSpec {
         self.time_series
     }
 
+    fn table_of(&self, result: &SimulateResult) -> Option<String> {
+        if !self.has_table() {
+            return None;
+        }
+        crate::study::csv::typed_columns(result.time_series.as_ref()?)
+    }
+
     fn plots(&self) -> Vec<&'static str> {
         vec!["rock_angle", "wheel_loads"]
     }

@@ -233,7 +233,7 @@ impl SobolSpec {
 }
 
 /// One input's indices.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct SobolIndex {
     pub parameter: String,
     pub first_order: f64,
@@ -243,7 +243,7 @@ pub struct SobolIndex {
 }
 
 /// The indices from the first `base_samples` rows of the design.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct ConvergenceStep {
     pub base_samples: usize,
     pub first_order: BTreeMap<String, f64>,
@@ -251,7 +251,7 @@ pub struct ConvergenceStep {
 }
 
 /// The Morris screening beside the Sobol indices.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct MorrisCheck {
     pub trajectories: usize,
     pub levels: usize,
@@ -273,7 +273,7 @@ pub struct MorrisCheck {
 }
 
 /// Result of `kind: "sobol"`.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct SobolResult {
     pub measure: SobolMeasure,
     pub base_samples: usize,
@@ -478,9 +478,8 @@ impl Study for SobolSpec {
     }
 
     /// One row per input: indices and their intervals.
-    fn table(&self, result: &serde_json::Value) -> Option<String> {
-        let rows = result.get("indices")?.as_array()?;
-        Some(crate::study::csv::rows_to_csv(rows))
+    fn table_of(&self, result: &SobolResult) -> Option<String> {
+        crate::study::csv::typed_rows(&result.indices)
     }
 
     fn plots(&self) -> Vec<&'static str> {

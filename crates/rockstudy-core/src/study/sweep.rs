@@ -355,25 +355,27 @@ impl SweepPoint {
 }
 
 /// The highest point of a sweep curve.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct Peak {
+    #[serde(deserialize_with = "crate::study::nonfinite::nan")]
     pub speed_mph: f64,
+    #[serde(deserialize_with = "crate::study::nonfinite::nan")]
     pub omega_rad_s: f64,
     pub max_abs_rock_angle_deg: f64,
     pub max_abs_rock_angle_rad: f64,
 }
 
 /// Steady-state branches.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct Branches {
     pub up: Vec<SweepPoint>,
     pub down: Vec<SweepPoint>,
 }
 
 /// An amplitude discontinuity between neighbouring speeds of a branch.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct Jump {
-    pub branch: &'static str,
+    pub branch: String,
     pub from_speed_mph: f64,
     pub to_speed_mph: f64,
     pub from_omega_rad_s: f64,
@@ -383,7 +385,7 @@ pub struct Jump {
 }
 
 /// Result of `kind: "sweep"`.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct SweepResult {
     pub model: ModelKind,
     pub mode: SweepMode,
@@ -391,7 +393,7 @@ pub struct SweepResult {
     pub peak: Peak,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub branches: Option<Branches>,
-    #[serde(skip_serializing_if = "Vec::is_empty")]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub jumps: Vec<Jump>,
     /// Speed range where the up and down branches differ by more than the jump threshold.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -400,19 +402,19 @@ pub struct SweepResult {
     pub numerics: NumericsSummary,
     /// Where the criteria fail: one entry per failing criterion and point, in speed
     /// order per branch (empty when every point passes).
-    #[serde(skip_serializing_if = "Vec::is_empty")]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub violations: Vec<Violation>,
 }
 
 /// A criterion that fails at one speed of a sweep.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct Violation {
     /// `roll_peak_to_peak` (settled p-p roll above its maximum) or `wheel_load` (settled
     /// minimum wheel load below its fraction of static).
-    pub criterion: &'static str,
+    pub criterion: String,
     /// `up` / `down` of a steady-state sweep; absent for a transient one.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub branch: Option<&'static str>,
+    pub branch: Option<String>,
     pub speed_mph: f64,
     pub value: f64,
     pub limit: f64,
@@ -428,8 +430,8 @@ pub fn violations(
     for p in points {
         if p.peak_to_peak_rock_angle_deg > criteria.max_roll_peak_to_peak_deg {
             out.push(Violation {
-                criterion: "roll_peak_to_peak",
-                branch,
+                criterion: "roll_peak_to_peak".to_string(),
+                branch: branch.map(str::to_string),
                 speed_mph: p.speed_mph,
                 value: p.peak_to_peak_rock_angle_deg,
                 limit: criteria.max_roll_peak_to_peak_deg,
@@ -437,8 +439,8 @@ pub fn violations(
         }
         if p.min_wheel_load_fraction < criteria.min_wheel_load_fraction {
             out.push(Violation {
-                criterion: "wheel_load",
-                branch,
+                criterion: "wheel_load".to_string(),
+                branch: branch.map(str::to_string),
                 speed_mph: p.speed_mph,
                 value: p.min_wheel_load_fraction,
                 limit: criteria.min_wheel_load_fraction,
@@ -634,7 +636,7 @@ pub fn detect_jumps(
             )
         })
         .map(|w| Jump {
-            branch,
+            branch: branch.to_string(),
             from_speed_mph: w[0].speed_mph,
             to_speed_mph: w[1].speed_mph,
             from_omega_rad_s: w[0].omega_rad_s,
@@ -698,18 +700,15 @@ impl Study for SweepSpec {
 
     /// One row per speed; a steady-state sweep gives both branches, told apart by the
     /// first column `branch` (the worst case is often on the down branch).
-    fn table(&self, result: &serde_json::Value) -> Option<String> {
-        if result.get("branches").is_some_and(|b| b.is_object()) {
-            let mut rows = crate::study::csv::labelled_rows(result, "/branches/up", "branch", "up");
-            rows.extend(crate::study::csv::labelled_rows(
-                result,
-                "/branches/down",
-                "branch",
-                "down",
-            ));
-            Some(crate::study::csv::rows_to_csv(&rows))
-        } else {
-            crate::study::csv::to_csv(result)
+    fn table_of(&self, result: &SweepResult) -> Option<String> {
+        use crate::study::csv;
+        match &result.branches {
+            Some(b) => {
+                let mut rows = csv::typed_labelled(&b.up, "branch", "up")?;
+                rows.extend(csv::typed_labelled(&b.down, "branch", "down")?);
+                Some(csv::rows_to_csv(&rows))
+            }
+            None => csv::typed_rows(&result.points),
         }
     }
 

@@ -100,7 +100,7 @@ impl SubsetOptions {
 
 /// One level of a subset simulation: the conditional probability of its event given the
 /// previous level's.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct SubsetLevel {
     /// The event's threshold on g (the last level's is the limit itself).
     pub threshold: f64,
@@ -117,7 +117,7 @@ pub struct SubsetLevel {
 }
 
 /// The estimate of a subset simulation.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct SubsetEstimate {
     /// P(g > limit).
     pub p: f64,

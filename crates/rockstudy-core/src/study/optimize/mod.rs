@@ -556,6 +556,11 @@ impl Study for OptimizeSpec {
         }
     }
 
+    /// One row per evaluation of the search (the design's parameters as columns).
+    fn table_of(&self, result: &OptimizeResult) -> Option<String> {
+        crate::study::csv::typed_rows(&result.history)
+    }
+
     fn plots(&self) -> Vec<&'static str> {
         vec!["history", "before_after"]
     }

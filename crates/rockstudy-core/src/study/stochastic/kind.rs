@@ -34,14 +34,11 @@ impl Study for StochasticSpec {
 
     /// A speed range: one row per speed (nested probabilities and peak as dotted
     /// columns); one speed: the response PSD, one row per frequency.
-    fn table(&self, result: &serde_json::Value) -> Option<String> {
+    fn table_of(&self, result: &StochasticResult) -> Option<String> {
         if self.speeds_mph.is_some() {
-            csv::to_csv(result)
+            csv::typed_rows(result.points.as_deref()?)
         } else {
-            result
-                .get("psd")
-                .and_then(serde_json::Value::as_object)
-                .map(csv::columns_to_csv)
+            csv::typed_columns(result.psd.as_ref()?)
         }
     }
 
@@ -107,6 +104,11 @@ impl Study for StochasticOptimizeSpec {
 
     fn whole(&self, ctx: &RunContext) -> Result<StochasticOptimizeResult, StudyError> {
         super::optimize(self, ctx)
+    }
+
+    /// One row per evaluation of the search.
+    fn table_of(&self, result: &StochasticOptimizeResult) -> Option<String> {
+        csv::typed_rows(&result.history)
     }
 
     fn plots(&self) -> Vec<&'static str> {

@@ -145,12 +145,14 @@ impl StochasticOptimizeSpec {
 }
 
 /// Result of `kind: "stochastic_optimize"`.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct StochasticOptimizeResult {
     pub method: OptMethod,
     pub speed_mph: f64,
     pub best: crate::study::optimize::Best,
+    #[serde(deserialize_with = "crate::study::nonfinite::inf")]
     pub baseline_objective: f64,
+    #[serde(deserialize_with = "crate::study::nonfinite::nan")]
     pub reduction_pct: f64,
     pub evaluations: usize,
     pub history: Vec<EvaluationRow>,

@@ -8,7 +8,7 @@ use crate::linearize::Solution;
 use crate::lyapunov::PsdConvention;
 
 /// A PSD value in every convention (`PsdConvention`; per Hz at f = ω/2π).
-#[derive(Debug, Clone, Copy, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Copy, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct InEveryConvention {
     /// Two-sided per rad/s, variance = (1/2π)∫S dω (the seed's eqs. 3.8–3.9).
     pub seed: f64,
@@ -30,7 +30,7 @@ impl InEveryConvention {
 
 /// Peak of the rocking PSD: the exact maximum of the analytic PSD over the frequency
 /// range (see [`rocking_peak`]), with the largest output-grid sample beside it.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct PsdPeak {
     pub omega_rad_s: f64,
     pub frequency_hz: f64,

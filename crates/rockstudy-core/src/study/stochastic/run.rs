@@ -16,7 +16,7 @@ use super::spec::{FrequencyGrid, StochasticSpec, TrackPsdSpec};
 
 /// Response PSD in the stated convention: integrating `rock_angle` (and `lateral`) over the
 /// abscissa of the convention (ω in rad/s, or f = ω/2π in Hz) gives the variance.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct Psd {
     pub convention: PsdConvention,
     pub omega_rad_s: Vec<f64>,
@@ -28,7 +28,7 @@ pub struct Psd {
 }
 
 /// Probabilities from the Gaussian response.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct Probabilities {
     /// Either side bearing in contact.
     pub side_bearing_contact: f64,
@@ -41,7 +41,7 @@ pub struct Probabilities {
 }
 
 /// Stationary response at one speed.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct StochasticPoint {
     pub speed_mph: f64,
     pub converged: bool,
@@ -67,11 +67,16 @@ pub struct StochasticPoint {
 }
 
 /// Result of `kind: "stochastic"`.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct StochasticResult {
     pub model: ModelKind,
     /// One speed: the point with its PSD and element statistics.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    ///
+    /// Not read back when a result is decoded: the document holds one `speed_mph`, which
+    /// the flattened `single` point needs (it would otherwise be missing there and the
+    /// whole point read as absent); [`StochasticResult::speed`] gives it either way.
+    /// Encoded again, the point writes the same member at the same place.
+    #[serde(skip_serializing_if = "Option::is_none", skip_deserializing)]
     pub speed_mph: Option<f64>,
     #[serde(flatten, skip_serializing_if = "Option::is_none")]
     pub single: Option<StochasticPoint>,
@@ -82,6 +87,14 @@ pub struct StochasticResult {
     /// Speed range: RMS vs speed.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub points: Option<Vec<StochasticPoint>>,
+}
+
+impl StochasticResult {
+    /// The speed of a one-speed result (also of one decoded from its document, whose
+    /// `speed_mph` is the point's).
+    pub fn speed(&self) -> Option<f64> {
+        self.speed_mph.or(self.single.as_ref().map(|p| p.speed_mph))
+    }
 }
 
 pub(super) fn solve_at(
