@@ -252,7 +252,7 @@ fn the_continuation_finds_the_folds_the_steady_sweep_brackets() {
     let folds: Vec<_> = curve
         .bifurcations
         .iter()
-        .filter(|b| b.kind == "fold")
+        .filter(|b| b.kind == periodic::BifurcationKind::Fold)
         .collect();
     let up = folds
         .iter()
@@ -426,55 +426,77 @@ fn sweep_branch(sweep: &Value, which: &str) -> Vec<(f64, f64, f64)> {
         .collect()
 }
 
-/// The baseline's stable branches by natural-parameter steps (`method:
-/// "stable_branches"`) against the 0.5-mph steady-state sweep (examples/fig-5.11-…): the
-/// up branch ends (its response jumps) inside the sweep's up-jump interval, located to a
-/// bracket of 0.05 mph; every stable orbit off a kink and not friction-locked lies within
-/// 5 % of the sweep's settled fundamental amplitude at the same speed on the same branch
-/// (up from 8 mph, down from 25).
+/// The baseline's response curve by `method: "stable_branches"` (8–25 mph, 0.5-mph steps,
+/// ends located to 0.05 mph) and the 0.5-mph steady-state sweep (examples/fig-5.11-…),
+/// each computed once for the tests below.
+fn baseline_curve() -> &'static (Value, Value) {
+    static CURVE: std::sync::OnceLock<(Value, Value)> = std::sync::OnceLock::new();
+    CURVE.get_or_init(|| {
+        let sweep = run_json(include_str!(
+            "../examples/fig-5.11-scm-steady-state-sweep.json"
+        ));
+        let t0 = Instant::now();
+        let r = run_json(
+            r#"{"kind":"periodic_response","speeds_mph":{"from":8,"to":25},
+                "track":{"cross_level_in":0.75},
+                "continuation":{"method":"stable_branches","step_mph":0.5,
+                                "locate_tolerance_mph":0.05}}"#,
+        );
+        eprintln!(
+            "stable branches: {:.1} s, {} runs, stop: {}",
+            t0.elapsed().as_secs_f64(),
+            r["flow_runs"],
+            r["stop"]
+        );
+        (sweep, r)
+    })
+}
+
+/// The sweep's jump on `branch` as a speed interval [lo, hi].
+fn sweep_jump(sweep: &Value, branch: &str) -> (f64, f64) {
+    let j = sweep["jumps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|j| j["branch"] == branch)
+        .unwrap_or_else(|| panic!("the sweep's {branch} jump: {}", sweep["jumps"]));
+    let (a, b) = (
+        j["from_speed_mph"].as_f64().unwrap(),
+        j["to_speed_mph"].as_f64().unwrap(),
+    );
+    (a.min(b), a.max(b))
+}
+
+/// The baseline's branches against the sweep: the up branch ends (its response jumps)
+/// inside the sweep's up-jump interval and the severe branch inside its down-jump
+/// interval, both located to a bracket of 0.05 mph; every stable orbit off a kink and not
+/// friction-locked lies within 5 % of the sweep's settled fundamental amplitude at the same
+/// speed on the same branch (up from 8 mph; down from 25, which below the up jump is the
+/// severe branch); the worst stable response is the severe branch's.
 #[test]
 fn the_stable_branches_end_inside_the_steady_sweeps_jump_intervals() {
-    let sweep = run_json(include_str!(
-        "../examples/fig-5.11-scm-steady-state-sweep.json"
-    ));
-    let t0 = Instant::now();
-    let r = run_json(
-        r#"{"kind":"periodic_response","speeds_mph":{"from":8,"to":25},
-            "track":{"cross_level_in":0.75},
-            "continuation":{"method":"stable_branches","step_mph":0.5,
-                            "locate_tolerance_mph":0.05}}"#,
-    );
-    eprintln!(
-        "stable branches: {:.1} s, {} runs, stop: {}",
-        t0.elapsed().as_secs_f64(),
-        r["flow_runs"],
-        r["stop"]
-    );
-    let jumps = sweep["jumps"].as_array().unwrap();
-    let up_jump = jumps
-        .iter()
-        .find(|j| j["branch"] == "up" && j["to_deg"].as_f64() > j["from_deg"].as_f64())
-        .expect("the sweep's up jump");
-    let (j0, j1) = (
-        up_jump["from_speed_mph"].as_f64().unwrap(),
-        up_jump["to_speed_mph"].as_f64().unwrap(),
-    );
+    let (sweep, r) = baseline_curve();
     let folds = r["bifurcations"].as_array().unwrap();
     for f in folds {
         eprintln!("  {f}");
     }
-    let up_end = folds
-        .iter()
-        .find(|f| {
-            let v = f["speed_mph"].as_f64().unwrap();
-            (j0..=j1).contains(&v)
-        })
-        .unwrap_or_else(|| panic!("no branch end in the sweep's up jump {j0}–{j1}: {folds:?}"));
-    let b = up_end["bracket_mph"].as_array().unwrap();
-    let (b0, b1) = (b[0].as_f64().unwrap(), b[1].as_f64().unwrap());
-    assert!(b1 - b0 <= 0.05 + 1e-9 && (j0..=j1).contains(&b0) && (j0..=j1).contains(&b1));
+    for branch in ["up", "down"] {
+        let (j0, j1) = sweep_jump(sweep, branch);
+        let f = folds
+            .iter()
+            .find(|f| (j0..=j1).contains(&f["speed_mph"].as_f64().unwrap()))
+            .unwrap_or_else(|| panic!("no fold in the sweep's {branch} jump {j0}–{j1}"));
+        assert_eq!(f["type"], "fold", "{f}");
+        let b = f["bracket_mph"].as_array().unwrap();
+        let (b0, b1) = (b[0].as_f64().unwrap(), b[1].as_f64().unwrap());
+        assert!(
+            b1 - b0 <= 0.05 + 1e-9 && (j0..=j1).contains(&b0) && (j0..=j1).contains(&b1),
+            "{branch} fold {f} against the sweep's {j0}–{j1}"
+        );
+    }
     // Stable orbits against the sweep, branch by branch, at the sweep's speeds.
     let mut compared = 0;
+    let mut severe_compared = 0;
     for branch in r["branches"].as_array().unwrap() {
         // A friction-locked orbit is one of a family (any constant deflection within the
         // stick range): which member a run ends on depends on its history, not a value to
@@ -483,7 +505,13 @@ fn the_stable_branches_end_inside_the_steady_sweeps_jump_intervals() {
             continue;
         }
         let dir = branch["direction"].as_str().unwrap();
-        let reference = sweep_branch(&sweep, dir);
+        // The severe branch is the sweep's down branch below the up jump; the middle
+        // branch is unstable, no sweep sees it.
+        let reference = match dir {
+            "up" | "down" => sweep_branch(sweep, dir),
+            "severe" => sweep_branch(sweep, "down"),
+            _ => continue,
+        };
         for p in branch["points"].as_array().unwrap() {
             let (v, max, amp) = (
                 p["speed_mph"].as_f64().unwrap(),
@@ -509,14 +537,177 @@ fn the_stable_branches_end_inside_the_steady_sweeps_jump_intervals() {
                 "{dir} branch at {v} mph: orbit {amp}° vs sweep {want}°"
             );
             compared += 1;
+            if dir == "severe" {
+                severe_compared += 1;
+            }
         }
     }
-    assert!(compared >= 10, "only {compared} speeds compared");
+    assert!(compared >= 20, "only {compared} speeds compared");
     assert!(
-        r["worst_stable"]["max_abs_rock_angle_deg"]
-            .as_f64()
+        severe_compared >= 8,
+        "only {severe_compared} severe speeds compared"
+    );
+    // The design measure: the largest stable response is on the severe branch, just above
+    // the down fold.
+    let ws = &r["worst_stable"];
+    let (wv, wa) = (
+        ws["speed_mph"].as_f64().unwrap(),
+        ws["max_abs_rock_angle_deg"].as_f64().unwrap(),
+    );
+    let (d0, d1) = sweep_jump(sweep, "down");
+    assert!(
+        wa > 10.0 && (d1..d1 + 1.0).contains(&wv),
+        "{ws} (down jump {d0}–{d1})"
+    );
+}
+
+/// The unstable middle branch of the result: every orbit a converged fixed point of the map
+/// with exactly one real multiplier or one complex pair outside the unit circle, its max
+/// |θ_c| between the light (up) and severe orbits' at the same speed; the basin boundary
+/// reported per speed lies strictly inside the segment between them.
+#[test]
+fn the_middle_branch_is_unstable_and_lies_between_the_stable_responses() {
+    let (_, r) = baseline_curve();
+    let branches = r["branches"].as_array().unwrap();
+    let at = |dir: &str, v: f64| {
+        branches
+            .iter()
+            .filter(|b| b["direction"] == dir && b["stable"] == true)
+            .flat_map(|b| b["points"].as_array().unwrap())
+            .find(|p| (p["speed_mph"].as_f64().unwrap() - v).abs() < 1e-9)
+            .map(|p| p["max_abs_rock_angle_deg"].as_f64().unwrap())
+    };
+    let middle: Vec<&Value> = branches
+        .iter()
+        .filter(|b| b["direction"] == "middle")
+        .flat_map(|b| b["points"].as_array().unwrap())
+        .collect();
+    assert!(middle.len() >= 3, "middle branch: {} orbits", middle.len());
+    for p in &middle {
+        let v = p["speed_mph"].as_f64().unwrap();
+        let a = p["max_abs_rock_angle_deg"].as_f64().unwrap();
+        assert_eq!(p["stable"], false, "{p}");
+        assert!(p["residual_in"].as_f64().unwrap() < 1e-7, "{p}");
+        let outside: Vec<[f64; 2]> = p["multipliers"]
+            .as_array()
             .unwrap()
-            > 3.0
+            .iter()
+            .map(|z| [z[0].as_f64().unwrap(), z[1].as_f64().unwrap()])
+            .filter(|z| z[0].hypot(z[1]) > 1.0 + 1e-5)
+            .collect();
+        let one = outside.len() == 1 && outside[0][1].abs() < 1e-8
+            || outside.len() == 2 && outside[0][1].abs() > 1e-8;
+        assert!(
+            one,
+            "{v} mph: multipliers outside the unit circle {outside:?}"
+        );
+        let (l, s) = (at("up", v).unwrap(), at("severe", v).unwrap());
+        eprintln!("  {v} mph: light {l:.3}°, saddle {a:.3}°, severe {s:.3}°, {outside:?}");
+        assert!(l < a && a < s, "{v} mph: {l} < {a} < {s}");
+    }
+    let bounds = r["basin_boundary"].as_array().unwrap();
+    assert_eq!(bounds.len(), middle.len());
+    for b in bounds {
+        let lam = b["lambda"].as_f64().unwrap();
+        assert!(lam > 0.01 && lam < 0.99, "{b}");
+        assert!(
+            b["distance_in"].as_f64().unwrap() > 0.0 && b["distance_deg"].as_f64().unwrap() > 0.0
+        );
+    }
+}
+
+/// Edge tracking at 12 mph, checked against the flow independently of its own bookkeeping:
+/// the saddle is a fixed point of the map (one more period from it returns within 1e-6 in),
+/// has exactly one multiplier outside the unit circle, and starts 2e-3 of the segment
+/// either side of the basin boundary end, after 300 periods, one at the light orbit and
+/// one at the severe one.
+#[test]
+fn runs_either_side_of_the_edge_state_go_to_different_branches() {
+    let at = baseline();
+    let opts = ShootingOptions::default();
+    let c = never();
+    // The severe orbit at 12 mph: the jump past the up fold at 15 mph (200 periods from
+    // the light orbit at 14.5 mph), carried down in 0.5-mph steps as the sweep does.
+    let light_145 = periodic::steady_orbit(&at, 14.5, 40, &opts, &c).unwrap();
+    let mut sev = periodic::settle_from(
+        &at,
+        15.0,
+        light_145.y0.clone(),
+        light_145.discrete,
+        200,
+        &opts,
+        &c,
+    )
+    .unwrap();
+    for k in 1..=6 {
+        let v = 15.0 - 0.5 * k as f64;
+        sev = periodic::settle_from(&at, v, sev.y0.clone(), sev.discrete, 6, &opts, &c).unwrap();
+    }
+    let light = periodic::steady_orbit(&at, 12.0, 40, &opts, &c).unwrap();
+    assert!(sev.floquet.stable && light.floquet.stable);
+    assert!(sev.measures.max_abs_rock_angle_deg > 3.0 * light.measures.max_abs_rock_angle_deg);
+    let (model, omega) = at.at(12.0).unwrap();
+    let w = model.weights(18, omega);
+    let map = PoincareMap::new(model.clone(), omega, &opts);
+    let (e, runs) = periodic::edge_track(
+        &map,
+        &light,
+        &sev,
+        &periodic::EdgeOptions::default(),
+        &opts,
+        &c,
+    )
+    .unwrap();
+    let e = e.expect("a saddle at 12 mph");
+    let dist = |a: &[f64], b: &[f64]| {
+        a.iter()
+            .zip(b)
+            .zip(&w)
+            .map(|((x, y), w)| ((x - y) * w).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    };
+    let o = &e.saddle;
+    let (phi, d_end, _) = map.apply(&o.y0, o.discrete, false, &c).unwrap();
+    let res = dist(&phi, &o.y0);
+    eprintln!(
+        "edge at 12 mph: {runs} runs, λ* {:.6}, boundary {:.3} in / {:.3}°, saddle max {:.3}° \
+         (light {:.3}°, severe {:.3}°), residual {res:.1e} in, multipliers {:?}",
+        e.lambda,
+        e.boundary_distance_in,
+        e.boundary_distance_deg,
+        o.measures.max_abs_rock_angle_deg,
+        light.measures.max_abs_rock_angle_deg,
+        sev.measures.max_abs_rock_angle_deg,
+        &o.floquet.multipliers[..3]
+    );
+    assert!(res < 1e-6 && d_end == o.discrete, "residual {res}");
+    assert_eq!(
+        periodic::unstable_count(o),
+        1,
+        "{:?}",
+        o.floquet.multipliers
+    );
+    let a = o.measures.max_abs_rock_angle_deg;
+    assert!(light.measures.max_abs_rock_angle_deg < a && a < sev.measures.max_abs_rock_angle_deg);
+    let mut fates = Vec::new();
+    for lam in [e.lambda - 2e-3, e.lambda + 2e-3] {
+        let mut y: Vec<f64> = (0..18)
+            .map(|k| light.y0[k] + lam * (sev.y0[k] - light.y0[k]))
+            .collect();
+        let mut d = model.discrete_at(&y);
+        for _ in 0..300 {
+            (y, d, _) = map.apply(&y, d, false, &c).unwrap();
+        }
+        let (dl, ds) = (dist(&y, &light.y0), dist(&y, &sev.y0));
+        eprintln!("  λ {lam:.6}: after 300 periods {dl:.2e} in from light, {ds:.2e} from severe");
+        fates.push(dl < ds);
+        assert!(dl.min(ds) < 0.05 * dist(&light.y0, &sev.y0), "{dl} {ds}");
+    }
+    assert_eq!(
+        fates,
+        vec![true, false],
+        "below the edge light, above it severe"
     );
 }
 

@@ -4,7 +4,7 @@ use nalgebra::{DMatrix, DVector};
 
 use crate::error::StudyError;
 
-use super::continuation::{Bifurcation, ContinuationOptions, Local};
+use super::continuation::{Bifurcation, BifurcationKind, ContinuationOptions, Local};
 use super::corrector::Continuer;
 use super::monodromy::Floquet;
 use super::{OrbitMeasures, PeriodicModel};
@@ -117,9 +117,9 @@ pub(super) fn locate<M: PeriodicModel>(
     }
     .unwrap_or_default();
     let kind = match test {
-        Test::RealPositive => "branch_point",
-        Test::RealNegative => "period_doubling",
-        Test::Complex => "neimark_sacker",
+        Test::RealPositive => BifurcationKind::BranchPoint,
+        Test::RealNegative => BifurcationKind::PeriodDoubling,
+        Test::Complex => BifurcationKind::NeimarkSacker,
     };
     let (b0, b1) = if lo.2 <= hi.2 {
         (lo.2, hi.2)
@@ -246,7 +246,7 @@ pub(super) fn locate_fold<M: PeriodicModel>(
         k
     };
     Ok(Some(Bifurcation {
-        kind: "fold",
+        kind: BifurcationKind::Fold,
         speed_mph: est,
         amplitude_deg: m.amplitude_deg,
         max_abs_rock_angle_deg: m.max_abs_rock_angle_deg,

@@ -3,7 +3,7 @@
 use std::sync::atomic::AtomicBool;
 
 use nalgebra::{DMatrix, DVector};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::error::StudyError;
 
@@ -71,13 +71,26 @@ pub struct CurvePoint<D> {
     pub at_kink: bool,
 }
 
+/// What a bifurcation is (the JSON names are snake_case).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum BifurcationKind {
+    /// A branch ends: the speed turns on the curve, or (non-smooth) the stable branch
+    /// followed in speed has no orbit beyond the bracket.
+    Fold,
+    PeriodDoubling,
+    NeimarkSacker,
+    /// A real multiplier through +1 where the speed keeps its direction.
+    BranchPoint,
+}
+
 /// A bifurcation located between two points of the curve.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Bifurcation {
     /// "fold", "period_doubling", "neimark_sacker" or "branch_point" (a real multiplier
     /// through +1 where the speed keeps its direction).
     #[serde(rename = "type")]
-    pub kind: &'static str,
+    pub kind: BifurcationKind,
     pub speed_mph: f64,
     pub amplitude_deg: f64,
     pub max_abs_rock_angle_deg: f64,

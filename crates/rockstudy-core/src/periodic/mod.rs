@@ -20,21 +20,25 @@
 mod bifurcation;
 mod continuation;
 mod corrector;
+mod edge;
 mod map;
 mod monodromy;
 mod natural;
 mod shooting;
 
 pub use continuation::{
-    continue_curve, Bifurcation, ContinuationOptions, Curve, CurvePoint, LOCKED_STEP_MPH,
+    continue_curve, Bifurcation, BifurcationKind, ContinuationOptions, Curve, CurvePoint,
+    LOCKED_STEP_MPH,
 };
 pub use corrector::{CORRECTOR_TOL_FACTOR, KINK_TOL};
+pub use edge::{edge_track, is_saddle, unstable_count, Edge, EdgeOptions, Fate, Tracked};
 pub use map::PoincareMap;
 pub use monodromy::{
     floquet, floquet_with, linearize, Floquet, Linearization, NEUTRAL_TOL, STABILITY_MARGIN,
 };
 pub use natural::{
-    stable_branches, StableBranch, StableCurves, JUMP_MIN_DEG, JUMP_RATIO, SETTLE_PERIODS,
+    stable_branches, BasinBoundary, Direction, MiddleBranch, StableBranch, StableCurves,
+    JUMP_MIN_DEG, JUMP_PERIODS, JUMP_RATIO, SETTLE_PERIODS,
 };
 pub use shooting::{settle_from, shoot, steady_orbit, ModelAt, Orbit, ScmAt};
 
@@ -61,6 +65,9 @@ pub trait PeriodicModel: VehicleModel + Clone + Send {
     /// (`stick_slip::V_REST`); projecting keeps the step on the manifold the flow's
     /// linearization describes.
     fn project(&self, d: Self::Discrete, y: &mut [f64]);
+    /// A discrete state consistent with the section state y: what a start that is no
+    /// orbit's (a point between two orbits, in edge tracking) begins with.
+    fn discrete_at(&self, y: &[f64]) -> Self::Discrete;
 }
 
 /// Lever [in] that turns a roll angle into inches of motion (about the half-gauge f).
@@ -89,6 +96,27 @@ impl PeriodicModel for Scm {
                 }
             })
             .collect()
+    }
+
+    fn discrete_at(&self, y: &[f64]) -> Phases {
+        // An element moving relative to its ends slips against its motion; one at rest
+        // starts stuck (the first update of the run releases it if |λ| > F₀,
+        // `stick_slip::resolve`).
+        let mut d = self.phases();
+        if y.len() != 18 {
+            return d;
+        }
+        let rates = self.friction_rates(y);
+        for k in 0..d.n {
+            d.phase[k] = if rates[k].abs() > crate::stick_slip::V_REST {
+                crate::stick_slip::Phase::Slipping {
+                    dir: rates[k].signum(),
+                }
+            } else {
+                crate::stick_slip::Phase::Stuck
+            };
+        }
+        d
     }
 
     fn project(&self, d: Phases, y: &mut [f64]) {

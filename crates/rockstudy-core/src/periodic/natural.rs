@@ -6,12 +6,15 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
 
 use crate::error::StudyError;
 
-use super::continuation::{Bifurcation, ContinuationOptions, LOCKED_STEP_MPH};
+use super::continuation::{Bifurcation, BifurcationKind, ContinuationOptions, LOCKED_STEP_MPH};
 use super::corrector::{neutral_of, tangent, Continuer, Scale, CORRECTOR_TOL_FACTOR};
-use super::shooting::{settle_from, steady_orbit, ModelAt, Orbit};
+use super::edge::{boundary, edge_track, is_saddle, EdgeOptions};
+use super::map::PoincareMap;
+use super::shooting::{settle_from, shoot, steady_orbit, ModelAt, Orbit};
 use super::{PeriodicModel, ShootingOptions};
 
 /// Speed steps [mph] up to which the Newton–Broyden corrector is tried before shooting.
@@ -25,22 +28,81 @@ pub const SETTLE_PERIODS: u32 = 6;
 pub const JUMP_RATIO: f64 = 1.5;
 pub const JUMP_MIN_DEG: f64 = 0.5;
 
+/// Forcing periods of the run that carries the response over a fold onto the other
+/// branch (what the steady sweep does at its jump; it stops early once the section state
+/// repeats).
+pub const JUMP_PERIODS: u32 = 200;
+
+/// Which branch a run of orbits belongs to (`direction` in the result, snake_case).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Direction {
+    /// The pseudo-arclength curve.
+    Curve,
+    /// The stable branch up from `from` (the sweep's up branch).
+    Up,
+    /// The stable branch down from `to`.
+    Down,
+    /// The severe branch: the response past the up fold, followed both ways in speed (the
+    /// steady sweep's down branch below the up jump).
+    Severe,
+    /// The unstable middle branch between the light and severe responses (saddles, by
+    /// edge tracking).
+    Middle,
+}
+
 /// A stable branch followed in one direction of speed.
 #[derive(Debug, Clone)]
 pub struct StableBranch<D> {
-    /// "up" (from `from`, speed rising) or "down" (from `to`, speed falling).
-    pub direction: &'static str,
+    pub direction: Direction,
     pub orbits: Vec<Orbit<D>>,
     /// Per orbit: its Jacobian straddles a kink of the map, its multipliers are not
     /// trusted and `stable` is its neighbour's.
     pub at_kink: Vec<bool>,
 }
 
-/// Both stable branches and the folds that end them.
+/// Where the basin boundary crosses the segment from the light orbit's section state to
+/// the severe one's, at one speed of the middle branch.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct BasinBoundary {
+    pub speed_mph: f64,
+    /// λ* on y_L + λ (y_S − y_L): starts below go to the light response, above to the
+    /// severe one.
+    pub lambda: f64,
+    /// λ* |W(y_S − y_L)|: how far a disturbance of the light orbit's section state along the
+    /// segment must push the car before it jumps [weighted in: angles × 40 in, rates / ω].
+    pub distance_in: f64,
+    /// The same in θ_c at the section: λ* |θ_c,S − θ_c,L| [deg].
+    pub distance_deg: f64,
+    /// |W(y_S − y_L)| [weighted in].
+    pub segment_in: f64,
+    /// Width of the λ bracket.
+    pub bracket: f64,
+}
+
+/// The unstable middle branch: saddle orbits and the basin boundary per speed.
+#[derive(Debug, Clone)]
+pub struct MiddleBranch<D> {
+    pub orbits: Vec<Orbit<D>>,
+    pub boundary: Vec<BasinBoundary>,
+    /// Speeds where the saddle was found by edge tracking (elsewhere: Newton from the
+    /// neighbouring speed's saddle).
+    pub edge_tracked: Vec<f64>,
+    /// Starts a little either side of the first edge state: (λ, went severe).
+    pub either_side: Vec<(f64, bool)>,
+}
+
+/// The stable branches, the severe branch and the middle branch, and the folds that end
+/// them.
 #[derive(Debug, Clone)]
 pub struct StableCurves<D> {
     pub up: StableBranch<D>,
     pub down: StableBranch<D>,
+    /// The severe branch, if a jump past the up branch's end found it.
+    pub severe: Option<StableBranch<D>>,
+    /// The unstable middle branch over the speeds where the light and severe orbits
+    /// coexist, if edge tracking found a saddle.
+    pub middle: Option<MiddleBranch<D>>,
     pub folds: Vec<Bifurcation>,
     /// One-period runs made (every finite-difference column counts).
     pub flow_runs: u64,
@@ -66,6 +128,7 @@ struct Follower<'a, M: PeriodicModel> {
 }
 
 /// An orbit of a branch with the extended Jacobian the next speed's corrector starts from.
+#[derive(Clone)]
 struct Node<D> {
     orbit: Orbit<D>,
     jx: DMatrix<f64>,
@@ -247,7 +310,7 @@ impl<M: PeriodicModel> Follower<'_, M> {
         let m = e.orbit.measures;
         let (a, b) = (e.orbit.speed_mph, beyond);
         let fold = Bifurcation {
-            kind: "fold",
+            kind: BifurcationKind::Fold,
             speed_mph: 0.5 * (a + b),
             amplitude_deg: m.amplitude_deg,
             max_abs_rock_angle_deg: m.max_abs_rock_angle_deg,
@@ -304,19 +367,213 @@ pub fn stable_branches<M: PeriodicModel>(
     };
     let (up, up_kinks) = follow_from(copts.from, 1.0)?;
     let (down, down_kinks) = follow_from(copts.to, -1.0)?;
+    let severe = severe_branch(&mut f, &up, step, range, tol, &mut folds)?;
+    let middle = match &severe {
+        Some(sev) => middle_branch(&mut f.c, &up, &up_kinks, sev, step)?,
+        None => None,
+    };
     folds.sort_by(|a, b| a.speed_mph.total_cmp(&b.speed_mph));
     Ok(StableCurves {
         up: StableBranch {
-            direction: "up",
+            direction: Direction::Up,
             orbits: up,
             at_kink: up_kinks,
         },
         down: StableBranch {
-            direction: "down",
+            direction: Direction::Down,
             orbits: down,
             at_kink: down_kinks,
         },
+        severe,
+        middle,
         folds,
         flow_runs: f.c.runs,
     })
+}
+
+/// The severe branch: one step past the up branch's last orbit the response there jumps
+/// (the branch ended in a fold); a run of [`JUMP_PERIODS`] from the last orbit lands on
+/// the other branch — the steady sweep's up jump — and shooting polishes it. From that
+/// seed the branch is followed down and up in speed with the same steps and end bisection
+/// as the others; its ends are folds.
+fn severe_branch<M: PeriodicModel>(
+    f: &mut Follower<'_, M>,
+    up: &[Orbit<M::Discrete>],
+    step: f64,
+    (lo, hi): (f64, f64),
+    tol: f64,
+    folds: &mut Vec<Bifurcation>,
+) -> Result<Option<StableBranch<M::Discrete>>, StudyError> {
+    let Some(last) = up.last() else {
+        return Ok(None);
+    };
+    let v = last.speed_mph + step;
+    if v > hi + 1e-9 {
+        return Ok(None);
+    }
+    let n = last.y0.len() as u64;
+    let got = settle_from(
+        f.c.at,
+        v,
+        last.y0.clone(),
+        last.discrete,
+        JUMP_PERIODS,
+        &f.opts,
+        f.c.cancel,
+    );
+    let seed = match got {
+        Ok(o) => {
+            f.c.runs += JUMP_PERIODS as u64 + (n + 1) * (o.iterations as u64 + 1);
+            o
+        }
+        Err(StudyError::Cancelled) => return Err(StudyError::Cancelled),
+        Err(_) => {
+            f.c.runs += JUMP_PERIODS as u64 + (n + 1) * f.opts.max_iter as u64;
+            return Ok(None);
+        }
+    };
+    // Only a response that jumped up is another branch (else the up branch's end was not
+    // a fold but a failed step). Not the ×1.5 of [`jumped`]: just past the baseline's up
+    // fold the severe orbit has 4.46° against the light one's last 3.16°, the sweep's
+    // settled max |θ_c| there oscillates 3.3–5.4° before it settles.
+    let a = last.measures.max_abs_rock_angle_deg;
+    if seed.measures.max_abs_rock_angle_deg < a + JUMP_MIN_DEG {
+        return Ok(None);
+    }
+    let seed = f.node(seed)?;
+    let ((down, down_k), fold_down) = f.follow(seed.clone(), -step, (lo, hi), tol)?;
+    let ((upper, upper_k), fold_up) = f.follow(seed, step, (lo, hi), tol)?;
+    folds.extend(fold_down);
+    folds.extend(fold_up);
+    // By increasing speed: the down part reversed, then the up part without the seed.
+    let mut orbits: Vec<_> = down.into_iter().rev().collect();
+    let mut at_kink: Vec<_> = down_k.into_iter().rev().collect();
+    orbits.extend(upper.into_iter().skip(1));
+    at_kink.extend(upper_k.into_iter().skip(1));
+    Ok(Some(StableBranch {
+        direction: Direction::Severe,
+        orbits,
+        at_kink,
+    }))
+}
+
+/// Bracket of the basin boundary on the segment at every speed of the middle branch,
+/// relative to the segment's length.
+const BOUNDARY_BRACKET: f64 = 2e-3;
+
+/// The unstable middle branch over the speeds where the light (up) and severe orbits
+/// coexist: edge tracking at the middle speed, then natural continuation in speed both
+/// ways with the neighbouring saddle as Newton's guess (no settling: the saddle repels),
+/// edge tracking again where Newton does not land on a saddle. At every speed the basin
+/// boundary on the light → severe segment is bisected to [`BOUNDARY_BRACKET`].
+fn middle_branch<M: PeriodicModel>(
+    c: &mut Continuer<'_, M>,
+    up: &[Orbit<M::Discrete>],
+    up_kinks: &[bool],
+    severe: &StableBranch<M::Discrete>,
+    step: f64,
+) -> Result<Option<MiddleBranch<M::Discrete>>, StudyError> {
+    // Pairs of stable orbits at the same speed.
+    type Pair<'o, D> = (&'o Orbit<D>, &'o Orbit<D>);
+    let pairs: Vec<Pair<M::Discrete>> = up
+        .iter()
+        .zip(up_kinks)
+        .filter(|(o, _)| o.floquet.stable)
+        .filter_map(|(l, _)| {
+            severe
+                .orbits
+                .iter()
+                .find(|s| (s.speed_mph - l.speed_mph).abs() < 1e-3 * step && s.floquet.stable)
+                .map(|s| (l, s))
+        })
+        .collect();
+    if pairs.is_empty() {
+        return Ok(None);
+    }
+    let eopts = EdgeOptions::default();
+    let opts = c.opts;
+    let mid = pairs.len() / 2;
+    let mut found: Vec<Option<Orbit<M::Discrete>>> = vec![None; pairs.len()];
+    let mut tracked = Vec::new();
+    let mut either_side = Vec::new();
+    let n = up[0].y0.len() as u64;
+    // Indices from the middle outwards: the middle, then up, then down.
+    let order: Vec<(usize, Option<usize>)> = std::iter::once((mid, None))
+        .chain((mid + 1..pairs.len()).map(|i| (i, Some(i - 1))))
+        .chain((0..mid).rev().map(|i| (i, Some(i + 1))))
+        .collect();
+    for (i, from) in order {
+        if c.cancel.load(Ordering::Relaxed) {
+            return Err(StudyError::Cancelled);
+        }
+        let (l, s) = pairs[i];
+        let (model, omega) = c.at.at(l.speed_mph)?;
+        let map = PoincareMap::new(model, omega, &opts);
+        let (la, sa) = (
+            l.measures.max_abs_rock_angle_deg,
+            s.measures.max_abs_rock_angle_deg,
+        );
+        // The guess keeps the neighbouring saddle's offset from its severe orbit: the
+        // baseline's saddle lies close to the severe orbit, and Newton from the bare
+        // neighbouring saddle lands on the severe orbit instead.
+        let guess = from.and_then(|j| {
+            let g = found[j].as_ref()?;
+            let sj = pairs[j].1;
+            let y: Vec<f64> = (0..g.y0.len())
+                .map(|k| s.y0[k] + (g.y0[k] - sj.y0[k]))
+                .collect();
+            Some((y, g.discrete))
+        });
+        let mut saddle = None;
+        if let Some((gy, gd)) = guess {
+            match shoot(&map, l.speed_mph, gy, gd, &opts, c.cancel) {
+                Ok(o) => {
+                    c.runs += (n + 1) * (o.iterations as u64 + 1);
+                    if is_saddle(&o, la, sa) {
+                        saddle = Some(o);
+                    }
+                }
+                Err(StudyError::Cancelled) => return Err(StudyError::Cancelled),
+                Err(_) => c.runs += (n + 1) * opts.max_iter as u64,
+            }
+        }
+        if saddle.is_none() {
+            let (e, runs) = edge_track(&map, l, s, &eopts, &opts, c.cancel)?;
+            c.runs += runs;
+            if let Some(e) = e {
+                tracked.push(l.speed_mph);
+                if either_side.is_empty() {
+                    either_side = e
+                        .either_side
+                        .iter()
+                        .map(|(lam, fate)| (*lam, *fate == super::edge::Fate::Severe))
+                        .collect();
+                }
+                saddle = Some(e.saddle);
+            }
+        }
+        found[i] = saddle;
+    }
+    let mut orbits = Vec::new();
+    let mut bounds = Vec::new();
+    for (i, (l, s)) in pairs.iter().enumerate() {
+        let Some(o) = found[i].take() else {
+            continue;
+        };
+        let (model, omega) = c.at.at(l.speed_mph)?;
+        let map = PoincareMap::new(model, omega, &opts);
+        let (b, runs) = boundary(&map, l, s, &o, BOUNDARY_BRACKET, &eopts, c.cancel)?;
+        c.runs += runs;
+        bounds.push(b);
+        orbits.push(o);
+    }
+    if orbits.is_empty() {
+        return Ok(None);
+    }
+    Ok(Some(MiddleBranch {
+        orbits,
+        boundary: bounds,
+        edge_tracked: tracked,
+        either_side,
+    }))
 }

@@ -8,7 +8,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{StudyError, Validator};
 use crate::params::VehicleParams;
-use crate::periodic::{self, Bifurcation, ContinuationOptions, Orbit, ScmAt, ShootingOptions};
+use crate::periodic::{
+    self, BasinBoundary, Bifurcation, ContinuationOptions, Direction, Orbit, ScmAt, ShootingOptions,
+};
 use crate::spec::ModelKind;
 use crate::study::{RunContext, Study};
 use crate::track::TrackSpec;
@@ -228,7 +230,7 @@ impl PeriodicSpec {
 }
 
 /// One periodic orbit of the curve.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct ResponsePoint {
     pub speed_mph: f64,
     pub omega_rad_s: f64,
@@ -256,19 +258,21 @@ pub struct ResponsePoint {
 }
 
 /// A run of points of equal stability.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct ResponseBranch {
     pub stable: bool,
     /// Friction-locked orbits (every friction element stuck through the period: one of a
     /// family, found by shooting at speeds in 0.5-mph steps, not continued).
     pub friction_locked: bool,
-    /// "curve" (arclength), or "up" / "down" (`method: "stable_branches"`).
-    pub direction: &'static str,
+    /// "curve" (arclength), or with `method: "stable_branches"` "up" / "down" (the stable
+    /// branches from `from` and `to`), "severe" (the branch past the up fold, followed both
+    /// ways) and "middle" (the unstable saddles between, by edge tracking).
+    pub direction: Direction,
     pub points: Vec<ResponsePoint>,
 }
 
 /// The largest stable response in the range.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct WorstStable {
     pub speed_mph: f64,
     pub amplitude_deg: f64,
@@ -276,7 +280,7 @@ pub struct WorstStable {
 }
 
 /// Result of `kind: "periodic_response"`.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct PeriodicResult {
     pub model: ModelKind,
     pub period_multiple: u32,
@@ -294,6 +298,15 @@ pub struct PeriodicResult {
     /// Multiplier sign changes set aside as kinks of the map (a change of the stick–slip
     /// sequence between the finite-difference increments), not reported as bifurcations.
     pub kinks_skipped: usize,
+    /// Per speed of the middle branch: where the basin boundary crosses the segment from
+    /// the light orbit's section state to the severe one's — how far a disturbance must
+    /// push the car before it jumps (`method: "stable_branches"`; empty otherwise).
+    #[serde(default)]
+    pub basin_boundary: Vec<BasinBoundary>,
+    /// Speeds where the middle branch's saddle was found by edge tracking (elsewhere by
+    /// Newton from the neighbouring speed's saddle).
+    #[serde(default)]
+    pub edge_tracked_mph: Vec<f64>,
 }
 
 fn point_of(o: &Orbit<impl Copy>, s: f64, at_kink: bool, track: &TrackSpec) -> ResponsePoint {
@@ -365,7 +378,7 @@ pub fn run(spec: &PeriodicSpec, ctx: &RunContext) -> Result<PeriodicResult, Stud
         branches.push(ResponseBranch {
             stable: true,
             friction_locked: true,
-            direction: "curve",
+            direction: Direction::Curve,
             points: curve
                 .locked
                 .iter()
@@ -382,7 +395,7 @@ pub fn run(spec: &PeriodicSpec, ctx: &RunContext) -> Result<PeriodicResult, Stud
             _ => branches.push(ResponseBranch {
                 stable: rp.stable,
                 friction_locked: false,
-                direction: "curve",
+                direction: Direction::Curve,
                 points: vec![rp],
             }),
         }
@@ -401,6 +414,8 @@ pub fn run(spec: &PeriodicSpec, ctx: &RunContext) -> Result<PeriodicResult, Stud
         stop: curve.stop,
         flow_runs: curve.flow_runs,
         kinks_skipped: curve.kinks,
+        basin_boundary: Vec::new(),
+        edge_tracked_mph: Vec::new(),
     })
 }
 
@@ -420,23 +435,31 @@ fn run_stable(
         ctx.cancel,
     )?;
     let mut branches = Vec::new();
-    for b in [&c.up, &c.down] {
+    let middle = c.middle.as_ref().map(|m| periodic::StableBranch {
+        direction: Direction::Middle,
+        at_kink: vec![false; m.orbits.len()],
+        orbits: m.orbits.clone(),
+    });
+    let all: Vec<&periodic::StableBranch<_>> = [Some(&c.up), Some(&c.down)]
+        .into_iter()
+        .flatten()
+        .chain(c.severe.as_ref())
+        .chain(middle.as_ref())
+        .collect();
+    for b in &all {
         // Runs of equal stability, each a branch; friction-locked orbits apart.
+        let first = branches.len();
         for (o, &kink) in b.orbits.iter().zip(&b.at_kink) {
             let rp = point_of(o, 0.0, kink, &spec.track);
             let locked = o.floquet.neutral_directions > 0;
+            let open = branches.len() > first;
             match branches.last_mut() {
                 Some(ResponseBranch {
                     stable,
                     friction_locked,
                     points,
-                    direction,
-                }) if *stable == rp.stable
-                    && *friction_locked == locked
-                    && *direction == b.direction =>
-                {
-                    points.push(rp)
-                }
+                    ..
+                }) if open && *stable == rp.stable && *friction_locked == locked => points.push(rp),
                 _ => branches.push(ResponseBranch {
                     stable: rp.stable,
                     friction_locked: locked,
@@ -448,14 +471,28 @@ fn run_stable(
     }
     let (from, to) = (spec.speeds_mph.from, spec.speeds_mph.to);
     let worst_stable = worst_of(&branches, from, to);
-    let points = c.up.orbits.len() + c.down.orbits.len();
+    let points = all.iter().map(|b| b.orbits.len()).sum();
     // The up branch reaches `to` or ends in a jump; the down branch likewise `from`.
     let up_end = c.up.orbits.last().map_or(from, |o| o.speed_mph);
     let down_end = c.down.orbits.last().map_or(to, |o| o.speed_mph);
-    let stop = format!(
+    let mut stop = format!(
         "stable branches: up from {from} to {up_end:.3} mph, down from {to} to \
          {down_end:.3} mph"
     );
+    if let Some(s) = &c.severe {
+        let (a, b) = (
+            s.orbits.first().map_or(0.0, |o| o.speed_mph),
+            s.orbits.last().map_or(0.0, |o| o.speed_mph),
+        );
+        stop.push_str(&format!("; severe {a:.3}–{b:.3} mph"));
+    }
+    if let Some(m) = &c.middle {
+        let (a, b) = (
+            m.orbits.first().map_or(0.0, |o| o.speed_mph),
+            m.orbits.last().map_or(0.0, |o| o.speed_mph),
+        );
+        stop.push_str(&format!("; unstable middle {a:.3}–{b:.3} mph"));
+    }
     (ctx.progress)(total, total);
     Ok(PeriodicResult {
         model: spec.model,
@@ -467,13 +504,21 @@ fn run_stable(
         reached_to: true,
         stop,
         flow_runs: c.flow_runs,
-        kinks_skipped: c
-            .up
-            .at_kink
+        kinks_skipped: all
             .iter()
-            .chain(&c.down.at_kink)
+            .flat_map(|b| b.at_kink.iter())
             .filter(|k| **k)
             .count(),
+        basin_boundary: c
+            .middle
+            .as_ref()
+            .map(|m| m.boundary.clone())
+            .unwrap_or_default(),
+        edge_tracked_mph: c
+            .middle
+            .as_ref()
+            .map(|m| m.edge_tracked.clone())
+            .unwrap_or_default(),
     })
 }
 
