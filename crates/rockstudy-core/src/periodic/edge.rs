@@ -52,7 +52,9 @@ impl Default for EdgeOptions {
             capture: 0.05,
             max_periods: 300,
             bracket_in: 1e-9,
-            rounds: 2,
+            // A second round (on the segment between the bracket's runs) never found a
+            // saddle the first had missed on the baseline, at the cost of the first.
+            rounds: 1,
         }
     }
 }
@@ -68,6 +70,8 @@ pub struct Edge<D> {
     pub boundary_distance_in: f64,
     /// The same in θ_c at the section: λ* |θ_c,S − θ_c,L| [deg].
     pub boundary_distance_deg: f64,
+    /// |W(y_S − y_L)| [weighted in].
+    pub segment_in: f64,
     /// Starts a relative 1e-3 of D either side of the boundary and where they went.
     pub either_side: [(f64, Fate); 2],
     /// One-period runs made.
@@ -319,6 +323,7 @@ pub fn edge_track<M: PeriodicModel>(
                         boundary_distance_deg: (lam * (severe.y0[th] - light.y0[th]))
                             .abs()
                             .to_degrees(),
+                        segment_in: span,
                         either_side,
                         runs,
                     }),

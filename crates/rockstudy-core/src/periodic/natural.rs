@@ -12,7 +12,9 @@ use crate::error::StudyError;
 
 use super::continuation::{Bifurcation, BifurcationKind, ContinuationOptions, LOCKED_STEP_MPH};
 use super::corrector::{neutral_of, tangent, Continuer, Scale, CORRECTOR_TOL_FACTOR};
-use super::edge::{boundary, edge_track, is_saddle, EdgeOptions};
+use rayon::prelude::*;
+
+use super::edge::{boundary, edge_track, is_saddle, Edge, EdgeOptions, Fate};
 use super::map::PoincareMap;
 use super::shooting::{settle_from, shoot, steady_orbit, ModelAt, Orbit};
 use super::{PeriodicModel, ShootingOptions};
@@ -369,7 +371,7 @@ pub fn stable_branches<M: PeriodicModel>(
     let (down, down_kinks) = follow_from(copts.to, -1.0)?;
     let severe = severe_branch(&mut f, &up, step, range, tol, &mut folds)?;
     let middle = match &severe {
-        Some(sev) => middle_branch(&mut f.c, &up, &up_kinks, sev, step)?,
+        Some(sev) => middle_branch(&mut f.c, &up, sev, step)?,
         None => None,
     };
     folds.sort_by(|a, b| a.speed_mph.total_cmp(&b.speed_mph));
@@ -457,19 +459,23 @@ fn severe_branch<M: PeriodicModel>(
     }))
 }
 
-/// Bracket of the basin boundary on the segment at every speed of the middle branch,
-/// relative to the segment's length.
+/// Bracket of the basin boundary on the segment at a speed of the middle branch whose
+/// saddle came from Newton (edge tracking brackets it to 1e-9 in), relative to the
+/// segment's length.
 const BOUNDARY_BRACKET: f64 = 2e-3;
 
 /// The unstable middle branch over the speeds where the light (up) and severe orbits
-/// coexist: edge tracking at the middle speed, then natural continuation in speed both
-/// ways with the neighbouring saddle as Newton's guess (no settling: the saddle repels),
-/// edge tracking again where Newton does not land on a saddle. At every speed the basin
-/// boundary on the light → severe segment is bisected to [`BOUNDARY_BRACKET`].
+/// coexist. Edge tracking at every such speed, the speeds in parallel (they are
+/// independent once both stable orbits are known; on the baseline Newton from the
+/// neighbouring speed's saddle, 0.5 mph away, lands on the severe orbit, which lies close
+/// to the saddle, so the edge is tracked everywhere first); where it finds no saddle,
+/// natural continuation: Newton from the neighbouring speed's saddle (its offset from
+/// the severe orbit kept; no settling, the saddle repels), sweeping out from the speeds
+/// found until nothing changes. The basin boundary per speed is the edge tracking's λ*,
+/// or where Newton gave the saddle a bisection to [`BOUNDARY_BRACKET`].
 fn middle_branch<M: PeriodicModel>(
     c: &mut Continuer<'_, M>,
     up: &[Orbit<M::Discrete>],
-    up_kinks: &[bool],
     severe: &StableBranch<M::Discrete>,
     step: f64,
 ) -> Result<Option<MiddleBranch<M::Discrete>>, StudyError> {
@@ -477,9 +483,8 @@ fn middle_branch<M: PeriodicModel>(
     type Pair<'o, D> = (&'o Orbit<D>, &'o Orbit<D>);
     let pairs: Vec<Pair<M::Discrete>> = up
         .iter()
-        .zip(up_kinks)
-        .filter(|(o, _)| o.floquet.stable)
-        .filter_map(|(l, _)| {
+        .filter(|o| o.floquet.stable)
+        .filter_map(|l| {
             severe
                 .orbits
                 .iter()
@@ -492,88 +497,109 @@ fn middle_branch<M: PeriodicModel>(
     }
     let eopts = EdgeOptions::default();
     let opts = c.opts;
-    let mid = pairs.len() / 2;
-    let mut found: Vec<Option<Orbit<M::Discrete>>> = vec![None; pairs.len()];
-    let mut tracked = Vec::new();
-    let mut either_side = Vec::new();
+    let at = c.at;
+    let cancel = c.cancel;
     let n = up[0].y0.len() as u64;
-    // Indices from the middle outwards: the middle, then up, then down.
-    let order: Vec<(usize, Option<usize>)> = std::iter::once((mid, None))
-        .chain((mid + 1..pairs.len()).map(|i| (i, Some(i - 1))))
-        .chain((0..mid).rev().map(|i| (i, Some(i + 1))))
-        .collect();
-    for (i, from) in order {
-        if c.cancel.load(Ordering::Relaxed) {
-            return Err(StudyError::Cancelled);
+    let tracked: Vec<(Option<Edge<M::Discrete>>, u64)> = pairs
+        .par_iter()
+        .map(|(l, s)| {
+            let (model, omega) = at.at(l.speed_mph)?;
+            let map = PoincareMap::new(model, omega, &opts);
+            edge_track(&map, l, s, &eopts, &opts, cancel)
+        })
+        .collect::<Result<_, StudyError>>()?;
+    let mut found: Vec<Option<Orbit<M::Discrete>>> = Vec::with_capacity(pairs.len());
+    let mut bounds: Vec<Option<BasinBoundary>> = Vec::with_capacity(pairs.len());
+    let mut edge_tracked = Vec::new();
+    let mut either_side = Vec::new();
+    for ((l, _), (e, runs)) in pairs.iter().zip(tracked) {
+        c.runs += runs;
+        match e {
+            Some(e) => {
+                edge_tracked.push(l.speed_mph);
+                if either_side.is_empty() {
+                    either_side = e
+                        .either_side
+                        .iter()
+                        .map(|(lam, fate)| (*lam, *fate == Fate::Severe))
+                        .collect();
+                }
+                bounds.push(Some(BasinBoundary {
+                    speed_mph: l.speed_mph,
+                    lambda: e.lambda,
+                    distance_in: e.boundary_distance_in,
+                    distance_deg: e.boundary_distance_deg,
+                    segment_in: e.segment_in,
+                    bracket: eopts.bracket_in / e.segment_in.max(1e-300),
+                }));
+                found.push(Some(e.saddle));
+            }
+            None => {
+                bounds.push(None);
+                found.push(None);
+            }
         }
-        let (l, s) = pairs[i];
-        let (model, omega) = c.at.at(l.speed_mph)?;
-        let map = PoincareMap::new(model, omega, &opts);
-        let (la, sa) = (
-            l.measures.max_abs_rock_angle_deg,
-            s.measures.max_abs_rock_angle_deg,
-        );
-        // The guess keeps the neighbouring saddle's offset from its severe orbit: the
-        // baseline's saddle lies close to the severe orbit, and Newton from the bare
-        // neighbouring saddle lands on the severe orbit instead.
-        let guess = from.and_then(|j| {
-            let g = found[j].as_ref()?;
+    }
+    // Natural continuation into the speeds edge tracking missed, from a found neighbour.
+    let mut changed = true;
+    let mut tried = vec![false; pairs.len()];
+    while changed {
+        changed = false;
+        for i in 0..pairs.len() {
+            if found[i].is_some() || tried[i] {
+                continue;
+            }
+            let from = [i.wrapping_sub(1), i + 1]
+                .into_iter()
+                .find(|&j| j < pairs.len() && found[j].is_some());
+            let Some(j) = from else {
+                continue;
+            };
+            tried[i] = true;
+            if cancel.load(Ordering::Relaxed) {
+                return Err(StudyError::Cancelled);
+            }
+            let (l, s) = pairs[i];
+            let Some(g) = found[j].as_ref() else {
+                continue;
+            };
+            // The guess keeps the neighbouring saddle's offset from its severe orbit.
             let sj = pairs[j].1;
-            let y: Vec<f64> = (0..g.y0.len())
+            let gy: Vec<f64> = (0..g.y0.len())
                 .map(|k| s.y0[k] + (g.y0[k] - sj.y0[k]))
                 .collect();
-            Some((y, g.discrete))
-        });
-        let mut saddle = None;
-        if let Some((gy, gd)) = guess {
-            match shoot(&map, l.speed_mph, gy, gd, &opts, c.cancel) {
+            let (model, omega) = at.at(l.speed_mph)?;
+            let map = PoincareMap::new(model, omega, &opts);
+            let la = l.measures.max_abs_rock_angle_deg;
+            let sa = s.measures.max_abs_rock_angle_deg;
+            match shoot(&map, l.speed_mph, gy, g.discrete, &opts, cancel) {
                 Ok(o) => {
                     c.runs += (n + 1) * (o.iterations as u64 + 1);
                     if is_saddle(&o, la, sa) {
-                        saddle = Some(o);
+                        let (b, runs) = boundary(&map, l, s, &o, BOUNDARY_BRACKET, &eopts, cancel)?;
+                        c.runs += runs;
+                        bounds[i] = Some(b);
+                        found[i] = Some(o);
+                        changed = true;
                     }
                 }
                 Err(StudyError::Cancelled) => return Err(StudyError::Cancelled),
                 Err(_) => c.runs += (n + 1) * opts.max_iter as u64,
             }
         }
-        if saddle.is_none() {
-            let (e, runs) = edge_track(&map, l, s, &eopts, &opts, c.cancel)?;
-            c.runs += runs;
-            if let Some(e) = e {
-                tracked.push(l.speed_mph);
-                if either_side.is_empty() {
-                    either_side = e
-                        .either_side
-                        .iter()
-                        .map(|(lam, fate)| (*lam, *fate == super::edge::Fate::Severe))
-                        .collect();
-                }
-                saddle = Some(e.saddle);
-            }
-        }
-        found[i] = saddle;
     }
-    let mut orbits = Vec::new();
-    let mut bounds = Vec::new();
-    for (i, (l, s)) in pairs.iter().enumerate() {
-        let Some(o) = found[i].take() else {
-            continue;
-        };
-        let (model, omega) = c.at.at(l.speed_mph)?;
-        let map = PoincareMap::new(model, omega, &opts);
-        let (b, runs) = boundary(&map, l, s, &o, BOUNDARY_BRACKET, &eopts, c.cancel)?;
-        c.runs += runs;
-        bounds.push(b);
-        orbits.push(o);
-    }
+    let (orbits, boundary): (Vec<_>, Vec<_>) = found
+        .into_iter()
+        .zip(bounds)
+        .filter_map(|(o, b)| Some((o?, b?)))
+        .unzip();
     if orbits.is_empty() {
         return Ok(None);
     }
     Ok(Some(MiddleBranch {
         orbits,
-        boundary: bounds,
-        edge_tracked: tracked,
+        boundary,
+        edge_tracked,
         either_side,
     }))
 }
