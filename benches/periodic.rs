@@ -40,7 +40,9 @@ fn pieces(c: &mut Criterion) {
 }
 
 fn curve(c: &mut Criterion) {
-    // The baseline's stable branches 8–25 mph with their ends (docs/MODEL.md §13).
+    // The baseline's response curve 8–25 mph (docs/MODEL.md §13): the light branches up
+    // from 8 and down from 25 mph, the severe branch past the up fold, every end bisected
+    // to 0.05 mph as a fold, and the unstable middle branch by edge tracking.
     let spec = StudySpec::from_json_str(
         r#"{"kind":"periodic_response","speeds_mph":{"from":8,"to":25},
             "track":{"cross_level_in":0.75},
@@ -51,7 +53,7 @@ fn curve(c: &mut Criterion) {
     let mut g = c.benchmark_group("periodic_scm_baseline");
     g.sample_size(10);
     g.measurement_time(Duration::from_secs(60));
-    g.bench_function("stable_branches_8_25mph", |b| {
+    g.bench_function("response_curve_8_25mph", |b| {
         b.iter(|| {
             let cancel = AtomicBool::new(false);
             let progress = |_: u64, _: u64| {};

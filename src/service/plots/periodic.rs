@@ -1,5 +1,7 @@
 //! The plot of a `periodic_response` study: the response curve over speed — stable orbits
-//! solid, unstable dashed, bifurcations marked, the worst stable response ringed.
+//! solid, unstable dashed, bifurcations marked, the worst stable response ringed; the
+//! severe branch and the middle branch's saddles (crosses: found speed by speed, the
+//! speeds edge tracking missed left out) in their own colours.
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -60,9 +62,48 @@ pub(super) fn response_curve(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -
         )?;
     }
     let (mut stable_labelled, mut unstable_labelled) = (false, false);
+    let (mut severe_labelled, mut middle_labelled) = (false, false);
     for b in branches {
         let locked = b.get("friction_locked").and_then(Value::as_bool) == Some(true);
-        let c = if locked { color(7) } else { color(0) };
+        let dir = b.get("direction").and_then(Value::as_str).unwrap_or("");
+        // The severe branch and the unstable middle branch (edge tracking) in their own
+        // colours: the curve is drawn branch by branch, not as one line.
+        let c = match dir {
+            _ if locked => color(7),
+            "severe" => color(4),
+            "middle" => color(3),
+            _ => color(0),
+        };
+        if dir == "middle" && !middle_labelled {
+            middle_labelled = true;
+            let xy: Vec<(f64, f64)> = arr(b, "points")
+                .iter()
+                .filter_map(|p| Some((num(p, "speed_mph")?, num(p, "max_abs_rock_angle_deg")?)))
+                .collect();
+            chart
+                .draw_series(
+                    xy.into_iter()
+                        .map(move |p| Cross::new(p, 4, c.stroke_width(2))),
+                )?
+                .label("unstable middle branch (edge tracking)")
+                .legend(move |(x0, y0)| Cross::new((x0 + 10, y0), 4, c.stroke_width(2)));
+        } else if dir == "middle" {
+            let xy: Vec<(f64, f64)> = arr(b, "points")
+                .iter()
+                .filter_map(|p| Some((num(p, "speed_mph")?, num(p, "max_abs_rock_angle_deg")?)))
+                .collect();
+            chart.draw_series(
+                xy.into_iter()
+                    .map(move |p| Cross::new(p, 4, c.stroke_width(2))),
+            )?;
+        }
+        if dir == "severe" && !severe_labelled {
+            severe_labelled = true;
+            chart
+                .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())?
+                .label("severe branch")
+                .legend(legend_line(c));
+        }
         for (stable, xy) in runs(arr(b, "points")) {
             let style = c.stroke_width(if stable { 3 } else { 2 });
             let s = if stable {
