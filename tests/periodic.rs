@@ -355,6 +355,14 @@ fn a_periodic_response_study_runs_end_to_end() {
     );
     let (d, t) = *last.lock().unwrap();
     assert_eq!(d, t);
+    // The result reads back as its typed form (plots read typed results), and writes the
+    // same JSON again.
+    let typed: rockstudy::study::periodic::PeriodicResult =
+        serde_json::from_value(v.clone()).unwrap();
+    let again = serde_json::to_value(&typed).unwrap();
+    for key in ["branches", "bifurcations", "worst_stable", "basin_boundary"] {
+        assert_eq!(again[key], v[key], "{key}");
+    }
 }
 
 /// Floquet verdicts against the flow, both ways: at 11.716 mph (where a kink once faked an
