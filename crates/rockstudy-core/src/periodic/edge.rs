@@ -274,7 +274,7 @@ pub fn edge_track<M: PeriodicModel>(
     let mut c = Classifier::new(map, &light.y0, &severe.y0, *eopts, cancel);
     let span = c.span();
     let n = light.y0.len();
-    // From a guess at the saddle shooting converges in 3–8 iterations or not at all.
+    // A guess that is not in Newton's basin should not cost the default 20 Jacobians.
     let sopts = &ShootingOptions {
         max_iter: sopts.max_iter.min(EDGE_NEWTON_ITER),
         ..*sopts
