@@ -61,18 +61,15 @@ fn check(name: &str) {
 /// The example's result decodes into its kind's typed output, and encoding that again
 /// gives the same JSON text (members in the same order, every number the same) as the
 /// result without what the run adds (`kind`, `inputs`, `warnings`): nothing a plot or a
-/// CSV table reads is lost or changed by decoding. A kind whose output is not decoded yet
-/// (`periodic_response`) is skipped.
+/// CSV table reads is lost or changed by decoding.
 fn round_trips(name: &str, spec: &Path, stdout: &[u8]) {
     let text = std::fs::read_to_string(spec).expect("example spec");
     let spec = rockstudy::StudySpec::from_json_str(&text).unwrap_or_else(|e| panic!("{name}: {e}"));
     let result: serde_json::Value =
         serde_json::from_slice(stdout).unwrap_or_else(|e| panic!("{name}: result JSON: {e}"));
-    let again = match spec.reencode(&result) {
-        Ok(Some(v)) => v,
-        Ok(None) => return,
-        Err(e) => panic!("{name}: {e}"),
-    };
+    let again = spec
+        .reencode(&result)
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
     let mut bare = result;
     if let Some(obj) = bare.as_object_mut() {
         for k in ["kind", "inputs", "warnings"] {

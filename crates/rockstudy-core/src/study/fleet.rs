@@ -578,7 +578,7 @@ impl Study for FleetSpec {
     }
 
     /// One row per speed (quantiles as dotted columns).
-    fn table_of(&self, result: &FleetResult) -> Option<String> {
+    fn table(&self, result: &FleetResult) -> Option<String> {
         crate::study::csv::typed_rows(&result.points)
     }
 

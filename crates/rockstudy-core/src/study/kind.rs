@@ -32,16 +32,9 @@ pub trait Study:
     /// The vehicle preset the spec starts from when it names none (docs/MODEL.md §2.1).
     const PRESET: VehiclePreset = VehiclePreset::AppendixIv;
     /// The result document (serialized as the stored result, without `kind`, `inputs` and
-    /// `warnings`, which the run adds and decoding ignores).
-    ///
-    /// Every kind's output is also `Deserialize`, so that the registry decodes a stored
-    /// result once into it and the CSV table and plots read typed fields. The bound is not
-    /// written here because one kind, `periodic_response`, does not have it yet (its result
-    /// types are being reworked on another branch); the `studies!` list in
-    /// [`registry`](super::registry) marks it `untyped`, and every other kind fails to
-    /// compile there unless its output is `DeserializeOwned`. When periodic's output derives
-    /// `Deserialize`, the bound moves here: `Serialize + DeserializeOwned + JsonSchema`.
-    type Output: Serialize + JsonSchema;
+    /// `warnings`, which the run adds and decoding ignores). The registry decodes a stored
+    /// result once into it, and the CSV table and the plots read its typed fields.
+    type Output: Serialize + DeserializeOwned + JsonSchema;
 
     /// Check every value (paths relative to the spec); all violations at once.
     fn validate(&self, v: &mut Validator);
@@ -111,22 +104,10 @@ pub trait Study:
     /// main table of the encoded result ([`csv::to_csv`](super::csv::to_csv)); a kind
     /// whose table is not that one overrides this and builds its rows from the typed
     /// fields.
-    fn table_of(&self, result: &Self::Output) -> Option<String> {
+    fn table(&self, result: &Self::Output) -> Option<String> {
         if self.has_table() {
             // Encoding a result that was encoded once already cannot fail.
             encode(result).ok().and_then(|v| super::csv::to_csv(&v))
-        } else {
-            None
-        }
-    }
-
-    /// The CSV table read from the result *document*: only for a kind registered `untyped`
-    /// in [`registry`](super::registry) (`periodic_response`, whose output cannot be
-    /// decoded yet); every other kind's table is [`Study::table_of`], on the decoded
-    /// result, and this is never called for it.
-    fn table(&self, result: &serde_json::Value) -> Option<String> {
-        if self.has_table() {
-            super::csv::to_csv(result)
         } else {
             None
         }

@@ -547,19 +547,17 @@ impl Study for PeriodicSpec {
     }
 
     /// One row per orbit of every branch, the branch's index and stability first.
-    fn table(&self, result: &serde_json::Value) -> Option<String> {
-        let branches = result.get("branches")?.as_array()?;
+    fn table(&self, result: &PeriodicResult) -> Option<String> {
         let mut rows = Vec::new();
-        for (i, b) in branches.iter().enumerate() {
-            let stable = b.get("stable").and_then(serde_json::Value::as_bool);
-            let label = match stable {
-                Some(true) => format!("{i}-stable"),
-                Some(false) => format!("{i}-unstable"),
-                None => i.to_string(),
+        for (i, b) in result.branches.iter().enumerate() {
+            let label = if b.stable {
+                format!("{i}-stable")
+            } else {
+                format!("{i}-unstable")
             };
-            rows.extend(crate::study::csv::labelled_rows(
-                b, "/points", "branch", &label,
-            ));
+            rows.extend(crate::study::csv::typed_labelled(
+                &b.points, "branch", &label,
+            )?);
         }
         Some(crate::study::csv::rows_to_csv(&rows))
     }

@@ -34,50 +34,12 @@ pub(crate) trait AnyStudy: Sync {
     fn task(&self, task: &Task, ctx: &RunContext) -> Option<Result<TaskOutput, StudyError>>;
     fn has_table(&self) -> bool;
     fn table(&self, result: &Value) -> Result<Option<String>, StudyError>;
-    fn reencode(&self, result: &Value) -> Result<Option<Value>, StudyError>;
+    fn reencode(&self, result: &Value) -> Result<Value, StudyError>;
     fn plots(&self) -> Vec<&'static str>;
     fn warnings(&self, result: &Value) -> Vec<String>;
 }
 
-/// How the registry reads a stored result of a kind back: decoded into the kind's
-/// [`Study::Output`] (every kind but one), or as the document itself (a kind registered
-/// `untyped`, whose output is not `Deserialize` yet). Implemented by `studies!`.
-pub(crate) trait Codec: Study {
-    /// The CSV table of a stored result document.
-    fn table_value(&self, result: &Value) -> Result<Option<String>, StudyError>;
-    /// The document decoded into the output and encoded again (`None`: an untyped kind).
-    fn reencode_value(result: &Value) -> Result<Option<Value>, StudyError>;
-}
-
-/// Implements [`Codec`] for one registered kind.
-macro_rules! codec {
-    ($spec:ty) => {
-        impl Codec for $spec {
-            fn table_value(&self, result: &Value) -> Result<Option<String>, StudyError> {
-                let out: <$spec as Study>::Output = kind::decode(<$spec as Study>::KIND, result)?;
-                Ok(Study::table_of(self, &out))
-            }
-            fn reencode_value(result: &Value) -> Result<Option<Value>, StudyError> {
-                let out: <$spec as Study>::Output = kind::decode(<$spec as Study>::KIND, result)?;
-                kind::encode(&out).map(Some)
-            }
-        }
-    };
-    // The kind's output is not `Deserialize` yet (periodic_response: its result types are
-    // being reworked on another branch); its table reads the document, as before.
-    ($spec:ty, untyped) => {
-        impl Codec for $spec {
-            fn table_value(&self, result: &Value) -> Result<Option<String>, StudyError> {
-                Ok(Study::table(self, result))
-            }
-            fn reencode_value(_: &Value) -> Result<Option<Value>, StudyError> {
-                Ok(None)
-            }
-        }
-    };
-}
-
-impl<S: Study + Codec + Sync> AnyStudy for S {
+impl<S: Study + Sync> AnyStudy for S {
     fn kind(&self) -> &'static str {
         S::KIND
     }
@@ -106,10 +68,12 @@ impl<S: Study + Codec + Sync> AnyStudy for S {
         Study::has_table(self)
     }
     fn table(&self, result: &Value) -> Result<Option<String>, StudyError> {
-        Codec::table_value(self, result)
+        let out: S::Output = kind::decode(S::KIND, result)?;
+        Ok(Study::table(self, &out))
     }
-    fn reencode(&self, result: &Value) -> Result<Option<Value>, StudyError> {
-        S::reencode_value(result)
+    fn reencode(&self, result: &Value) -> Result<Value, StudyError> {
+        let out: S::Output = kind::decode(S::KIND, result)?;
+        kind::encode(&out)
     }
     fn plots(&self) -> Vec<&'static str> {
         Study::plots(self)
@@ -121,8 +85,7 @@ impl<S: Study + Codec + Sync> AnyStudy for S {
 
 /// Declares [`StudySpec`] over the registered kinds, in order.
 macro_rules! studies {
-    ($($variant:ident($spec:ty) $($untyped:ident)?),+ $(,)?) => {
-        $(codec!($spec $(, $untyped)?);)+
+    ($($variant:ident($spec:ty)),+ $(,)?) => {
 
         /// A study spec: one of the registered kinds (tagged by `kind` in JSON).
         #[derive(Debug, Clone, PartialEq)]
@@ -213,7 +176,7 @@ studies! {
     StochasticOptimize(StochasticOptimizeSpec),
     MonteCarlo(MonteCarloSpec),
     // Not typed yet: its output does not derive `Deserialize` (see `codec!`).
-    PeriodicResponse(PeriodicSpec) untyped,
+    PeriodicResponse(PeriodicSpec),
     Fleet(FleetSpec),
     Sobol(SobolSpec),
 }
@@ -480,9 +443,8 @@ impl StudySpec {
 
     /// A result document of this spec decoded into the kind's typed output and encoded
     /// again: the document without `kind`, `inputs` and `warnings` when nothing was lost
-    /// on the way (the examples test checks it of every example). `None` for a kind whose
-    /// output is not decoded yet (`periodic_response`).
-    pub fn reencode(&self, result: &Value) -> Result<Option<Value>, StudyError> {
+    /// on the way (the examples test checks it of every example).
+    pub fn reencode(&self, result: &Value) -> Result<Value, StudyError> {
         self.as_study().reencode(result)
     }
 

@@ -515,7 +515,7 @@ impl Study for SensitivitySpec {
 
     /// One-at-a-time rows (parameter, value, peak, change); a Morris-only study gives its
     /// elementary effects (parameter, μ, μ*, σ) instead.
-    fn table_of(&self, result: &SensitivityResult) -> Option<String> {
+    fn table(&self, result: &SensitivityResult) -> Option<String> {
         if self.parameters.is_empty() {
             crate::study::csv::typed_rows(&result.morris.as_ref()?.effects)
         } else {

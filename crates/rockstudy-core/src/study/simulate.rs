@@ -38,7 +38,7 @@ impl Study for SimulateSpec {
         self.time_series
     }
 
-    fn table_of(&self, result: &SimulateResult) -> Option<String> {
+    fn table(&self, result: &SimulateResult) -> Option<String> {
         if !self.has_table() {
             return None;
         }

@@ -478,7 +478,7 @@ impl Study for SobolSpec {
     }
 
     /// One row per input: indices and their intervals.
-    fn table_of(&self, result: &SobolResult) -> Option<String> {
+    fn table(&self, result: &SobolResult) -> Option<String> {
         crate::study::csv::typed_rows(&result.indices)
     }
 

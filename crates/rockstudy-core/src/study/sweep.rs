@@ -709,7 +709,7 @@ impl Study for SweepSpec {
 
     /// One row per speed; a steady-state sweep gives both branches, told apart by the
     /// first column `branch` (the worst case is often on the down branch).
-    fn table_of(&self, result: &SweepResult) -> Option<String> {
+    fn table(&self, result: &SweepResult) -> Option<String> {
         use crate::study::csv;
         match &result.branches {
             Some(b) => {

@@ -560,7 +560,7 @@ impl Study for OptimizeSpec {
     }
 
     /// One row per evaluation of the search (the design's parameters as columns).
-    fn table_of(&self, result: &OptimizeResult) -> Option<String> {
+    fn table(&self, result: &OptimizeResult) -> Option<String> {
         crate::study::csv::typed_rows(&result.history)
     }
 

@@ -34,7 +34,7 @@ impl Study for StochasticSpec {
 
     /// A speed range: one row per speed (nested probabilities and peak as dotted
     /// columns); one speed: the response PSD, one row per frequency.
-    fn table_of(&self, result: &StochasticResult) -> Option<String> {
+    fn table(&self, result: &StochasticResult) -> Option<String> {
         if self.speeds_mph.is_some() {
             csv::typed_rows(result.points.as_deref()?)
         } else {
@@ -107,7 +107,7 @@ impl Study for StochasticOptimizeSpec {
     }
 
     /// One row per evaluation of the search.
-    fn table_of(&self, result: &StochasticOptimizeResult) -> Option<String> {
+    fn table(&self, result: &StochasticOptimizeResult) -> Option<String> {
         csv::typed_rows(&result.history)
     }
 
