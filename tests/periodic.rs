@@ -355,6 +355,14 @@ fn a_periodic_response_study_runs_end_to_end() {
     );
     let (d, t) = *last.lock().unwrap();
     assert_eq!(d, t);
+    // Six points do not reach 25 mph: the reviewer is told the curve is partial.
+    assert_eq!(v["reached_to"], false, "{v}");
+    let w = v["warnings"][0].as_str().unwrap_or_default();
+    assert!(
+        w.contains("stopped before speeds_mph.to") && w.contains("stable_branches"),
+        "{}",
+        v["warnings"]
+    );
     // The result reads back as its typed form (plots read typed results), and writes the
     // same JSON again.
     let typed: rockstudy::study::periodic::PeriodicResult =

@@ -565,4 +565,28 @@ impl Study for PeriodicSpec {
     fn plots(&self) -> Vec<&'static str> {
         vec!["response_curve"]
     }
+
+    /// A curve that did not reach `to` covers part of the range only: its worst stable
+    /// response and its bifurcations may miss the design's worst case.
+    fn warnings(&self, result: &serde_json::Value) -> Vec<String> {
+        if result
+            .get("reached_to")
+            .and_then(serde_json::Value::as_bool)
+            != Some(false)
+        {
+            return Vec::new();
+        }
+        let stop = result.get("stop").and_then(|v| v.as_str()).unwrap_or("");
+        let mut w = format!(
+            "the continuation stopped before speeds_mph.to ({stop}): worst_stable and \
+             bifurcations cover only the speeds it reached"
+        );
+        if self.continuation.method == CurveMethod::Arclength {
+            w.push_str(
+                "; continuation.method \"stable_branches\" follows every stable branch over \
+                 the whole range (docs/MODEL.md §13)",
+            );
+        }
+        vec![w]
+    }
 }
