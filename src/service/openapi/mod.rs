@@ -29,10 +29,10 @@ pub const CHECKED_IN: &str = "openapi/openapi.json";
 /// Prefix of a schema reference.
 const SCHEMAS: &str = "#/components/schemas/";
 
-/// The document (generated once).
+/// The document (generated once); an error names a schema defined twice.
 pub fn document() -> Result<&'static Value, &'static str> {
-    static DOC: OnceLock<Value> = OnceLock::new();
-    Ok(DOC.get_or_init(generate))
+    static DOC: OnceLock<Result<Value, String>> = OnceLock::new();
+    DOC.get_or_init(generate).as_ref().map_err(String::as_str)
 }
 
 /// The document as the checked-in file holds it: pretty JSON and a final newline.
@@ -75,8 +75,10 @@ fn vehicle_bounds(defs: &mut Map<String, Value>) {
     }
 }
 
-/// Build the document from the types and the operations.
-pub fn generate() -> Value {
+/// Build the document from the types and the operations. A service body with the name of
+/// a core schema is an error (one would silently replace the other); the checked-in
+/// document's test fails on it.
+pub fn generate() -> Result<Value, String> {
     // Specs as they are read.
     let mut specs = generator(Contract::Deserialize);
     let _ = specs.subschema_for::<StudySpec>();
@@ -106,7 +108,9 @@ pub fn generate() -> Value {
         .keys()
         .find(|n| spec_defs.contains_key(*n) || out_defs.contains_key(*n))
     {
-        panic!("the service body schema `{name}` has the name of a core type's");
+        return Err(format!(
+            "the service body schema `{name}` has the name of a core type's"
+        ));
     }
     schemas.insert(
         "Kind".into(),
@@ -134,7 +138,7 @@ pub fn generate() -> Value {
         "responses": components::responses(),
         "schemas": schemas,
     });
-    doc
+    Ok(doc)
 }
 
 /// `Result` (one of the kinds' results, by `kind`) and each kind's result: its output with
@@ -241,6 +245,9 @@ mod tests {
     #[test]
     fn the_checked_in_document_is_the_generated_one() {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(CHECKED_IN);
+        if let Err(e) = document() {
+            panic!("the document cannot be generated: {e}");
+        }
         let text = document_text();
         if std::env::var_os("ROCKSTUDY_BLESS").is_some() {
             std::fs::write(&path, &text).expect("openapi.json written");

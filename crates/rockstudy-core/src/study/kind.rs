@@ -119,7 +119,7 @@ pub trait Study:
     /// What a reviewer must be told about a result of this spec beyond its numerics
     /// verdict (an optimum on a bound, a linearization outside its range); the result's
     /// `warnings`, shown by the dashboard and printed by the CLI.
-    fn warnings(&self, result: &serde_json::Value) -> Vec<String> {
+    fn warnings(&self, result: &Self::Output) -> Vec<String> {
         let _ = result;
         Vec::new()
     }
@@ -129,14 +129,11 @@ pub trait Study:
 /// 1e-6 of the range): the optimum may lie outside the space searched.
 pub(crate) fn bound_warnings(
     vars: &[(String, [f64; 2])],
-    result: &serde_json::Value,
+    best: &std::collections::BTreeMap<String, f64>,
 ) -> Vec<String> {
-    let Some(best) = result.pointer("/best/params") else {
-        return Vec::new();
-    };
     let mut hits = Vec::new();
     for (name, [lo, hi]) in vars {
-        let Some(v) = best.get(name).and_then(serde_json::Value::as_f64) else {
+        let Some(&v) = best.get(name) else {
             continue;
         };
         let tol = 1e-6 * (hi - lo).abs();

@@ -108,7 +108,7 @@ pub fn run_with(
             .map_err(|e| StudyError::Internal(format!("inputs encoding: {e}")))?;
         obj.insert("inputs".into(), inputs);
     }
-    let warnings = spec.warnings(&value);
+    let warnings = spec.warnings(&value)?;
     if let (false, Some(obj)) = (warnings.is_empty(), value.as_object_mut()) {
         obj.insert("warnings".into(), warnings.into());
     }

@@ -568,15 +568,11 @@ impl Study for PeriodicSpec {
 
     /// A curve that did not reach `to` covers part of the range only: its worst stable
     /// response and its bifurcations may miss the design's worst case.
-    fn warnings(&self, result: &serde_json::Value) -> Vec<String> {
-        if result
-            .get("reached_to")
-            .and_then(serde_json::Value::as_bool)
-            != Some(false)
-        {
+    fn warnings(&self, result: &PeriodicResult) -> Vec<String> {
+        if result.reached_to {
             return Vec::new();
         }
-        let stop = result.get("stop").and_then(|v| v.as_str()).unwrap_or("");
+        let stop = &result.stop;
         let mut w = format!(
             "the continuation stopped before speeds_mph.to ({stop}): worst_stable and \
              bifurcations cover only the speeds it reached"

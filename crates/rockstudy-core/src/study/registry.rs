@@ -36,7 +36,7 @@ pub(crate) trait AnyStudy: Sync {
     fn table(&self, result: &Value) -> Result<Option<String>, StudyError>;
     fn reencode(&self, result: &Value) -> Result<Value, StudyError>;
     fn plots(&self) -> Vec<&'static str>;
-    fn warnings(&self, result: &Value) -> Vec<String>;
+    fn warnings(&self, result: &Value) -> Result<Vec<String>, StudyError>;
 }
 
 impl<S: Study + Sync> AnyStudy for S {
@@ -78,8 +78,9 @@ impl<S: Study + Sync> AnyStudy for S {
     fn plots(&self) -> Vec<&'static str> {
         Study::plots(self)
     }
-    fn warnings(&self, result: &Value) -> Vec<String> {
-        Study::warnings(self, result)
+    fn warnings(&self, result: &Value) -> Result<Vec<String>, StudyError> {
+        let out: S::Output = kind::decode(S::KIND, result)?;
+        Ok(Study::warnings(self, &out))
     }
 }
 
@@ -453,8 +454,9 @@ impl StudySpec {
         self.as_study().plots()
     }
 
-    /// The warnings of a result document of this spec.
-    pub fn warnings(&self, result: &Value) -> Vec<String> {
+    /// The warnings of a result document of this spec (an error: the document is not
+    /// one of this kind's results).
+    pub fn warnings(&self, result: &Value) -> Result<Vec<String>, StudyError> {
         self.as_study().warnings(result)
     }
 }

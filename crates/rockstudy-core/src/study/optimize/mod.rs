@@ -568,11 +568,10 @@ impl Study for OptimizeSpec {
         vec!["history", "before_after"]
     }
 
-    fn warnings(&self, result: &serde_json::Value) -> Vec<String> {
-        let mut w = crate::study::kind::bound_warnings(&self.design_vars(), result);
+    fn warnings(&self, result: &OptimizeResult) -> Vec<String> {
+        let mut w = crate::study::kind::bound_warnings(&self.design_vars(), &result.best.params);
         // A probability saturated at 1 is flat: the search cannot tell designs apart.
-        let best = result.pointer("/best/objective").and_then(|v| v.as_f64());
-        if self.fleet_objective() && best.is_some_and(|p| p >= 1.0) {
+        if self.fleet_objective() && result.best.objective >= 1.0 {
             w.push(
                 "the whole fleet exceeds the criterion at every design tried (P = 1 is flat, \
                  so the search could not move): start from a design nearer the criterion"

@@ -45,29 +45,16 @@ impl Study for StochasticSpec {
     /// Speeds where the Gaussian closure is outside its range: the response spends more
     /// than 5 % of the time with a wheel lifted, a state the equivalent linear system
     /// cannot represent (docs/MODEL.md §11–12: the Monte Carlo ratio drifts from 1 there).
-    fn warnings(&self, result: &serde_json::Value) -> Vec<String> {
-        let single = result.get("speed_mph").map(|_| result);
-        let points: Vec<&serde_json::Value> = match result.get("points").and_then(|p| p.as_array())
-        {
-            Some(p) => p.iter().collect(),
-            None => single.into_iter().collect(),
-        };
+    fn warnings(&self, result: &StochasticResult) -> Vec<String> {
+        let points = result.points.iter().flatten().chain(result.single.as_ref());
         points
-            .into_iter()
-            .filter_map(|p| {
-                let lift = p.pointer("/probability/wheel_lift")?.as_f64()?;
-                let speed = p.get("speed_mph")?.as_f64()?;
-                let rms = p
-                    .get("rms_rock_angle_deg")
-                    .and_then(|x| x.as_f64())
-                    .unwrap_or(f64::NAN);
-                (lift > 0.05).then(|| {
-                    format!(
-                        "at {speed} mph P(wheel lift) = {lift:.2} (RMS θc {rms:.2}°): the \
-                         statistical linearization is outside its range; check it with a \
-                         monte_carlo study"
-                    )
-                })
+            .filter(|p| p.probability.wheel_lift > 0.05)
+            .map(|p| {
+                format!(
+                    "at {} mph P(wheel lift) = {:.2} (RMS θc {:.2}°): the statistical \
+                     linearization is outside its range; check it with a monte_carlo study",
+                    p.speed_mph, p.probability.wheel_lift, p.rms_rock_angle_deg
+                )
             })
             .collect()
     }
@@ -115,9 +102,9 @@ impl Study for StochasticOptimizeSpec {
         vec!["psd_before_after", "history"]
     }
 
-    fn warnings(&self, result: &serde_json::Value) -> Vec<String> {
+    fn warnings(&self, result: &StochasticOptimizeResult) -> Vec<String> {
         let vars: Vec<(String, [f64; 2])> =
             self.design.iter().map(|(k, v)| (k.clone(), *v)).collect();
-        crate::study::kind::bound_warnings(&vars, result)
+        crate::study::kind::bound_warnings(&vars, &result.best.params)
     }
 }

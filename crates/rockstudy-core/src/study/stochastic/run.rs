@@ -70,14 +70,7 @@ pub struct StochasticPoint {
 #[derive(Debug, Clone, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct StochasticResult {
     pub model: ModelKind,
-    /// One speed: the point with its PSD and element statistics.
-    ///
-    /// Not read back when a result is decoded: the document holds one `speed_mph`, which
-    /// the flattened `single` point needs (it would otherwise be missing there and the
-    /// whole point read as absent); [`StochasticResult::speed`] gives it either way.
-    /// Encoded again, the point writes the same member at the same place.
-    #[serde(skip_serializing_if = "Option::is_none", skip_deserializing)]
-    pub speed_mph: Option<f64>,
+    /// One speed: the point (its `speed_mph` first) with its PSD and element statistics.
     #[serde(flatten, skip_serializing_if = "Option::is_none")]
     pub single: Option<StochasticPoint>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -90,10 +83,9 @@ pub struct StochasticResult {
 }
 
 impl StochasticResult {
-    /// The speed of a one-speed result (also of one decoded from its document, whose
-    /// `speed_mph` is the point's).
+    /// The speed of a one-speed result.
     pub fn speed(&self) -> Option<f64> {
-        self.speed_mph.or(self.single.as_ref().map(|p| p.speed_mph))
+        self.single.as_ref().map(|p| p.speed_mph)
     }
 }
 
@@ -208,7 +200,6 @@ pub fn run(spec: &StochasticSpec, ctx: &RunContext) -> Result<StochasticResult, 
         counter.tick(1);
         StochasticResult {
             model: spec.model,
-            speed_mph: Some(speed),
             single: Some(point(speed, &sol, &psd, spec.peak_range_rad_s)?),
             psd: Some(psd),
             elements: Some(sol.elements.clone()),
@@ -229,7 +220,6 @@ pub fn run(spec: &StochasticSpec, ctx: &RunContext) -> Result<StochasticResult, 
             .collect::<Result<Vec<_>, StudyError>>()?;
         StochasticResult {
             model: spec.model,
-            speed_mph: None,
             single: None,
             psd: None,
             elements: None,
