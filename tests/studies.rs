@@ -287,3 +287,50 @@ fn a_result_warns_of_an_optimum_on_its_bounds_and_of_a_linearization_out_of_rang
     let mild = run(json!({"kind": "stochastic", "speed_mph": 17, "track_psd": {"h": 1.0}}));
     assert!(mild.get("warnings").is_none(), "{}", mild["warnings"]);
 }
+
+#[test]
+fn a_worst_stable_amplitude_optimization_scores_designs_by_their_response_curves() {
+    // Issue 15: the objective is the largest stable periodic response over the range (the
+    // severe branch included), one curve task per design; through a JSON executor (as a
+    // cluster runs it) the result is bit-for-bit the in-process one.
+    let spec = StudySpec::from_value(json!({
+        "kind": "optimize", "model": "scm", "speeds_mph": {"from": 12, "to": 16, "step": 1},
+        "duration_s": 5, "design": {"k": [30000, 60000]},
+        "objective": "worst_stable_amplitude", "max_evaluations": 2
+    }))
+    .unwrap();
+    let cancel = AtomicBool::new(false);
+    let progress = |_: u64, _: u64| {};
+    let ctx = RunContext {
+        progress: &progress,
+        cancel: &cancel,
+    };
+    let local = study::run(&spec, &ctx).unwrap();
+    let remote = study::run_with(&spec, &ctx, &JsonExecutor(&spec)).unwrap();
+    assert_eq!(
+        serde_json::to_string(&local).unwrap(),
+        serde_json::to_string(&remote).unwrap()
+    );
+    // The baseline's objective is the worst stable response of its periodic_response curve.
+    let curve = run(json!({
+        "kind": "periodic_response", "model": "scm", "speeds_mph": {"from": 12, "to": 16},
+        "continuation": {"method": "stable_branches", "step_mph": 1,
+                         "locate_tolerance_mph": 0.05, "middle_branch": false}
+    }));
+    let worst = curve["worst_stable"]["max_abs_rock_angle_deg"]
+        .as_f64()
+        .unwrap();
+    let base = &local["curves"]["baseline"];
+    assert_eq!(base["worst_stable"], curve["worst_stable"], "{base}");
+    assert_eq!(local["baseline_objective"].as_f64(), Some(worst));
+    // The baseline car's severe branch (about 7.2° at 12 mph) is the worst stable response
+    // here, well above the light branch's 3.2° at its up fold (docs/MODEL.md §13).
+    assert!(worst > 5.0, "worst stable {worst}°");
+    let best = local["best"]["objective"].as_f64().unwrap();
+    assert!(best <= worst, "best {best} > baseline {worst}");
+    assert_eq!(
+        local["curves"]["best"]["worst_stable"]["max_abs_rock_angle_deg"].as_f64(),
+        Some(best)
+    );
+    assert_eq!(local["objective_measure"], "worst_stable_amplitude");
+}

@@ -38,6 +38,8 @@ pub struct ContinuationOptions {
     /// The corrector accepts a point when its weighted shooting residual is below this
     /// [in] (see `continue_curve`).
     pub corrector_tol_in: f64,
+    /// `stable_branches`: trace the unstable middle branch by edge tracking too.
+    pub middle_branch: bool,
 }
 
 impl Default for ContinuationOptions {
@@ -54,6 +56,7 @@ impl Default for ContinuationOptions {
             start_periods: 40,
             jacobian_step_in: 1e-4,
             corrector_tol_in: 1e-4,
+            middle_branch: true,
         }
     }
 }

@@ -371,8 +371,8 @@ pub fn stable_branches<M: PeriodicModel>(
     let (down, down_kinks) = follow_from(copts.to, -1.0)?;
     let severe = severe_branch(&mut f, &up, step, range, tol, &mut folds)?;
     let middle = match &severe {
-        Some(sev) => middle_branch(&mut f.c, &up, sev, step)?,
-        None => None,
+        Some(sev) if copts.middle_branch => middle_branch(&mut f.c, &up, sev, step)?,
+        _ => None,
     };
     folds.sort_by(|a, b| a.speed_mph.total_cmp(&b.speed_mph));
     Ok(StableCurves {

@@ -83,6 +83,10 @@ pub struct ContinuationSpec {
     pub method: CurveMethod,
     /// Speed step of "stable_branches" [mph].
     pub step_mph: f64,
+    /// With "stable_branches": also find the unstable middle branch and the basin boundary
+    /// by edge tracking (about 80 % of the curve's one-period runs on the baseline);
+    /// `false` gives the stable branches, their folds and `worst_stable` only.
+    pub middle_branch: bool,
 }
 
 /// How the curve is traced (`continuation.method`).
@@ -109,6 +113,7 @@ impl Default for ContinuationSpec {
             start_periods: d.start_periods,
             method: CurveMethod::default(),
             step_mph: 0.5,
+            middle_branch: d.middle_branch,
         }
     }
 }
@@ -224,6 +229,7 @@ impl PeriodicSpec {
             max_corrector: c.max_corrector_iterations,
             locate_tol_mph: c.locate_tolerance_mph,
             start_periods: c.start_periods,
+            middle_branch: c.middle_branch,
             ..ContinuationOptions::default()
         }
     }
@@ -272,7 +278,7 @@ pub struct ResponseBranch {
 }
 
 /// The largest stable response in the range.
-#[derive(Debug, Clone, Serialize, Deserialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct WorstStable {
     pub speed_mph: f64,
     pub amplitude_deg: f64,

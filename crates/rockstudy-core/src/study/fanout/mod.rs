@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{FieldError, SpecError, StudyError};
 use crate::study::monte_carlo::Realization;
+use crate::study::optimize::CurveOutcome;
 use crate::study::sweep::{self, SweepPoint, SweepSpec};
 use crate::study::{RunContext, StudySpec};
 
@@ -49,6 +50,9 @@ pub enum Task {
     Point { variant: Variant, speed: usize },
     /// Monte Carlo realization number `index`.
     Realization { index: usize },
+    /// The periodic response curve (stable branches over the study's speed range) of a
+    /// variant: one design of an optimization against `worst_stable_amplitude`.
+    Curve { variant: Variant },
     /// The whole study in one piece: what the simulate, stochastic and
     /// stochastic_optimize studies and the steady-state sweep (its continuation is
     /// sequential) are made of. Valid for every kind.
@@ -63,6 +67,8 @@ pub enum TaskOutput {
     Point(SweepPoint),
     /// Of [`Task::Realization`]; its floats are always finite.
     Realization(Realization),
+    /// Of [`Task::Curve`]; its floats are always finite (no stable orbit is `null`).
+    Curve(CurveOutcome),
     /// Of [`Task::Whole`]: the study's result document without its `kind` (non-finite
     /// values are already `null` in it).
     Whole(serde_json::Value),
@@ -150,7 +156,7 @@ impl<'n> BestSoFar<'n> {
 /// How many simulations a task stands for (the unit of the study's progress).
 pub fn task_simulations(spec: &StudySpec, task: &Task) -> u64 {
     match task {
-        Task::Point { .. } | Task::Realization { .. } => 1,
+        Task::Point { .. } | Task::Realization { .. } | Task::Curve { .. } => 1,
         Task::Whole => spec.total_simulations(),
     }
 }
@@ -201,6 +207,13 @@ pub(crate) fn point_output(
     let p = sweep::point(&sweep, v, ctx.cancel)?;
     finite(&point_floats(&p), "point")?;
     Ok(TaskOutput::Point(p))
+}
+
+/// Output of a curve task, its floats checked finite.
+pub(crate) fn curve_output(c: Result<CurveOutcome, StudyError>) -> Result<TaskOutput, StudyError> {
+    let c = c?;
+    finite(&c.floats(), "curve")?;
+    Ok(TaskOutput::Curve(c))
 }
 
 /// Output of a Monte Carlo realization task, its floats checked finite.
@@ -411,6 +424,17 @@ pub(crate) fn one_sweep(
     sweeps(outputs, speeds)?
         .pop()
         .ok_or_else(|| unexpected("point"))
+}
+
+/// The curve outcomes of a batch of curve tasks.
+pub(crate) fn curves(outputs: Vec<TaskOutput>) -> Result<Vec<CurveOutcome>, StudyError> {
+    outputs
+        .into_iter()
+        .map(|o| match o {
+            TaskOutput::Curve(c) => Ok(c),
+            _ => Err(unexpected("curve")),
+        })
+        .collect()
 }
 
 /// An executor's output of the wrong kind.

@@ -3,13 +3,15 @@
 
 use crate::error::StudyError;
 use crate::minimax::{self, OptOptions};
-use crate::study::fanout::{self, Batches, Variant};
+use crate::study::fanout::{self, Batches, Task, Variant};
 use crate::study::sensitivity::param_value;
 use crate::study::sweep::{NumericsSummary, SweepPoint};
 use crate::uq::stats::wilson;
 
 use super::result::{design_map, history_rows};
-use super::{Best, FleetOutcome, OptimizeResult, OptimizeSpec, SpeedExceedance};
+use super::{
+    Best, CurveOutcome, CurveOutcomes, FleetOutcome, OptimizeResult, OptimizeSpec, SpeedExceedance,
+};
 
 /// Per speed, the fraction of the fleet's `sweeps` (one per car) past `criterion`.
 fn exceedance(spec: &OptimizeSpec, sweeps: &[Vec<SweepPoint>]) -> Vec<f64> {
@@ -63,7 +65,10 @@ pub(crate) fn drive(spec: &OptimizeSpec, b: &Batches) -> Result<OptimizeResult, 
         tolerance: spec.tolerance,
     };
     let fleet = spec.fleet_objective();
+    let curves = spec.curve_objective();
     let cars = spec.cars_per_evaluation() as usize;
+    // Curve mode: the response curve of every design evaluated.
+    let mut curve_log: Vec<(Vec<f64>, CurveOutcome)> = Vec::new();
     // Fleet mode: the exceedance per speed of every design evaluated.
     let mut fleet_log: Vec<(Vec<f64>, Vec<f64>)> = Vec::new();
     let mut before: Option<Vec<SweepPoint>> = None;
@@ -82,7 +87,7 @@ pub(crate) fn drive(spec: &OptimizeSpec, b: &Batches) -> Result<OptimizeResult, 
             // Explicit constraint: an infeasible design is never simulated, but its sweep
             // counts as done.
             let skipped = ok.iter().filter(|f| !**f).count() as u64;
-            b.skip(skipped * (n * cars) as u64);
+            b.skip(skipped * if curves { 1 } else { (n * cars) as u64 });
             // The independent trial points of one call (and, the first time, the `before`
             // sweep) make one batch.
             let mut variants = Vec::new();
@@ -96,11 +101,24 @@ pub(crate) fn drive(spec: &OptimizeSpec, b: &Batches) -> Result<OptimizeResult, 
                     variants.push(Variant::Design { x: x.clone() });
                 }
             }
-            let tasks = variants
-                .iter()
-                .flat_map(|v| fanout::sweep_tasks(v, n))
-                .collect();
-            let mut sweeps = fanout::sweeps(b.run(tasks)?, n)?.into_iter();
+            let mut tasks: Vec<Task> = Vec::new();
+            if curves {
+                // The `before` sweep's points, then one curve per feasible design.
+                let (base, designs) = variants.split_at(usize::from(before.is_none()));
+                tasks.extend(base.iter().flat_map(|v| fanout::sweep_tasks(v, n)));
+                tasks.extend(designs.iter().map(|v| Task::Curve { variant: v.clone() }));
+            } else {
+                tasks.extend(variants.iter().flat_map(|v| fanout::sweep_tasks(v, n)));
+            }
+            let mut outputs = b.run(tasks)?;
+            let curve_outputs = if curves {
+                let points = if before.is_none() { n } else { 0 };
+                fanout::curves(outputs.split_off(points.min(outputs.len())))?
+            } else {
+                Vec::new()
+            };
+            let mut curve_outputs = curve_outputs.into_iter();
+            let mut sweeps = fanout::sweeps(outputs, n)?.into_iter();
             let mut next = || sweeps.next().ok_or_else(|| fanout::unexpected("point"));
             if before.is_none() {
                 let b = next()?;
@@ -120,6 +138,13 @@ pub(crate) fn drive(spec: &OptimizeSpec, b: &Batches) -> Result<OptimizeResult, 
                     let worst = p.iter().copied().fold(0.0, f64::max);
                     fleet_log.push((x.clone(), p));
                     worst
+                } else if curves {
+                    let c = curve_outputs
+                        .next()
+                        .ok_or_else(|| fanout::unexpected("curve"))?;
+                    let f = c.objective();
+                    curve_log.push((x.clone(), c));
+                    f
                 } else {
                     let sweep = next()?;
                     numerics.add(&sweep);
@@ -142,7 +167,34 @@ pub(crate) fn drive(spec: &OptimizeSpec, b: &Batches) -> Result<OptimizeResult, 
     };
     let best_x = result.best_x.clone();
     let mut fleet_outcome = None;
-    let baseline_objective = if fleet {
+    let mut curve_outcomes = None;
+    let baseline_objective = if curves {
+        let logged = |x: &[f64]| {
+            curve_log
+                .iter()
+                .find(|(y, _)| y.as_slice() == x)
+                .map(|(_, c)| c.clone())
+        };
+        // The baseline's curve: from the search, or a task of its own.
+        let base = match logged(&x0) {
+            Some(c) => c,
+            None => {
+                let task = Task::Curve {
+                    variant: Variant::Design { x: x0.clone() },
+                };
+                fanout::curves(b.run(vec![task])?)?
+                    .pop()
+                    .ok_or_else(|| fanout::unexpected("curve"))?
+            }
+        };
+        let best_c = logged(&best_x).unwrap_or_else(|| base.clone());
+        let f = base.objective();
+        curve_outcomes = Some(CurveOutcomes {
+            baseline: base,
+            best: best_c,
+        });
+        f
+    } else if fleet {
         let logged = |x: &[f64], log: &[(Vec<f64>, Vec<f64>)]| {
             log.iter()
                 .find(|(y, _)| y.as_slice() == x)
@@ -230,5 +282,6 @@ pub(crate) fn drive(spec: &OptimizeSpec, b: &Batches) -> Result<OptimizeResult, 
         numerics: reported,
         search_numerics: numerics,
         fleet: fleet_outcome,
+        curves: curve_outcomes,
     })
 }

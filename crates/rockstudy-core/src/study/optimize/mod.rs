@@ -13,18 +13,21 @@ use crate::error::{StudyError, Validator};
 use crate::minimax::OptMethod;
 use crate::params::VehicleParams;
 use crate::spec::{default_duration, CriteriaSpec, ModelKind, SolverSpec};
-use crate::study::fanout::{Batches, Variant};
+use crate::study::fanout::{self, Batches, Task, TaskOutput, Variant};
 use crate::study::fleet::{Criterion, FleetSpec};
 use crate::study::sensitivity::{apply_param, check_param_name, param_value};
 use crate::study::sweep::{SpeedRange, SweepMode, SweepPoint, SweepSpec};
-use crate::study::Study;
+use crate::study::{RunContext, Study};
 use crate::track::TrackSpec;
 use crate::uq::design::Sampling;
 use crate::uq::{Correlation, Distribution};
 
+mod curve;
 mod drive;
 mod result;
 
+pub(crate) use curve::curve;
+pub use curve::{CurveOutcome, CurveOutcomes};
 use drive::drive;
 pub(crate) use result::{design_map, history_rows};
 pub use result::{Best, EvaluationRow, FleetOutcome, HistoryRow, OptimizeResult, SpeedExceedance};
@@ -47,6 +50,10 @@ pub enum Measure {
     /// The largest over the speeds of P(exceed the criterion) of a fleet around the
     /// candidate (`uncertain` the spreads, `fleet` the cars), common random numbers.
     FleetExceedance,
+    /// The largest max |θ_c| [deg] over the stable periodic responses of the candidate's
+    /// response curve (every stable branch over the speed range, by shooting and
+    /// continuation; `periodic_response`'s `worst_stable`).
+    WorstStableAmplitude,
 }
 
 impl Measure {
@@ -63,8 +70,8 @@ impl Measure {
             Measure::MaxSideBearingForce => {
                 it.map(|p| p.max_side_bearing_force_lbf).fold(0.0, f64::max)
             }
-            // A fleet's, not a sweep's (see `fleet_objective`).
-            Measure::FleetExceedance => f64::NAN,
+            // A fleet's or a response curve's, not a sweep's (see `drive`).
+            Measure::FleetExceedance | Measure::WorstStableAmplitude => f64::NAN,
         }
     }
 }
@@ -329,6 +336,11 @@ impl OptimizeSpec {
         self.objective == Measure::FleetExceedance
     }
 
+    /// Whether a design is scored by its periodic response curve.
+    pub(crate) fn curve_objective(&self) -> bool {
+        self.objective == Measure::WorstStableAmplitude
+    }
+
     /// The fleet checks (distributions, correlations, cars) at the lower and the upper
     /// bounds of every design variable, so each candidate's fleet is a valid one.
     fn validate_fleet(&self, v: &mut Validator, vars: &[(String, [f64; 2])]) {
@@ -422,6 +434,9 @@ impl OptimizeSpec {
             self.initial_step,
             self.tolerance,
         );
+        if self.curve_objective() {
+            self.validate_curve(v);
+        }
         if self.fleet_objective() {
             self.validate_fleet(v, &vars);
         } else {
@@ -445,10 +460,14 @@ impl OptimizeSpec {
         }
     }
 
-    /// Upper bound of simulations: every evaluation is one sweep (a fleet's: one per car),
-    /// plus the before/after sweeps (and the baseline fleet, when the search skipped it).
+    /// Upper bound of simulations: every evaluation is one sweep (a fleet's: one per car;
+    /// a curve objective's: one curve), plus the before/after sweeps (and the baseline
+    /// fleet or curve, when the search skipped it).
     pub fn total_simulations(&self) -> u64 {
         let n = self.speeds_mph.len() as u64;
+        if self.curve_objective() {
+            return self.starts as u64 * self.max_evaluations as u64 + 1 + 2 * n;
+        }
         let cars = self.cars_per_evaluation();
         let baseline = if self.fleet_objective() { cars } else { 0 };
         n * (self.starts as u64 * self.max_evaluations as u64 * cars + 2 + baseline)
@@ -538,6 +557,37 @@ impl Study for OptimizeSpec {
         drive(self, b)
     }
 
+    /// A speed point of a sweep ([`Study::point_sweep`]), or the response curve of a design
+    /// (`objective: "worst_stable_amplitude"`).
+    fn task(&self, task: &Task, ctx: &RunContext) -> Option<Result<TaskOutput, StudyError>> {
+        match task {
+            Task::Point { variant, speed } => Some(fanout::point_output(
+                Self::KIND,
+                self.point_sweep(variant),
+                variant,
+                *speed,
+                ctx,
+            )),
+            Task::Curve { variant } => {
+                let vars = self.design_vars();
+                let (veh, tr) = match variant {
+                    Variant::Base => (self.vehicle.clone(), self.track.clone()),
+                    Variant::Design { x }
+                        if x.len() == vars.len() && x.iter().all(|v| v.is_finite()) =>
+                    {
+                        self.with_design(&vars, x)
+                    }
+                    _ => return None,
+                };
+                if !self.curve_objective() {
+                    return None;
+                }
+                Some(fanout::curve_output(curve(&self.curve_spec(veh, tr), ctx)))
+            }
+            _ => None,
+        }
+    }
+
     /// The baseline, a design, or a fleet car around a design.
     fn point_sweep(&self, variant: &Variant) -> Option<SweepSpec> {
         match variant {
@@ -577,6 +627,27 @@ impl Study for OptimizeSpec {
                  so the search could not move): start from a design nearer the criterion"
                     .into(),
             );
+        }
+        // A curve objective is only as good as the curves' coverage of the range.
+        for (name, c) in result
+            .curves
+            .iter()
+            .flat_map(|c| [("baseline", &c.baseline), ("best", &c.best)])
+        {
+            if let Some(why) = &c.failed {
+                w.push(format!(
+                    "the {name} design's response curve failed ({why}): it scores +∞"
+                ));
+            } else if c.worst_stable.is_none() {
+                w.push(format!(
+                    "no stable periodic response of the {name} design was found in the range: it scores +∞"
+                ));
+            } else if !c.reached_to {
+                w.push(format!(
+                    "the {name} design's stable branches do not cover the whole speed range: its worst \
+                     stable response may be larger than reported"
+                ));
+            }
         }
         w
     }

@@ -61,6 +61,10 @@ pub struct OptimizeResult {
     /// and at the best design.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub fleet: Option<FleetOutcome>,
+    /// `objective: "worst_stable_amplitude"`: the response curves of the baseline and of
+    /// the best design.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub curves: Option<super::CurveOutcomes>,
 }
 
 /// The fleets of the baseline and the best design.
@@ -195,6 +199,7 @@ mod tests {
             numerics: summary(),
             search_numerics: summary(),
             fleet: None,
+            curves: None,
         };
         let mut doc = serde_json::to_value(&r).unwrap();
         assert!(doc["best"]["objective"].is_null());
