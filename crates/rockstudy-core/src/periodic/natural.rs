@@ -51,6 +51,9 @@ pub enum Direction {
     /// The unstable middle branch between the light and severe responses (saddles, by
     /// edge tracking).
     Middle,
+    /// Another stable branch: where the response lands one step past the end (a fold
+    /// inside the range) of the down, severe or another such branch, followed both ways.
+    Jump,
 }
 
 /// A stable branch followed in one direction of speed.
@@ -102,6 +105,9 @@ pub struct StableCurves<D> {
     pub down: StableBranch<D>,
     /// The severe branch, if a jump past the up branch's end found it.
     pub severe: Option<StableBranch<D>>,
+    /// Further stable branches found by jumps past the ends of the others (by increasing
+    /// speed of their first orbit).
+    pub jumps: Vec<StableBranch<D>>,
     /// The unstable middle branch over the speeds where the light and severe orbits
     /// coexist, if edge tracking found a saddle.
     pub middle: Option<MiddleBranch<D>>,
@@ -374,6 +380,16 @@ pub fn stable_branches<M: PeriodicModel>(
         Some(sev) if copts.middle_branch => middle_branch(&mut f.c, &up, sev, step)?,
         _ => None,
     };
+    let jumps = {
+        let down_b = StableBranch {
+            direction: Direction::Down,
+            orbits: down.clone(),
+            at_kink: Vec::new(),
+        };
+        let mut known = vec![&down_b];
+        known.extend(severe.as_ref());
+        jump_branches(&mut f, &up, known, step, range, tol, &mut folds)?
+    };
     folds.sort_by(|a, b| a.speed_mph.total_cmp(&b.speed_mph));
     Ok(StableCurves {
         up: StableBranch {
@@ -387,6 +403,7 @@ pub fn stable_branches<M: PeriodicModel>(
             at_kink: down_kinks,
         },
         severe,
+        jumps,
         middle,
         folds,
         flow_runs: f.c.runs,
@@ -457,6 +474,164 @@ fn severe_branch<M: PeriodicModel>(
         orbits,
         at_kink,
     }))
+}
+
+/// Most branches [`jump_branches`] adds (each jump costs [`JUMP_PERIODS`] runs and a follow).
+const MAX_JUMP_BRANCHES: usize = 4;
+
+/// Two orbits at the same speed are one when their max |θ_c| agree to this fraction.
+const SAME_ORBIT: f64 = 0.02;
+
+/// The stable branches the response jumps to past the other branches' ends: one step past
+/// each end of the down and severe branches that lies inside the range (the up branch's
+/// end is the severe branch's seed), a run of [`JUMP_PERIODS`] from the end's orbit lands on
+/// the stable response there, which shooting polishes.
+/// - If a step back from it reaches the end's own orbit, the end was no fold but a step
+///   the follower could not make (shooting from the neighbour did not converge): the
+///   branch goes on, its fold there is withdrawn, and the piece beyond is followed and
+///   returned under the end's branch's direction.
+/// - Else, if no known branch has that response, it is a new branch ([`Direction::Jump`]),
+///   followed both ways.
+///
+/// The ends of what is found are tried in turn. On the baseline the severe branch's "fold"
+/// at 17 mph is such a failed step: the branch goes on above it.
+fn jump_branches<M: PeriodicModel>(
+    f: &mut Follower<'_, M>,
+    up: &[Orbit<M::Discrete>],
+    known: Vec<&StableBranch<M::Discrete>>,
+    step: f64,
+    (lo, hi): (f64, f64),
+    tol: f64,
+    folds: &mut Vec<Bifurcation>,
+) -> Result<Vec<StableBranch<M::Discrete>>, StudyError> {
+    // Ends to try: the lowest and highest orbit of a branch, the signed step beyond, and
+    // the branch's direction.
+    type End<D> = (Orbit<D>, f64, Direction);
+    let ends_of = |b: &[Orbit<M::Discrete>], dir: Direction, ends: &mut Vec<End<M::Discrete>>| {
+        let by_speed =
+            |x: &&Orbit<M::Discrete>, y: &&Orbit<M::Discrete>| x.speed_mph.total_cmp(&y.speed_mph);
+        if let (Some(low), Some(high)) = (b.iter().min_by(by_speed), b.iter().max_by(by_speed)) {
+            ends.push((low.clone(), -step, dir));
+            ends.push((high.clone(), step, dir));
+        }
+    };
+    let mut ends: Vec<End<M::Discrete>> = Vec::new();
+    for b in &known {
+        ends_of(&b.orbits, b.direction, &mut ends);
+    }
+    let mut all: Vec<Vec<Orbit<M::Discrete>>> = std::iter::once(up.to_vec())
+        .chain(known.iter().map(|b| b.orbits.clone()))
+        .collect();
+    let same = |o: &Orbit<M::Discrete>, s: &Orbit<M::Discrete>| {
+        let (a, b) = (
+            o.measures.max_abs_rock_angle_deg,
+            s.measures.max_abs_rock_angle_deg,
+        );
+        (o.speed_mph - s.speed_mph).abs() < 1e-6 && (a - b).abs() <= SAME_ORBIT * a.max(b)
+    };
+    let on_known = |o: &Orbit<M::Discrete>, all: &[Vec<Orbit<M::Discrete>>]| {
+        all.iter().flatten().any(|k| same(o, k))
+    };
+    let mut found = Vec::new();
+    let n = up.first().map_or(0, |o| o.y0.len()) as u64;
+    let mut i = 0;
+    while i < ends.len() && found.len() < MAX_JUMP_BRANCHES {
+        let (end, dv, dir) = ends[i].clone();
+        i += 1;
+        let v = end.speed_mph + dv;
+        if v < lo - 1e-9 || v > hi + 1e-9 {
+            continue;
+        }
+        let got = settle_from(
+            f.c.at,
+            v,
+            end.y0.clone(),
+            end.discrete,
+            JUMP_PERIODS,
+            &f.opts,
+            f.c.cancel,
+        );
+        let seed = match got {
+            Ok(o) => {
+                f.c.runs += JUMP_PERIODS as u64 + (n + 1) * (o.iterations as u64 + 1);
+                o
+            }
+            Err(StudyError::Cancelled) => return Err(StudyError::Cancelled),
+            Err(_) => {
+                f.c.runs += JUMP_PERIODS as u64 + (n + 1) * f.opts.max_iter as u64;
+                continue;
+            }
+        };
+        if !seed.floquet.stable || on_known(&seed, &all) {
+            continue;
+        }
+        let seed = f.node(seed)?;
+        let back = f.next(&seed, end.speed_mph)?;
+        let continues = back.as_ref().is_some_and(|b| same(&b.orbit, &end));
+        let ((mut away, mut away_k), mut fold_away) = f.follow(seed.clone(), dv, (lo, hi), tol)?;
+        if continues {
+            // Followed on into another known branch (the down branch into the severe one):
+            // one branch; the other's end fold between them was a failed step too, and
+            // the far fold is the other's.
+            if let Some(k) = away.iter().position(|o| on_known(o, &all)) {
+                if k == 0 {
+                    continue;
+                }
+                let (a, b) = (away[k - 1].speed_mph, away[k].speed_mph);
+                let (a, b) = (a.min(b), a.max(b));
+                folds.retain(|fd| {
+                    !(fd.kind == BifurcationKind::Fold
+                        && fd.bracket_mph[0] >= a - 1e-9
+                        && fd.bracket_mph[1] <= b + 1e-9)
+                });
+                away.truncate(k);
+                away_k.truncate(k);
+                fold_away = None;
+            }
+        }
+        let (mut orbits, mut at_kink, fold_back) = if continues {
+            // The end's fold was a failed step: withdraw it.
+            let (a, b) = (end.speed_mph.min(v), end.speed_mph.max(v));
+            folds.retain(|fd| {
+                !(fd.kind == BifurcationKind::Fold
+                    && fd.bracket_mph[0] >= a - 1e-9
+                    && fd.bracket_mph[1] <= b + 1e-9)
+            });
+            (Vec::new(), Vec::new(), None)
+        } else {
+            let ((back, back_k), fold_back) = f.follow(seed, -dv, (lo, hi), tol)?;
+            (
+                back.into_iter().skip(1).rev().collect::<Vec<_>>(),
+                back_k.into_iter().skip(1).rev().collect::<Vec<_>>(),
+                fold_back,
+            )
+        };
+        orbits.extend(away);
+        at_kink.extend(away_k);
+        if dv < 0.0 {
+            orbits.reverse();
+            at_kink.reverse();
+        }
+        // Followed onto a known branch (the seed's speed is none of its grid's): the same.
+        if !continues && orbits.iter().any(|o| on_known(o, &all)) {
+            continue;
+        }
+        folds.extend(fold_away);
+        folds.extend(fold_back);
+        let direction = if continues { dir } else { Direction::Jump };
+        ends_of(&orbits, direction, &mut ends);
+        all.push(orbits.clone());
+        found.push(StableBranch {
+            direction,
+            orbits,
+            at_kink,
+        });
+    }
+    found.sort_by(|a, b| {
+        let s = |x: &StableBranch<M::Discrete>| x.orbits.first().map_or(0.0, |o| o.speed_mph);
+        s(a).total_cmp(&s(b))
+    });
+    Ok(found)
 }
 
 /// Bracket of the basin boundary on the segment at a speed of the middle branch whose

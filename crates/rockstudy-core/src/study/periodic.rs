@@ -450,6 +450,7 @@ fn run_stable(
         .into_iter()
         .flatten()
         .chain(c.severe.as_ref())
+        .chain(c.jumps.iter())
         .chain(middle.as_ref())
         .collect();
     for b in &all {
@@ -491,6 +492,17 @@ fn run_stable(
             s.orbits.last().map_or(0.0, |o| o.speed_mph),
         );
         stop.push_str(&format!("; severe {a:.3}–{b:.3} mph"));
+    }
+    for j in &c.jumps {
+        let (a, b) = (
+            j.orbits.first().map_or(0.0, |o| o.speed_mph),
+            j.orbits.last().map_or(0.0, |o| o.speed_mph),
+        );
+        let name = match j.direction {
+            Direction::Jump => "jump branch",
+            _ => "continued",
+        };
+        stop.push_str(&format!("; {name} {a:.3}–{b:.3} mph"));
     }
     if let Some(m) = &c.middle {
         let (a, b) = (
