@@ -3,9 +3,9 @@
 
 use std::error::Error;
 
+use crate::lyapunov::PsdConvention;
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use serde_json::Value;
 
 use super::catalog::title_of;
 
@@ -192,11 +192,13 @@ pub(super) fn psd_chart(
     root: &DrawingArea<SVGBackend, Shift>,
     name: &str,
     omega: &[f64],
-    series: Vec<(String, RGBColor, Vec<f64>)>,
+    series: Vec<(String, RGBColor, &[f64])>,
     band: Option<(&[f64], &[f64])>,
     convention: &str,
 ) -> Res {
     let positive = |v: f64| v.is_finite() && v > 0.0;
+    // A point is drawn where ω is finite and the value positive (a log axis).
+    let at = |w: &f64, v: &f64| w.is_finite() && positive(*v);
     let all = series.iter().flat_map(|s| s.2.iter().copied()).chain(
         band.iter()
             .flat_map(|b| b.0.iter().chain(b.1.iter()).copied()),
@@ -222,13 +224,13 @@ pub(super) fn psd_chart(
         let mut poly: Vec<(f64, f64)> = omega
             .iter()
             .zip(hi.iter())
-            .filter(|(_, v)| positive(**v))
+            .filter(|(w, v)| at(w, v))
             .map(|(w, v)| (*w, *v))
             .collect();
         let back: Vec<(f64, f64)> = omega
             .iter()
             .zip(lo.iter())
-            .filter(|(_, v)| positive(**v))
+            .filter(|(w, v)| at(w, v))
             .map(|(w, v)| (*w, *v))
             .rev()
             .collect();
@@ -242,7 +244,7 @@ pub(super) fn psd_chart(
         let pts: Vec<(f64, f64)> = omega
             .iter()
             .zip(ys.iter())
-            .filter(|(_, v)| positive(**v))
+            .filter(|(w, v)| at(w, v))
             .map(|(w, v)| (*w, *v))
             .collect();
         chart
@@ -253,9 +255,7 @@ pub(super) fn psd_chart(
     legend!(chart, SeriesLabelPosition::UpperRight)
 }
 
-pub(super) fn convention(p: &Value) -> String {
-    p.get("convention")
-        .and_then(Value::as_str)
-        .unwrap_or("one_sided_per_rad_s")
-        .replace('_', " ")
+/// A PSD convention as the axis names it (`one sided per rad s`).
+pub(super) fn convention(c: &PsdConvention) -> String {
+    super::data::tag(c).replace('_', " ")
 }

@@ -8,13 +8,19 @@
 //!   half the roll criterion;
 //! - `rock_angle`: rock angle vs time of runs.
 
+use std::error::Error;
+
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use serde::de::DeserializeOwned;
+use serde::Deserialize;
 use serde_json::Value;
 
 use super::axes::{color, criterion_line, fmt_deg, legend, legend_line, range, Res, FONT, H, W};
-use super::data::{arr, criteria, missing, nums, xy_of};
-use super::render::PlotError;
+use super::data::{finite_xy, missing, xy_of, Inputs, Limits};
+use super::render::{PlotError, Source, PERIODIC, SWEEP};
+use crate::study::periodic::PeriodicResult;
+use crate::study::sweep::{SweepPoint, SweepResult};
 
 /// Every overlay plot name with its title.
 pub const COMPARE_PLOTS: &[(&str, &str)] = &[
@@ -33,6 +39,32 @@ pub const COMPARE_PLOTS: &[(&str, &str)] = &[
     ),
     ("rock_angle", "Rock angle θc vs time, all studies"),
 ];
+
+/// One study of an overlay: its label, its typed output and the echoed inputs.
+struct Shown<T> {
+    label: String,
+    r: T,
+    i: Inputs,
+}
+
+/// The studies of an overlay decoded as outputs of kind `kind` (the overlays are offered
+/// only for studies of one kind: [`names_for`]).
+fn decoded<T: DeserializeOwned>(
+    kind: &str,
+    series: &[(String, Value)],
+) -> Result<Vec<Shown<T>>, Box<dyn Error>> {
+    series
+        .iter()
+        .map(|(label, v)| {
+            let (r, i) = Source::Value(v).decode::<T>(kind)?;
+            Ok(Shown {
+                label: label.clone(),
+                r,
+                i,
+            })
+        })
+        .collect()
+}
 
 /// The overlay plots studies of these kinds (and specs) share: `sweep` when every one
 /// is a sweep, `rock_angle` when every one is a run with a time series.
@@ -146,28 +178,25 @@ fn chart_frame<'a, 'b>(
     Ok(chart)
 }
 
-/// (up or only curve, down curve) of `key` (times `scale`) of a sweep result.
-fn sweep_curves(r: &Value, key: &str, scale: f64) -> (Curve, Curve) {
-    let of = |pts: &[Value]| -> Curve {
-        xy_of(pts, key)
-            .into_iter()
-            .map(|(s, v)| (s, scale * v))
-            .collect()
-    };
-    match r.get("branches") {
-        Some(b) if !arr(b, "up").is_empty() => (of(arr(b, "up")), of(arr(b, "down"))),
-        _ => (of(arr(r, "points")), Vec::new()),
+/// A measure of a sweep point (in the unit the overlay draws).
+type Measure = fn(&SweepPoint) -> f64;
+
+/// (up or only curve, down curve) of `y` of a sweep result.
+fn sweep_curves(r: &SweepResult, y: Measure) -> (Curve, Curve) {
+    match &r.branches {
+        Some(b) if !b.up.is_empty() => (xy_of(&b.up, y), xy_of(&b.down, y)),
+        _ => (xy_of(&r.points, y), Vec::new()),
     }
 }
 
 /// A criterion of a result: (limit, its legend).
-type Limit<'a> = &'a dyn Fn(&Value) -> (f64, String);
+type Limit<'a> = &'a dyn Fn(&Limits) -> (f64, String);
 
 /// Every distinct limit of the studies (their criteria may differ), first seen first.
-fn limits(series: &[(String, Value)], of: impl Fn(&Value) -> f64) -> Vec<f64> {
+fn limits<T>(series: &[Shown<T>], of: impl Fn(&Limits) -> f64) -> Vec<f64> {
     let mut out: Vec<f64> = Vec::new();
-    for (_, r) in series {
-        let l = of(r);
+    for s in series {
+        let l = of(&s.i.limits);
         if l.is_finite() && !out.contains(&l) {
             out.push(l);
         }
@@ -182,23 +211,20 @@ fn by_speed(
     root: &DrawingArea<SVGBackend, Shift>,
     series: &[(String, Value)],
     name: &str,
-    key: &str,
-    scale: f64,
+    y: Measure,
     y_desc: &str,
     limit: Option<Limit>,
     pos: SeriesLabelPosition,
 ) -> Res {
-    let curves: Vec<_> = series
-        .iter()
-        .map(|(_, r)| sweep_curves(r, key, scale))
-        .collect();
+    let series = decoded::<SweepResult>(SWEEP, series)?;
+    let curves: Vec<_> = series.iter().map(|s| sweep_curves(&s.r, y)).collect();
     let all = || curves.iter().flat_map(|(u, d)| u.iter().chain(d.iter()));
     if all().next().is_none() {
         return Err(missing("sweep points"));
     }
     // Every distinct limit of the studies (their criteria may differ), first seen first.
     let mut lines: Vec<(f64, String)> = Vec::new();
-    for (v, label) in series.iter().filter_map(|(_, r)| limit.map(|f| f(r))) {
+    for (v, label) in series.iter().filter_map(|s| limit.map(|f| f(&s.i.limits))) {
         if v.is_finite() && !lines.iter().any(|(w, _)| *w == v) {
             lines.push((v, label));
         }
@@ -209,7 +235,7 @@ fn by_speed(
     for (v, label) in lines {
         criterion_line(&mut chart, x, v, label)?;
     }
-    for (i, ((label, _), (up, down))) in series.iter().zip(curves).enumerate() {
+    for (i, (Shown { label, .. }, (up, down))) in series.iter().zip(curves).enumerate() {
         let c = color(i);
         let up_label = if down.is_empty() {
             label.clone()
@@ -239,8 +265,7 @@ fn sweep(root: &DrawingArea<SVGBackend, Shift>, series: &[(String, Value)]) -> R
         root,
         series,
         "sweep",
-        "max_abs_rock_angle_deg",
-        1.0,
+        |p| p.max_abs_rock_angle_deg,
         "max |θc| [deg]",
         None,
         SeriesLabelPosition::UpperLeft,
@@ -248,16 +273,15 @@ fn sweep(root: &DrawingArea<SVGBackend, Shift>, series: &[(String, Value)]) -> R
 }
 
 fn roll_p2p(root: &DrawingArea<SVGBackend, Shift>, series: &[(String, Value)]) -> Res {
-    let limit = |r: &Value| {
-        let l = criteria(r).roll_p2p_deg;
+    let limit = |c: &Limits| {
+        let l = c.roll_p2p_deg;
         (l, format!("criterion: {l} ° peak to peak"))
     };
     by_speed(
         root,
         series,
         "roll_p2p",
-        "peak_to_peak_rock_angle_deg",
-        1.0,
+        |p| p.peak_to_peak_rock_angle_deg,
         "θc peak to peak [deg]",
         Some(&limit),
         SeriesLabelPosition::UpperLeft,
@@ -265,16 +289,15 @@ fn roll_p2p(root: &DrawingArea<SVGBackend, Shift>, series: &[(String, Value)]) -
 }
 
 fn wheel_load(root: &DrawingArea<SVGBackend, Shift>, series: &[(String, Value)]) -> Res {
-    let limit = |r: &Value| {
-        let l = 100.0 * criteria(r).wheel_load_fraction;
+    let limit = |c: &Limits| {
+        let l = 100.0 * c.wheel_load_fraction;
         (l, format!("criterion: {l} % of static"))
     };
     by_speed(
         root,
         series,
         "wheel_load",
-        "min_wheel_load_fraction",
-        100.0,
+        |p| 100.0 * p.min_wheel_load_fraction,
         "minimum wheel load [% of static]",
         Some(&limit),
         SeriesLabelPosition::LowerLeft,
@@ -282,12 +305,13 @@ fn wheel_load(root: &DrawingArea<SVGBackend, Shift>, series: &[(String, Value)])
 }
 
 fn response_curve(root: &DrawingArea<SVGBackend, Shift>, series: &[(String, Value)]) -> Res {
+    let series = decoded::<PeriodicResult>(PERIODIC, series)?;
     let runs: Vec<Vec<(bool, Curve)>> = series
         .iter()
-        .map(|(_, r)| {
-            arr(r, "branches")
+        .map(|s| {
+            s.r.branches
                 .iter()
-                .flat_map(|b| super::periodic::runs(arr(b, "points")))
+                .flat_map(|b| super::periodic::runs(&b.points))
                 .collect()
         })
         .collect();
@@ -295,7 +319,7 @@ fn response_curve(root: &DrawingArea<SVGBackend, Shift>, series: &[(String, Valu
     if all().next().is_none() {
         return Err(missing("response curve points"));
     }
-    let halves = limits(series, |r| criteria(r).roll_p2p_deg / 2.0);
+    let halves = limits(&series, |c| c.roll_p2p_deg / 2.0);
     let x = range(all().map(|p| p.0), false);
     let y = range(all().map(|p| p.1).chain(halves.iter().copied()), true);
     let mut chart = chart_frame(
@@ -309,7 +333,7 @@ fn response_curve(root: &DrawingArea<SVGBackend, Shift>, series: &[(String, Valu
     for h in halves {
         criterion_line(&mut chart, x, h, format!("½ × {} ° p-p criterion", 2.0 * h))?;
     }
-    for (i, ((label, _), study)) in series.iter().zip(runs).enumerate() {
+    for (i, (Shown { label, .. }, study)) in series.iter().zip(runs).enumerate() {
         let c = color(i);
         let mut labelled = false;
         for (stable, xy) in study {
@@ -327,19 +351,38 @@ fn response_curve(root: &DrawingArea<SVGBackend, Shift>, series: &[(String, Valu
     legend!(chart, SeriesLabelPosition::UpperLeft)
 }
 
+/// What the `rock_angle` overlay reads of a run: its rock angle vs time. Not the whole
+/// `SimulateResult`: the compare route hands the overlay the stored document with its
+/// time series cut to the columns the plots draw (`reads::decode_for_plot`, to keep a
+/// long run's columns out of memory), from which the full output, whose `TimeSeries`
+/// requires every column, does not decode.
+#[derive(Deserialize)]
+struct Trace {
+    #[serde(default)]
+    time_series: Option<TraceColumns>,
+}
+
+#[derive(Deserialize)]
+struct TraceColumns {
+    t_s: Vec<f64>,
+    theta_c_rad: Vec<f64>,
+}
+
 fn rock_angle(root: &DrawingArea<SVGBackend, Shift>, series: &[(String, Value)]) -> Res {
-    let curves: Vec<Vec<(f64, f64)>> = series
-        .iter()
-        .map(|(_, r)| {
-            let ts = r.get("time_series").cloned().unwrap_or(Value::Null);
-            let t = nums(&ts, "t_s");
-            let th = nums(&ts, "theta_c_rad");
-            t.into_iter()
-                .zip(th)
-                .map(|(t, v)| (t, v.to_degrees()))
-                .collect()
-        })
-        .collect();
+    let mut curves: Vec<Vec<(f64, f64)>> = Vec::new();
+    for (_, r) in series {
+        let trace = Trace::deserialize(r)
+            .map_err(|e| format!("a `simulate` result does not decode: {e}"))?;
+        curves.push(match trace.time_series {
+            Some(ts) => finite_xy(
+                ts.t_s
+                    .into_iter()
+                    .zip(ts.theta_c_rad)
+                    .map(|(t, v)| (t, v.to_degrees())),
+            ),
+            None => Vec::new(),
+        });
+    }
     let all = || curves.iter().flatten();
     if all().count() < 2 {
         return Err(missing("time samples"));
@@ -371,10 +414,7 @@ mod tests {
 
     #[test]
     fn an_overlay_has_one_series_per_study_and_their_names() {
-        let r = |d: f64| {
-            json!({"points":[{"speed_mph":10.0,"max_abs_rock_angle_deg":d},
-                {"speed_mph":12.0,"max_abs_rock_angle_deg":2.0 * d}]})
-        };
+        let r = |d: f64| super::super::tests::sweep_doc(&[(10.0, d), (12.0, 2.0 * d)]);
         let svg = render_overlay(
             "sweep",
             &[("baseline".into(), r(1.0)), ("candidate".into(), r(0.5))],
@@ -392,6 +432,15 @@ mod tests {
         assert!(svg.contains("baseline") && svg.contains("candidate"));
         assert!(svg.contains("<title>"));
         assert!(render_overlay("nope", &[]).is_err());
+        // A study whose result does not decode: an error naming it, not a panic.
+        let mut bad = r(1.0);
+        bad["points"] = json!([{"speed_mph": 10.0}]);
+        let Err(PlotError::Draw(_, msg)) =
+            render_overlay("sweep", &[("a".into(), r(1.0)), ("b".into(), bad)])
+        else {
+            panic!("drawn");
+        };
+        assert!(msg.contains("a `sweep` result does not decode"), "{msg}");
         let s = json!({"kind":"sweep"});
         assert_eq!(
             names_for(&[&s, &s]),

@@ -1,51 +1,58 @@
 //! The plots of a `fleet` study: probability of exceeding each criterion vs speed with its
 //! 95 % band, and the fleet's roll quantile band vs speed with the roll criterion.
 
+use crate::study::fleet::{Criterion, FleetPoint, FleetResult, Quantiles, RareEventResult};
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use serde_json::Value;
 
 use super::axes::{
     color, criterion_line, legend, legend_box, legend_line, range, speed_chart, Res, FONT,
 };
-use super::data::{arr, criteria, missing, num};
+use super::data::{finite, finite_xy, missing, Inputs};
 
 type Xys = Vec<(f64, f64)>;
 
-/// (speed, %) of `points[*].key` and of the two ends of `points[*].key_ci`.
-fn series(points: &[Value], key: &str) -> (Xys, Xys, Xys) {
+/// (speed, %) of a probability of the points and of the two ends of its interval.
+fn series(points: &[FleetPoint], of: impl Fn(&FleetPoint) -> (f64, [f64; 2])) -> (Xys, Xys, Xys) {
     let (mut mid, mut lo, mut hi) = (Vec::new(), Vec::new(), Vec::new());
     for p in points {
-        let Some(s) = num(p, "speed_mph") else {
-            continue;
-        };
-        if let Some(v) = num(p, key) {
+        let s = p.speed_mph;
+        let (v, [a, b]) = of(p);
+        if finite(&(s, v)) {
             mid.push((s, 100.0 * v));
         }
-        if let Some(ci) = p.get(format!("{key}_ci")).and_then(Value::as_array) {
-            if let (Some(a), Some(b)) = (
-                ci.first().and_then(Value::as_f64),
-                ci.get(1).and_then(Value::as_f64),
-            ) {
-                lo.push((s, 100.0 * a));
-                hi.push((s, 100.0 * b));
-            }
+        if finite(&(s, a)) && b.is_finite() {
+            lo.push((s, 100.0 * a));
+            hi.push((s, 100.0 * b));
         }
     }
     (mid, lo, hi)
+}
+
+/// The subset simulation's (p, cv), when both are numbers (cv is null when p = 0).
+fn rare_estimate(re: &RareEventResult) -> Option<(f64, f64)> {
+    let (p, cv) = (re.estimate.p, re.estimate.cv?);
+    finite(&(p, cv)).then_some((p, cv))
 }
 
 fn band(lo: &[(f64, f64)], hi: &[(f64, f64)]) -> Vec<(f64, f64)> {
     hi.iter().copied().chain(lo.iter().rev().copied()).collect()
 }
 
-pub(super) fn exceedance(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
-    let points = arr(r, "points");
+/// The probability of exceeding a criterion at a point, with its interval.
+type Of = fn(&FleetPoint) -> (f64, [f64; 2]);
+
+pub(super) fn exceedance(
+    root: &DrawingArea<SVGBackend, Shift>,
+    r: &FleetResult,
+    i: &Inputs,
+) -> Res {
+    let points = &r.points;
     if points.is_empty() {
         return Err(missing("fleet points"));
     }
-    let limits = criteria(r);
-    let x = range(points.iter().filter_map(|p| num(p, "speed_mph")), false);
+    let limits = i.limits;
+    let x = range(points.iter().map(|p| p.speed_mph), false);
     let mut chart = speed_chart(
         root,
         "exceedance",
@@ -54,13 +61,15 @@ pub(super) fn exceedance(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Re
         "cars exceeding the criterion [%]",
         None,
     )?;
+    let roll: Of = |p| (p.p_roll_exceed, p.p_roll_exceed_ci);
+    let wheel: Of = |p| (p.p_wheel_load_exceed, p.p_wheel_load_exceed_ci);
     for (i, (key, label)) in [
         (
-            "p_roll_exceed",
+            roll,
             format!("roll > {} ° peak to peak", limits.roll_p2p_deg),
         ),
         (
-            "p_wheel_load_exceed",
+            wheel,
             format!(
                 "wheel load < {} % of static",
                 100.0 * limits.wheel_load_fraction
@@ -88,8 +97,9 @@ pub(super) fn exceedance(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Re
             .legend(legend_line(c));
         chart.draw_series(mid.iter().map(|&p| Circle::new(p, 3, c.filled())))?;
     }
-    if let Some(h) = r.get("highest_risk") {
-        if let (Some(s), Some(p)) = (num(h, "speed_mph"), num(h, "p")) {
+    {
+        let (s, p) = (r.highest_risk.speed_mph, r.highest_risk.p);
+        if finite(&(s, p)) {
             chart
                 .draw_series(std::iter::once(Circle::new(
                     (s, 100.0 * p),
@@ -102,11 +112,11 @@ pub(super) fn exceedance(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Re
     }
     // The subset-simulation estimate is of the whole range (a car exceeding at some
     // speed), often far below what the fleet's own cars resolve: a level with its value.
-    if let Some(re) = r.get("rare_event") {
-        if let (Some(p), Some(cv)) = (num(re, "p"), num(re, "cv")) {
-            let what = match re.get("criterion").and_then(Value::as_str) {
-                Some("wheel_load") => "wheel load",
-                _ => "roll",
+    if let Some(re) = &r.rare_event {
+        if let Some((p, cv)) = rare_estimate(re) {
+            let what = match re.criterion {
+                Criterion::WheelLoad => "wheel load",
+                Criterion::RollPeakToPeak => "roll",
             };
             let c = RGBColor(90, 90, 90);
             chart
@@ -127,20 +137,23 @@ pub(super) fn exceedance(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Re
     legend!(chart, SeriesLabelPosition::UpperLeft)
 }
 
-pub(super) fn fleet_quantiles(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
-    let points = arr(r, "points");
-    let q = |p: &Value, k: &str| p.get("roll_p2p_quantiles_deg").and_then(|q| num(q, k));
-    let pick = |k: &str| -> Vec<(f64, f64)> {
-        points
-            .iter()
-            .filter_map(|p| Some((num(p, "speed_mph")?, q(p, k)?)))
-            .collect()
+pub(super) fn fleet_quantiles(
+    root: &DrawingArea<SVGBackend, Shift>,
+    r: &FleetResult,
+    i: &Inputs,
+) -> Res {
+    let pick = |k: fn(&Quantiles) -> f64| -> Vec<(f64, f64)> {
+        finite_xy(
+            r.points
+                .iter()
+                .map(|p| (p.speed_mph, k(&p.roll_p2p_quantiles_deg))),
+        )
     };
-    let (p05, p50, p95) = (pick("p05"), pick("p50"), pick("p95"));
+    let (p05, p50, p95) = (pick(|q| q.p05), pick(|q| q.p50), pick(|q| q.p95));
     if p50.is_empty() {
         return Err(missing("fleet quantiles"));
     }
-    let limits = criteria(r);
+    let limits = i.limits;
     let x = range(p50.iter().map(|p| p.0), false);
     let y = range(
         p95.iter()

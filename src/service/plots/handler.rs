@@ -7,11 +7,11 @@ use axum::response::{IntoResponse, Response};
 use serde_json::Value;
 
 use super::catalog::names_for_spec;
-use super::render::render;
+use super::render::render_text;
 use crate::error::FieldError;
 use crate::service::lookup::{find, succeeded_result};
 use crate::service::problem::{ApiError, Problem, PROBLEM_JSON};
-use crate::service::reads::{decode_for_plot, pieces, Artifact};
+use crate::service::reads::{pieces, Artifact};
 use crate::service::AppState;
 
 /// GET /v1/studies/{id}/plots/{name}.svg
@@ -30,19 +30,17 @@ pub async fn plot(
     if status != crate::service::store::Status::Succeeded {
         return Err(ApiError::NoResult { status });
     }
-    // Drawn once from the stored result (only the members the plot reads are decoded)
-    // and kept in the read cache: a result never changes.
+    // Drawn once from the stored result (its text decoded straight into the kind's typed
+    // output, no `Value` tree) and kept in the read cache: a result never changes.
     let (svg, permit) = state
         .reads
         .get_or_make(&row.id, &format!("plot:{name}"), || async {
             let body = succeeded_result(&state, &row).await?;
             let name = name.to_string();
+            let kind = row.kind.clone();
             let label = format!("{} study {}", row.kind, row.id);
             let svg = tokio::task::spawn_blocking(move || {
-                let value = decode_for_plot(&name, &body)
-                    .map_err(|e| ApiError::Internal(format!("stored result: {e}")))?;
-                drop(body);
-                render(&name, &value)
+                render_text(&kind, &name, body)
                     .map(|svg| {
                         titled(
                             svg,

@@ -3,34 +3,35 @@
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use serde_json::Value;
 
 use super::axes::{color, convention, psd_chart, Res};
-use super::data::{missing, num, nums};
+use super::data::Inputs;
+use crate::study::monte_carlo::MonteCarloResult;
 
-pub(super) fn psd_comparison(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
-    let p = r.get("psd").ok_or_else(|| missing("psd"))?;
-    let omega = nums(p, "omega_rad_s");
-    let lo = nums(p, "ci95_lo");
-    let hi = nums(p, "ci95_hi");
-    let n = num(r, "realizations").unwrap_or(0.0);
+pub(super) fn psd_comparison(
+    root: &DrawingArea<SVGBackend, Shift>,
+    r: &MonteCarloResult,
+    _: &Inputs,
+) -> Res {
+    let p = &r.psd;
+    let n = r.realizations;
     psd_chart(
         root,
         "psd_comparison",
-        &omega,
+        &p.omega_rad_s,
         vec![
             (
                 format!("Monte Carlo ({n} realizations, Welch)"),
                 color(0),
-                nums(p, "monte_carlo"),
+                &p.monte_carlo,
             ),
             (
                 "statistical linearization".into(),
                 color(1),
-                nums(p, "linearization"),
+                &p.linearization,
             ),
         ],
-        Some((&lo, &hi)),
-        &convention(p),
+        Some((&p.ci95_lo, &p.ci95_hi)),
+        &convention(&p.convention),
     )
 }

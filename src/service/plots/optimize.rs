@@ -1,29 +1,49 @@
 //! The plots of an `optimize` study: the evaluation history (also drawn for
 //! `stochastic_optimize`) and the sweep before / after.
 
+use crate::study::optimize::OptimizeResult;
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use serde_json::Value;
 
 use super::axes::{caption, color, legend, legend_line, range, speed_chart, Res, FONT};
-use super::data::{arr, missing, num, omega_per_mph, sweep_xy};
+use super::data::{finite, missing, omega_per_mph, sweep_xy, tag, Inputs};
 
-pub(super) fn history(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
-    let h = arr(r, "history");
+/// One evaluation of a search's history: (evaluation, objective, best so far, feasible).
+pub(super) type Evaluation = (f64, f64, f64, bool);
+
+pub(super) fn history(
+    root: &DrawingArea<SVGBackend, Shift>,
+    r: &OptimizeResult,
+    _: &Inputs,
+) -> Res {
+    let rows: Vec<Evaluation> = r
+        .history
+        .iter()
+        .map(|e| (e.evaluation as f64, e.objective, e.best_so_far, e.feasible))
+        .collect();
+    draw_history(root, Some(&tag(&r.objective_measure)), &rows)
+}
+
+/// The history of a search minimizing `measure` (`None`: stochastic_optimize's peak PSD);
+/// an infinite objective (an infeasible design's barrier) is left out.
+pub(super) fn draw_history(
+    root: &DrawingArea<SVGBackend, Shift>,
+    measure: Option<&str>,
+    h: &[Evaluation],
+) -> Res {
     // Angles in degrees, as every other plot (the result keeps the seed's radians).
-    let (scale, y_desc) = match r.get("objective_measure").and_then(Value::as_str) {
+    let (scale, y_desc) = match measure {
         Some(m) if m.ends_with("angle") => (180.0 / std::f64::consts::PI, format!("{m} [deg]")),
         Some(m) => (1.0, m.to_string()),
         // stochastic_optimize minimizes the peak of the rock-angle PSD.
         None => (1.0, "objective: peak PSD of θc [rad²/(rad/s)]".to_string()),
     };
-    let obj: Vec<(f64, f64)> = h
-        .iter()
-        .filter_map(|e| Some((num(e, "evaluation")?, scale * num(e, "objective")?)))
-        .collect();
+    let objective = |e: &Evaluation| (e.0, scale * e.1);
+    let obj: Vec<(f64, f64)> = h.iter().map(objective).filter(finite).collect();
     let best: Vec<(f64, f64)> = h
         .iter()
-        .filter_map(|e| Some((num(e, "evaluation")?, scale * num(e, "best_so_far")?)))
+        .map(|e| (e.0, scale * e.2))
+        .filter(finite)
         .collect();
     if obj.is_empty() {
         return Err(missing("history"));
@@ -44,20 +64,21 @@ pub(super) fn history(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
         .y_label_formatter(&|v| format!("{v:.4}"))
         .label_style((FONT, 16))
         .draw()?;
-    let feasible = |e: &Value| e.get("feasible").and_then(Value::as_bool).unwrap_or(true);
     chart
         .draw_series(
             h.iter()
-                .filter(|e| feasible(e))
-                .filter_map(|e| Some((num(e, "evaluation")?, scale * num(e, "objective")?)))
+                .filter(|e| e.3)
+                .map(objective)
+                .filter(finite)
                 .map(|p| Circle::new(p, 3, color(7).filled())),
         )?
         .label("objective of each evaluation")
         .legend(|(x, y)| Circle::new((x + 10, y), 3, color(7).filled()));
     let infeasible: Vec<(f64, f64)> = h
         .iter()
-        .filter(|e| !feasible(e))
-        .filter_map(|e| Some((num(e, "evaluation")?, scale * num(e, "objective")?)))
+        .filter(|e| !e.3)
+        .map(objective)
+        .filter(finite)
         .collect();
     if !infeasible.is_empty() {
         chart
@@ -76,9 +97,13 @@ pub(super) fn history(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
     legend!(chart, SeriesLabelPosition::UpperRight)
 }
 
-pub(super) fn before_after(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
-    let before = sweep_xy(arr(r, "before"));
-    let after = sweep_xy(arr(r, "after"));
+pub(super) fn before_after(
+    root: &DrawingArea<SVGBackend, Shift>,
+    r: &OptimizeResult,
+    _: &Inputs,
+) -> Res {
+    let before = sweep_xy(&r.before);
+    let after = sweep_xy(&r.after);
     if before.is_empty() && after.is_empty() {
         return Err(missing("before / after sweeps"));
     }
@@ -91,15 +116,17 @@ pub(super) fn before_after(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> 
         x,
         y,
         "max |θc| [deg]",
-        omega_per_mph(arr(r, "before")),
+        omega_per_mph(&r.before),
     )?;
     chart
         .draw_series(LineSeries::new(before, color(7).stroke_width(2)))?
         .label("before (baseline)")
         .legend(legend_line(color(7)));
-    let label = match num(r, "reduction_pct") {
-        Some(p) => format!("after (optimized, −{p:.1} % objective)"),
-        None => "after (optimized)".to_string(),
+    let p = r.reduction_pct;
+    let label = if p.is_finite() {
+        format!("after (optimized, −{p:.1} % objective)")
+    } else {
+        "after (optimized)".to_string()
     };
     chart
         .draw_series(LineSeries::new(after, color(0).stroke_width(2)))?

@@ -1,24 +1,25 @@
 //! The plots of a `sensitivity` study: sweep families, peak change per parameter value,
 //! Morris μ*–σ.
 
+use crate::study::sensitivity::SensitivityResult;
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use serde_json::Value;
 
 use super::axes::{
     caption, color, distinct, legend, legend_box, legend_line, range, speed_chart, Res, FONT,
 };
-use super::data::{arr, missing, num, sweep_xy};
+use super::data::{finite, missing, sweep_xy, Inputs};
 
-pub(super) fn families(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
-    let base = r.get("baseline").map(|b| sweep_xy(arr(b, "points")));
-    let params = arr(r, "parameters");
+pub(super) fn families(
+    root: &DrawingArea<SVGBackend, Shift>,
+    r: &SensitivityResult,
+    _: &Inputs,
+) -> Res {
+    let base = sweep_xy(&r.baseline.points);
     let mut curves: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
-    for p in params {
-        let name = p.get("name").and_then(Value::as_str).unwrap_or("?");
-        for v in arr(p, "values") {
-            let val = num(v, "value").unwrap_or(f64::NAN);
-            curves.push((format!("{name} = {val}"), sweep_xy(arr(v, "points"))));
+    for p in &r.parameters {
+        for v in &p.values {
+            curves.push((format!("{} = {}", p.name, v.value), sweep_xy(&v.points)));
         }
     }
     if curves.is_empty() {
@@ -27,12 +28,12 @@ pub(super) fn families(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res 
     let all: Vec<(f64, f64)> = curves
         .iter()
         .flat_map(|c| c.1.iter().copied())
-        .chain(base.iter().flatten().copied())
+        .chain(base.iter().copied())
         .collect();
     let x = range(all.iter().map(|p| p.0), false);
     let y = range(all.iter().map(|p| p.1), true);
     let mut chart = speed_chart(root, "families", x, y, "max |θc| [deg]", None)?;
-    if let Some(base) = base.filter(|b| !b.is_empty()) {
+    if !base.is_empty() {
         chart
             .draw_series(LineSeries::new(base, BLACK.stroke_width(3)))?
             .label("baseline")
@@ -50,14 +51,16 @@ pub(super) fn families(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res 
     legend!(chart, SeriesLabelPosition::UpperLeft)
 }
 
-pub(super) fn peak_change(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
-    let rows: Vec<(String, f64)> = arr(r, "rows")
+pub(super) fn peak_change(
+    root: &DrawingArea<SVGBackend, Shift>,
+    r: &SensitivityResult,
+    _: &Inputs,
+) -> Res {
+    let rows: Vec<(String, f64)> = r
+        .rows
         .iter()
-        .filter_map(|row| {
-            let p = row.get("parameter")?.as_str()?;
-            let v = num(row, "value")?;
-            Some((format!("{p} = {v}"), num(row, "change_pct")?))
-        })
+        .filter(|row| finite(&(row.value, row.change_pct)))
+        .map(|row| (format!("{} = {}", row.parameter, row.value), row.change_pct))
         .collect();
     if rows.is_empty() {
         return Err(missing("sensitivity rows"));
@@ -111,17 +114,17 @@ pub(super) fn peak_change(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> R
     legend!(chart, SeriesLabelPosition::UpperRight)
 }
 
-pub(super) fn morris(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
-    let m = r.get("morris").ok_or_else(|| missing("morris"))?;
-    let effects: Vec<(String, f64, f64)> = arr(m, "effects")
+pub(super) fn morris(
+    root: &DrawingArea<SVGBackend, Shift>,
+    r: &SensitivityResult,
+    _: &Inputs,
+) -> Res {
+    let m = r.morris.as_ref().ok_or_else(|| missing("morris"))?;
+    let effects: Vec<(String, f64, f64)> = m
+        .effects
         .iter()
-        .filter_map(|e| {
-            Some((
-                e.get("name")?.as_str()?.to_string(),
-                num(e, "mu_star")?,
-                num(e, "sigma")?,
-            ))
-        })
+        .filter(|e| finite(&(e.mu_star, e.sigma)))
+        .map(|e| (e.name.clone(), e.mu_star, e.sigma))
         .collect();
     if effects.is_empty() {
         return Err(missing("Morris effects"));

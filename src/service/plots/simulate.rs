@@ -2,24 +2,24 @@
 //! loads vs time, each with its criterion: the settling time the criteria ignore is
 //! shaded and the first violation after it is marked.
 
+use crate::simulate::SimulateResult;
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use serde_json::Value;
 
 use super::axes::{
     caption, color, criterion_line, fmt_deg, legend, legend_box, legend_line, range, Res, FONT,
 };
-use super::data::{arr, criteria, missing, num, nums};
+use super::data::{finite, finite_xy, missing, Inputs};
 
 /// The criteria block of a run's result: (settle_s, first roll violation, first wheel-load
-/// violation).
-fn judged(r: &Value) -> (f64, Option<f64>, Option<f64>) {
-    let c = r.get("criteria");
-    let at = |k: &str| c.and_then(|c| num(c, k));
+/// violation), the non-finite ones left out.
+fn judged(r: &SimulateResult) -> (f64, Option<f64>, Option<f64>) {
+    let c = &r.criteria;
+    let at = |t: Option<f64>| t.filter(|t| t.is_finite());
     (
-        at("settle_s").unwrap_or(0.0),
-        at("roll_violation_s"),
-        at("wheel_load_violation_s"),
+        at(Some(c.settle_s)).unwrap_or(0.0),
+        at(c.roll_violation_s),
+        at(c.wheel_load_violation_s),
     )
 }
 
@@ -71,34 +71,35 @@ where
     Ok(())
 }
 
-pub(super) fn rock_angle(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
-    let ts = r.get("time_series").ok_or_else(|| missing("time_series"))?;
-    let t = nums(ts, "t_s");
-    let theta: Vec<f64> = nums(ts, "theta_c_rad")
-        .into_iter()
-        .map(f64::to_degrees)
-        .collect();
-    let xl = nums(ts, "cross_level_in");
+pub(super) fn rock_angle(
+    root: &DrawingArea<SVGBackend, Shift>,
+    r: &SimulateResult,
+    i: &Inputs,
+) -> Res {
+    let ts = r
+        .time_series
+        .as_ref()
+        .ok_or_else(|| missing("time_series"))?;
+    let t = &ts.t_s;
+    let theta: Vec<f64> = ts.theta_c_rad.iter().map(|v| v.to_degrees()).collect();
+    let xl = &ts.cross_level_in;
     if t.len() < 2 {
         return Err(missing("time samples"));
     }
     let (t0, t1) = (t[0], t[t.len() - 1]);
     let (settle, roll_violation, _) = judged(r);
-    let limit = criteria(r).roll_p2p_deg;
+    let limit = i.limits.roll_p2p_deg;
     // The roll criterion as a band `limit` wide centred on the judged window's mid roll:
     // the trace leaves it on both sides exactly when its peak to peak exceeds the limit.
-    let extreme = |k: &str| {
-        r.pointer(&format!("/extremes/{k}/value"))
-            .and_then(Value::as_f64)
-    };
+    let e = &r.measures.extremes;
     // The judged window's extremes as the run measured them (every step), else from the
     // samples after the settling time.
-    let (lo, hi) = match (extreme("min_rock_angle"), extreme("max_rock_angle")) {
-        (Some(lo), Some(hi)) => (lo, hi),
+    let (lo, hi) = match (e.min_rock_angle.value, e.max_rock_angle.value) {
+        (lo, hi) if finite(&(lo, hi)) => (lo, hi),
         _ => t
             .iter()
             .zip(&theta)
-            .filter(|(t, _)| **t >= settle)
+            .filter(|(t, v)| **t >= settle && v.is_finite())
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), (_, v)| {
                 (a.min(*v), b.max(*v))
             }),
@@ -138,12 +139,9 @@ pub(super) fn rock_angle(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Re
         .draw()?;
 
     // Configuration bands (runs of equal labels) and wheel-lift bands.
-    let configs: Vec<String> = arr(ts, "configuration")
-        .iter()
-        .map(|v| v.as_str().unwrap_or("").to_string())
-        .collect();
+    let configs = &ts.configuration;
     let mut labels: Vec<String> = Vec::new();
-    for c in &configs {
+    for c in configs {
         if !c.is_empty() && !labels.contains(c) {
             labels.push(c.clone());
         }
@@ -182,8 +180,7 @@ pub(super) fn rock_angle(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Re
                 .legend(legend_box(c));
         }
     }
-    let rr = nums(ts, "r_r_lbf");
-    let rl = nums(ts, "r_l_lbf");
+    let (rr, rl) = (&ts.r_r_lbf, &ts.r_l_lbf);
     if rr.len() == t.len() && rl.len() == t.len() {
         let lifted = runs(&|i| rr[i] <= 0.0 || rl[i] <= 0.0);
         if !lifted.is_empty() {
@@ -226,7 +223,7 @@ pub(super) fn rock_angle(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Re
     violation(&mut chart, roll_violation, (y0, y1), "roll")?;
     chart
         .draw_series(LineSeries::new(
-            t.iter().copied().zip(theta.iter().copied()),
+            finite_xy(t.iter().copied().zip(theta.iter().copied())),
             color(0).stroke_width(2),
         ))?
         .label("θc [deg]")
@@ -234,7 +231,7 @@ pub(super) fn rock_angle(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Re
     if xl.len() == t.len() {
         chart
             .draw_secondary_series(LineSeries::new(
-                t.iter().copied().zip(xl.iter().copied()),
+                finite_xy(t.iter().copied().zip(xl.iter().copied())),
                 color(7).stroke_width(1),
             ))?
             .label("cross level [in] (right axis)")
@@ -250,29 +247,28 @@ pub(super) fn rock_angle(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Re
     Ok(())
 }
 
-/// The static wheel load [lbf] of the run's effective vehicle (its echoed inputs; the
-/// default car for a result stored before results echoed them).
-fn static_wheel_load(r: &Value) -> f64 {
-    r.pointer("/inputs/vehicle")
-        .and_then(|v| serde_json::from_value::<crate::params::VehicleParams>(v.clone()).ok())
-        .unwrap_or_default()
-        .static_wheel_load()
-}
-
 /// Both wheel loads vs time as % of static, with the wheel-load criterion.
-pub(super) fn wheel_loads(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
-    let ts = r.get("time_series").ok_or_else(|| missing("time_series"))?;
-    let t = nums(ts, "t_s");
-    let w = static_wheel_load(r);
-    let pct =
-        |key: &str| -> Vec<f64> { nums(ts, key).into_iter().map(|f| 100.0 * f / w).collect() };
-    let (rr, rl) = (pct("r_r_lbf"), pct("r_l_lbf"));
+pub(super) fn wheel_loads(
+    root: &DrawingArea<SVGBackend, Shift>,
+    r: &SimulateResult,
+    i: &Inputs,
+) -> Res {
+    let ts = r
+        .time_series
+        .as_ref()
+        .ok_or_else(|| missing("time_series"))?;
+    let t = &ts.t_s;
+    // The static wheel load of the run's effective vehicle (its echoed inputs; the default
+    // car for a result stored before results echoed them).
+    let w = i.static_wheel_load();
+    let pct = |xs: &[f64]| -> Vec<f64> { xs.iter().map(|f| 100.0 * f / w).collect() };
+    let (rr, rl) = (pct(&ts.r_r_lbf), pct(&ts.r_l_lbf));
     if t.len() < 2 || rr.len() != t.len() || rl.len() != t.len() || w.is_nan() || w <= 0.0 {
         return Err(missing("wheel-load samples"));
     }
     let (t0, t1) = (t[0], t[t.len() - 1]);
     let (settle, _, violation_at) = judged(r);
-    let limit_pct = 100.0 * criteria(r).wheel_load_fraction;
+    let limit_pct = 100.0 * i.limits.wheel_load_fraction;
     let y = range(rr.iter().chain(&rl).copied().chain([limit_pct, 0.0]), true);
     let (title, font) = caption("wheel_loads");
     let mut chart = ChartBuilder::on(root)
@@ -303,7 +299,7 @@ pub(super) fn wheel_loads(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> R
         let c = color(i);
         chart
             .draw_series(LineSeries::new(
-                t.iter().copied().zip(xs.iter().copied()),
+                finite_xy(t.iter().copied().zip(xs.iter().copied())),
                 c.stroke_width(2),
             ))?
             .label(format!("{name} [% of static]"))

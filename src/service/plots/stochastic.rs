@@ -2,36 +2,36 @@
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use serde_json::Value;
 
 use super::axes::{
     color, convention, legend, legend_line, psd_chart, range, speed_chart, Res, FONT,
 };
-use super::data::{arr, missing, num, nums};
+use super::data::{finite_xy, missing, Inputs};
+use crate::study::stochastic::StochasticResult;
 
-pub(super) fn psd(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
-    let p = r.get("psd").ok_or_else(|| missing("psd"))?;
-    let omega = nums(p, "omega_rad_s");
-    let label = match num(r, "speed_mph") {
+pub(super) fn psd(root: &DrawingArea<SVGBackend, Shift>, r: &StochasticResult, _: &Inputs) -> Res {
+    let p = r.psd.as_ref().ok_or_else(|| missing("psd"))?;
+    let label = match r.speed().filter(|s| s.is_finite()) {
         Some(s) => format!("rock angle θc at {s} mph (linearization)"),
         None => "rock angle θc".to_string(),
     };
     psd_chart(
         root,
         "psd",
-        &omega,
-        vec![(label, color(0), nums(p, "rock_angle"))],
+        &p.omega_rad_s,
+        vec![(label, color(0), &p.rock_angle)],
         None,
-        &convention(p),
+        &convention(&p.convention),
     )
 }
 
-pub(super) fn rms_vs_speed(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
-    let pts = arr(r, "points");
-    let xy: Vec<(f64, f64)> = pts
-        .iter()
-        .filter_map(|p| Some((num(p, "speed_mph")?, num(p, "rms_rock_angle_deg")?)))
-        .collect();
+pub(super) fn rms_vs_speed(
+    root: &DrawingArea<SVGBackend, Shift>,
+    r: &StochasticResult,
+    _: &Inputs,
+) -> Res {
+    let pts = r.points.as_deref().unwrap_or_default();
+    let xy = finite_xy(pts.iter().map(|p| (p.speed_mph, p.rms_rock_angle_deg)));
     if xy.is_empty() {
         return Err(missing("points"));
     }

@@ -2,40 +2,36 @@
 //! steady-state sweep, its hysteresis band shaded), the up/down branches with their jumps,
 //! and the minimum wheel load vs speed with the wheel-load criterion.
 
+use crate::study::sweep::{SweepPoint, SweepResult};
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use serde_json::Value;
 
 use super::axes::{
     color, criterion_line, legend, legend_box, legend_line, range, speed_chart, Res, FONT,
 };
-use super::data::{arr, criteria, missing, num, omega_per_mph, sweep_xy, xy_of};
+use super::data::{finite, missing, omega_per_mph, sweep_xy, xy_of, Inputs};
 
 /// A branch's label with its max |θc| and peak-to-peak curves.
 type Curves<'a> = (&'a str, Vec<(f64, f64)>, Vec<(f64, f64)>);
 
 /// The branches of a sweep result: (label, points); one unlabelled for a transient one.
-fn branches_of(r: &Value) -> Vec<(&'static str, &[Value])> {
-    match r.get("branches") {
-        Some(b) if b.is_object() => vec![("up", arr(b, "up")), ("down", arr(b, "down"))],
-        _ => vec![("", arr(r, "points"))],
+fn branches_of(r: &SweepResult) -> Vec<(&'static str, &[SweepPoint])> {
+    match &r.branches {
+        Some(b) => vec![("up", &b.up), ("down", &b.down)],
+        None => vec![("", &r.points)],
     }
 }
 
 /// Shade the hysteresis band of a steady-state sweep.
 fn hysteresis<DB: DrawingBackend>(
     chart: &mut ChartContext<'_, DB, super::axes::Xy>,
-    r: &Value,
+    r: &SweepResult,
     y: (f64, f64),
 ) -> Res
 where
     DB::ErrorType: 'static,
 {
-    if let Some([a, b]) = r
-        .get("hysteresis_mph")
-        .and_then(Value::as_array)
-        .and_then(|h| Some([h.first()?.as_f64()?, h.get(1)?.as_f64()?]))
-    {
+    if let Some([a, b]) = r.hysteresis_mph.filter(|[a, b]| finite(&(*a, *b))) {
         let c = RGBColor(255, 200, 0).mix(0.18);
         chart
             .draw_series(std::iter::once(Rectangle::new(
@@ -48,8 +44,8 @@ where
     Ok(())
 }
 
-pub(super) fn sweep(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
-    let limits = criteria(r);
+pub(super) fn sweep(root: &DrawingArea<SVGBackend, Shift>, r: &SweepResult, i: &Inputs) -> Res {
+    let limits = i.limits;
     let branches = branches_of(r);
     let series: Vec<Curves> = branches
         .iter()
@@ -57,7 +53,7 @@ pub(super) fn sweep(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
             (
                 *label,
                 sweep_xy(pts),
-                xy_of(pts, "peak_to_peak_rock_angle_deg"),
+                xy_of(pts, |p| p.peak_to_peak_rock_angle_deg),
             )
         })
         .collect();
@@ -113,31 +109,26 @@ pub(super) fn sweep(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
                 .map(|&p| Cross::new(p, 6, RED.stroke_width(2))),
         )?;
     }
-    if let Some(peak) = r.get("peak") {
-        if let (Some(s), Some(d)) = (num(peak, "speed_mph"), num(peak, "max_abs_rock_angle_deg")) {
-            chart
-                .draw_series(std::iter::once(Circle::new((s, d), 7, RED.stroke_width(2))))?
-                .label(format!("peak {d:.2}° at {s:.1} mph"))
-                .legend(|(x, y)| Circle::new((x + 10, y), 5, RED.stroke_width(2)));
-        }
+    let (s, d) = (r.peak.speed_mph, r.peak.max_abs_rock_angle_deg);
+    if finite(&(s, d)) {
+        chart
+            .draw_series(std::iter::once(Circle::new((s, d), 7, RED.stroke_width(2))))?
+            .label(format!("peak {d:.2}° at {s:.1} mph"))
+            .legend(|(x, y)| Circle::new((x + 10, y), 5, RED.stroke_width(2)));
     }
     legend!(chart, SeriesLabelPosition::UpperLeft)
 }
 
-pub(super) fn wheel_load(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
-    let limits = criteria(r);
+pub(super) fn wheel_load(
+    root: &DrawingArea<SVGBackend, Shift>,
+    r: &SweepResult,
+    i: &Inputs,
+) -> Res {
+    let limits = i.limits;
     let branches = branches_of(r);
     let series: Vec<(&str, Vec<(f64, f64)>)> = branches
         .iter()
-        .map(|(label, pts)| {
-            (
-                *label,
-                xy_of(pts, "min_wheel_load_fraction")
-                    .into_iter()
-                    .map(|(s, f)| (s, 100.0 * f))
-                    .collect(),
-            )
-        })
+        .map(|(label, pts)| (*label, xy_of(pts, |p| 100.0 * p.min_wheel_load_fraction)))
         .collect();
     if series.iter().all(|s| s.1.is_empty()) {
         return Err(missing("sweep points"));
@@ -182,11 +173,10 @@ pub(super) fn wheel_load(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Re
     legend!(chart, SeriesLabelPosition::LowerLeft)
 }
 
-pub(super) fn branches(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res {
-    let b = r.get("branches").ok_or_else(|| missing("branches"))?;
-    let up = sweep_xy(arr(b, "up"));
-    let down = sweep_xy(arr(b, "down"));
-    let jumps = arr(r, "jumps");
+pub(super) fn branches(root: &DrawingArea<SVGBackend, Shift>, r: &SweepResult, i: &Inputs) -> Res {
+    let b = r.branches.as_ref().ok_or_else(|| missing("branches"))?;
+    let up = sweep_xy(&b.up);
+    let down = sweep_xy(&b.down);
     let all = up.iter().chain(down.iter());
     let x = range(all.clone().map(|p| p.0), false);
     let y = range(all.map(|p| p.1), true);
@@ -196,7 +186,7 @@ pub(super) fn branches(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res 
         x,
         y,
         "steady-state max |θc| [deg]",
-        omega_per_mph(arr(b, "up")),
+        omega_per_mph(&b.up),
     )?;
     hysteresis(&mut chart, r, y)?;
     chart
@@ -213,13 +203,14 @@ pub(super) fn branches(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res 
             .map(|&p| TriangleMarker::new(p, 4, color(1).filled())),
     )?;
     // Points that fail the roll criterion (their peak to peak over the limit).
-    let limit = criteria(r).roll_p2p_deg;
-    let failing: Vec<(f64, f64)> = arr(b, "up")
-        .iter()
-        .chain(arr(b, "down"))
-        .filter(|p| num(p, "peak_to_peak_rock_angle_deg").is_some_and(|d| d > limit))
-        .filter_map(|p| Some((num(p, "speed_mph")?, num(p, "max_abs_rock_angle_deg")?)))
-        .collect();
+    let limit = i.limits.roll_p2p_deg;
+    let failing: Vec<(f64, f64)> =
+        b.up.iter()
+            .chain(&b.down)
+            .filter(|p| p.peak_to_peak_rock_angle_deg > limit)
+            .map(|p| (p.speed_mph, p.max_abs_rock_angle_deg))
+            .filter(finite)
+            .collect();
     if !failing.is_empty() {
         chart
             .draw_series(
@@ -231,16 +222,12 @@ pub(super) fn branches(root: &DrawingArea<SVGBackend, Shift>, r: &Value) -> Res 
             .legend(|(x, y)| Cross::new((x + 10, y), 5, RED.stroke_width(2)));
     }
     let mut first = true;
-    for j in jumps {
-        let (Some(a), Some(b2), Some(da), Some(db)) = (
-            num(j, "from_speed_mph"),
-            num(j, "to_speed_mph"),
-            num(j, "from_deg"),
-            num(j, "to_deg"),
-        ) else {
+    for j in &r.jumps {
+        let (a, b2, da, db) = (j.from_speed_mph, j.to_speed_mph, j.from_deg, j.to_deg);
+        if !finite(&(a, da)) || !finite(&(b2, db)) {
             continue;
-        };
-        let c = if j.get("branch").and_then(Value::as_str) == Some("down") {
+        }
+        let c = if j.branch == "down" {
             color(1)
         } else {
             color(0)
