@@ -98,14 +98,16 @@ pub fn title_of(name: &str) -> &'static str {
         .unwrap_or("")
 }
 
-/// Draw overlay `name` of `(label, result)` pairs as an SVG string; `title` is written
-/// into the SVG's `<title>` (the studies it shows).
 /// A drawer of an overlay on a canvas.
 type Overlay = fn(&DrawingArea<SVGBackend, Shift>, &[(String, Value)]) -> Res;
 
 /// Points of a curve: (speed or time, degrees).
 type Curve = Vec<(f64, f64)>;
 
+/// Draw overlay `name` of `(label, result)` pairs as an SVG string, with a `<title>`
+/// naming the studies it shows. The results come as the compare route reads them (parsed
+/// documents); each overlay decodes them into its kind's typed output, and a result that
+/// does not decode is a [`PlotError::Draw`] naming the member.
 pub fn render_overlay(name: &str, series: &[(String, Value)]) -> Result<String, PlotError> {
     let f: Overlay = match name {
         "sweep" => sweep,

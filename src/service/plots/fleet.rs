@@ -97,18 +97,16 @@ pub(super) fn exceedance(
             .legend(legend_line(c));
         chart.draw_series(mid.iter().map(|&p| Circle::new(p, 3, c.filled())))?;
     }
-    {
-        let (s, p) = (r.highest_risk.speed_mph, r.highest_risk.p);
-        if finite(&(s, p)) {
-            chart
-                .draw_series(std::iter::once(Circle::new(
-                    (s, 100.0 * p),
-                    7,
-                    RED.stroke_width(2),
-                )))?
-                .label(format!("highest risk {:.1} % at {s:.1} mph", 100.0 * p))
-                .legend(|(x0, y0)| Circle::new((x0 + 10, y0), 5, RED.stroke_width(2)));
-        }
+    let (s, p) = (r.highest_risk.speed_mph, r.highest_risk.p);
+    if finite(&(s, p)) {
+        chart
+            .draw_series(std::iter::once(Circle::new(
+                (s, 100.0 * p),
+                7,
+                RED.stroke_width(2),
+            )))?
+            .label(format!("highest risk {:.1} % at {s:.1} mph", 100.0 * p))
+            .legend(|(x0, y0)| Circle::new((x0 + 10, y0), 5, RED.stroke_width(2)));
     }
     // The subset-simulation estimate is of the whole range (a car exceeding at some
     // speed), often far below what the fleet's own cars resolve: a level with its value.

@@ -1,9 +1,9 @@
 //! Server-side SVG plots of study results (`GET /v1/studies/{id}/plots/{name}.svg`).
 //!
-//! Plots are drawn from the stored result document with `plotters`' SVG backend, decoded
+//! Plots are drawn with `plotters`' SVG backend from the stored result document, decoded
 //! once into its kind's typed output (`Study::Output`: `SweepResult`, `FleetResult`, …)
-//! and the criteria and vehicle its echoed `inputs` name;
-//! text is written as SVG `<text>` (no font files are read). Which plots a study has is
+//! and the criteria and vehicle its echoed `inputs` name (`render`); a renderer skips the
+//! non-finite values it is given. Text is written as SVG `<text>` (no font files are read). Which plots a study has is
 //! decided from its spec ([`names_for_spec`]) so listing them costs no result read.
 //!
 //! One module per study kind draws that kind's plots; `axes` and `data` hold what they
