@@ -295,7 +295,11 @@ fn a_bad_periodic_spec_names_the_field() {
             r#"{"kind":"periodic_response","continuation":{"max_step":100}}"#,
             "continuation.max_step",
         ),
-        (r#"{"kind":"periodic_response","model":"mcm"}"#, "model"),
+        (
+            r#"{"kind":"periodic_response","model":"mcm",
+                "continuation":{"method":"stable_branches"}}"#,
+            "continuation.method",
+        ),
         (
             r#"{"kind":"periodic_response","shooting":{"harmonics":3}}"#,
             "shooting.harmonics",
@@ -766,4 +770,236 @@ fn floquet_multipliers_are_invariant_to_the_shooting_tolerance() {
     eprintln!("largest change of a multiplier above 0.05: {worst:e}");
     assert!(worst <= 1e-6, "multipliers moved by {worst:e}");
     assert!((a.floquet.max_abs_multiplier - b.floquet.max_abs_multiplier).abs() <= 1e-6);
+}
+
+/// The MCM held in configuration 1 with friction off (F_t = F_c = 0: no friction force,
+/// whatever the law) is the linear system ẏ = A y + g(t) of its reduced coordinates: the
+/// shooting orbit's θ_c fundamental must be the frequency response |[(iωI − A)⁻¹ G₁]_θc|,
+/// G₁ the fundamental of g. A and g from the model's own right-hand side (exact: linear).
+/// Tolerance 1e-4 relative (RK4 at 1 ms and the measures' midpoint quadrature, both
+/// O((ωh)²) ≈ 1e-5). The padding slots of the 3-coordinate configuration give exact zero
+/// multipliers, not a spurious +1.
+#[test]
+fn a_held_configuration_mcm_orbit_has_the_frequency_response_amplitude() {
+    use nalgebra::{Complex, DVector};
+    use rockstudy::integrate::HybridSystem;
+    let vehicle = VehicleParams {
+        f_t: 0.0,
+        f_c: 0.0,
+        ..VehicleParams::default()
+    };
+    let track = TrackSpec {
+        cross_level_in: 0.1,
+        ..TrackSpec::default()
+    };
+    for v in [10.0, 17.0] {
+        let input = track.at_speed(v);
+        let omega = input.omega;
+        let model = rockstudy::mcm::Mcm::with_law(
+            vehicle.clone(),
+            input,
+            rockstudy::stick_slip::FrictionLaw::Regularized { width: 0.05 },
+        )
+        .unwrap()
+        .hold_configuration(true);
+        let opts = ShootingOptions {
+            step_s: 1e-3,
+            ..ShootingOptions::default()
+        };
+        let map = PoincareMap::new(model.clone(), omega, &opts);
+        let y = model.initial_state();
+        let o = periodic::shoot(&map, v, y.clone(), model.discrete(), &opts, &never()).unwrap();
+        // A by differences of the right-hand side at the static state.
+        let n = 8;
+        let rhs = |t: f64, y: &[f64]| {
+            let mut dy = vec![0.0; n];
+            model.rhs(t, y, &mut dy);
+            dy
+        };
+        let y_s = model.level_state();
+        let f0 = rhs(0.0, &y_s);
+        let mut a = DMatrix::zeros(n, n);
+        for j in 0..n {
+            let mut yj = y_s.clone();
+            yj[j] += 1e-4;
+            let fj = rhs(0.0, &yj);
+            for i in 0..n {
+                a[(i, j)] = (fj[i] - f0[i]) / 1e-4;
+            }
+        }
+        // G₁ = (2/T) ∫ g(t) e^{−iωt} dt, g(t) = ẏ(t, y_s) − A y_s (trapezoid, periodic).
+        let period = 2.0 * std::f64::consts::PI / omega;
+        let m = 20_000;
+        let mut g1 = DVector::<Complex<f64>>::zeros(n);
+        for k in 0..m {
+            let t = period * k as f64 / m as f64;
+            let g = rhs(t, &y_s);
+            let e = Complex::new(0.0, -omega * t).exp();
+            for i in 0..n {
+                g1[i] += e * (g[i] - f0[i]) * (2.0 / m as f64);
+            }
+        }
+        let ac = a.map(|x| Complex::new(x, 0.0));
+        let z = DMatrix::<Complex<f64>>::identity(n, n) * Complex::new(0.0, omega) - ac;
+        let y1 = z.lu().solve(&g1).unwrap();
+        let want = y1[2].norm().to_degrees();
+        let got = o.measures.amplitude_deg;
+        eprintln!(
+            "{v} mph held linear MCM: orbit amplitude {got:.6}° vs frequency response \
+             {want:.6}° (rel {:.1e}); residual {:.1e} in, multipliers {:?}",
+            (got - want).abs() / want,
+            o.residual_in,
+            o.floquet.multipliers
+        );
+        assert!(o.residual_in < opts.tol_in);
+        assert!((got - want).abs() < 1e-4 * want, "{got} vs {want}");
+        // Configuration 1 has 3 coordinates: the two padding slots are exact zeros.
+        assert!(o.floquet.constrained_directions >= 2, "{:?}", o.floquet);
+        assert!(
+            o.floquet
+                .multipliers
+                .iter()
+                .all(|z| (z[0] - 1.0).hypot(z[1]) > 1e-3),
+            "a multiplier at +1: {:?}",
+            o.floquet
+        );
+        assert!(o.floquet.stable && o.floquet.neutral_directions == 0);
+    }
+}
+
+fn mcm_baseline() -> periodic::McmAt {
+    periodic::McmAt {
+        vehicle: VehicleParams::default(),
+        track: TrackSpec::default(),
+    }
+}
+
+fn mcm_opts() -> ShootingOptions {
+    ShootingOptions {
+        step_s: rockstudy::mcm::DEFAULT_STEP_S,
+        ..ShootingOptions::default()
+    }
+}
+
+/// A long ordinary MCM run (the simulate path's defaults: RK4 5 ms on a grid not fitted to
+/// T, exact friction, static start): max |θ_c| [deg] over its second half.
+fn mcm_long_run(v: f64, duration_s: f64) -> f64 {
+    let spec = SimulateSpec {
+        model: ModelKind::Mcm,
+        speed_mph: v,
+        duration_s,
+        vehicle: VehicleParams::default(),
+        track: TrackSpec::default(),
+        solver: rockstudy::spec::SolverSpec {
+            verify: false,
+            ..Default::default()
+        },
+        criteria: rockstudy::spec::CriteriaSpec {
+            settle_s: duration_s / 2.0,
+            ..Default::default()
+        },
+        initial: None,
+        time_series: false,
+    };
+    rockstudy::simulate::run(&spec, &never())
+        .unwrap()
+        .measures
+        .max_abs_rock_angle_deg
+}
+
+/// The baseline MCM (exact Coulomb friction) at 12, 16 and 18 mph: the shooting orbit is
+/// the response a 120-s run settles into (max |θ_c| within 5 %; measured within 0.02 %),
+/// its residual is below the tolerance, and its Floquet multipliers do not depend on the
+/// shooting tolerance (1e-7 → 1e-10 in: every multiplier above 0.05 within 1e-6).
+#[test]
+fn mcm_shooting_orbits_are_the_settled_long_runs_and_their_multipliers_are_invariant() {
+    let at = mcm_baseline();
+    let loose = mcm_opts();
+    let tight = ShootingOptions {
+        tol_in: 1e-10,
+        ..loose
+    };
+    for v in [12.0, 16.0, 18.0] {
+        let a = periodic::steady_orbit(&at, v, 60, &loose, &never()).unwrap();
+        let (model, omega) = at.at(v).unwrap();
+        let map = PoincareMap::new(model, omega, &tight);
+        let b = periodic::shoot(&map, v, a.y0.clone(), a.discrete, &tight, &never()).unwrap();
+        let long = mcm_long_run(v, 120.0);
+        let got = a.measures.max_abs_rock_angle_deg;
+        let worst = a
+            .floquet
+            .multipliers
+            .iter()
+            .filter(|x| x[0].hypot(x[1]) > 0.05)
+            .map(|x| {
+                b.floquet
+                    .multipliers
+                    .iter()
+                    .map(|y| (x[0] - y[0]).hypot(x[1] - y[1]))
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .fold(0.0, f64::max);
+        eprintln!(
+            "MCM {v} mph: orbit max {got:.4}° vs long run {long:.4}°; residuals {:.1e} / \
+             {:.1e} in; configuration {} at the section; max|μ| {:.6} / {:.6}, stable {}, \
+             neutral {}; largest multiplier change {worst:.1e}",
+            a.residual_in,
+            b.residual_in,
+            a.discrete.mode,
+            a.floquet.max_abs_multiplier,
+            b.floquet.max_abs_multiplier,
+            a.floquet.stable,
+            a.floquet.neutral_directions
+        );
+        assert!(a.residual_in < loose.tol_in && b.residual_in < tight.tol_in);
+        assert!((got - long).abs() < 0.05 * long, "{got} vs {long}");
+        assert!(a.floquet.stable, "{:?}", a.floquet);
+        assert!(worst <= 1e-6, "multipliers moved by {worst:e}");
+        assert!((a.floquet.max_abs_multiplier - b.floquet.max_abs_multiplier).abs() <= 1e-6);
+    }
+}
+
+/// `model: "mcm"` end to end through `study::run`: a short arclength curve of the baseline
+/// MCM, points at increasing speeds with finite measures and residuals.
+#[test]
+fn an_mcm_periodic_response_study_runs_end_to_end() {
+    let v = run_json(
+        r#"{"kind":"periodic_response","model":"mcm","speeds_mph":{"from":16,"to":19},
+            "continuation":{"max_points":40}}"#,
+    );
+    eprintln!(
+        "MCM curve: {} points, stop {}, flow runs {}, worst {}",
+        v["points"], v["stop"], v["flow_runs"], v["worst_stable"]
+    );
+    assert_eq!(v["kind"], "periodic_response");
+    assert_eq!(v["model"], "mcm");
+    let points: Vec<&Value> = v["branches"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|b| b["points"].as_array().unwrap())
+        .collect();
+    assert!(points.len() >= 2, "{v}");
+    assert!((points[0]["speed_mph"].as_f64().unwrap() - 16.0).abs() < 1e-9);
+    for p in &points {
+        for key in [
+            "amplitude_deg",
+            "max_abs_rock_angle_deg",
+            "max_abs_multiplier",
+        ] {
+            assert!(p[key].as_f64().is_some_and(f64::is_finite), "{key}: {p}");
+        }
+        assert!(p["residual_in"].as_f64().unwrap() < 1e-2, "{p}");
+    }
+    // 16–19 mph is smooth for the MCM (configuration 1 at the section, slipping): the
+    // curve gets through, every orbit stable.
+    assert_eq!(v["reached_to"], true, "{v}");
+    assert!(points.iter().all(|p| p["stable"] == true), "{v}");
+    let ws = v["worst_stable"]["max_abs_rock_angle_deg"]
+        .as_f64()
+        .unwrap();
+    assert!(ws > 0.3 && ws < 1.0, "{ws}");
+    let typed: rockstudy::study::periodic::PeriodicResult =
+        serde_json::from_value(v.clone()).unwrap();
+    assert_eq!(typed.model, ModelKind::Mcm);
 }

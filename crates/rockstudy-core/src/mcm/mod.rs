@@ -182,6 +182,58 @@ impl Mcm {
     pub fn law(&self) -> FrictionLaw {
         self.law
     }
+
+    /// Wheels lifted: [right, left].
+    pub fn lift(&self) -> [bool; 2] {
+        self.lift
+    }
+
+    /// Put the model in configuration `mode` with wheels `lift` and friction phases
+    /// `phases` (a periodic orbit's discrete state at its section; the state is not mapped).
+    pub fn set_section_state(&mut self, mode: usize, lift: [bool; 2], phases: Phases) {
+        self.mode = mode.min(CONFIGURATIONS.len() - 1);
+        self.lift = lift;
+        if phases.n == self.phases.n {
+            self.phases = phases;
+        }
+        self.clear_cache();
+    }
+
+    /// Relative velocities of the friction elements at (t, y) in the current configuration,
+    /// with the rails as the car with its current lift sees them.
+    pub fn friction_rates_at(&self, t: f64, y: &[f64]) -> Vec<f64> {
+        let (_, xd) = self.cfg[self.mode].expand(y);
+        let v = self.friction_rates(&xd, &self.rails(t, self.lift));
+        v[..self.friction.len()].to_vec()
+    }
+
+    /// Put the rates of y (a state of the current configuration) on the constraints of the
+    /// elements stuck in `phases` at time t (the M-orthogonal projection the step-end update
+    /// uses), and zero the padding slots of a 3-coordinate configuration.
+    pub fn project_stuck(&self, t: f64, phases: &Phases, y: &mut [f64]) {
+        let c = &self.cfg[self.mode];
+        if y.len() != 2 * NQ {
+            return;
+        }
+        for i in c.n..NQ {
+            y[i] = 0.0;
+            y[NQ + i] = 0.0;
+        }
+        let mask = if self.coulomb() {
+            phases.stuck_mask()
+        } else {
+            0
+        };
+        if mask == 0 {
+            return;
+        }
+        let rails = self.rails(t, self.lift);
+        let mut w = [0.0; crate::stick_slip::MAX_ELEMENTS];
+        for (k, (_, term, _)) in self.friction.iter().enumerate() {
+            w[k] = term.rate(&rails);
+        }
+        c.solves.get(mask).project(&mut y[NQ..NQ + c.n], &w);
+    }
 }
 
 impl VehicleModel for Mcm {

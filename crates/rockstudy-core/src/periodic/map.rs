@@ -49,12 +49,14 @@ impl<M: PeriodicModel> PoincareMap<M> {
     ) -> Result<Image<M::Discrete>, StudyError> {
         let mut m = self.model.clone();
         m.set_discrete(d);
+        let mut y0 = y0.to_vec();
+        m.neutralize(d, &mut y0);
         let static_load = m.static_wheel_load();
         let omega = self.omega;
         let mut acc = MeasureAcc::default();
-        let (y, _) = integrate(
+        let (mut y, _) = integrate(
             &mut m,
-            y0.to_vec(),
+            y0.clone(),
             0.0,
             self.span_s,
             Scheme::Rk4 { h: self.h },
@@ -74,6 +76,7 @@ impl<M: PeriodicModel> PoincareMap<M> {
             )));
         }
         let d_end = m.discrete();
+        m.neutralize(d_end, &mut y);
         Ok((y, d_end, measure.then(|| acc.finish(self.span_s))))
     }
 }

@@ -40,11 +40,12 @@ pub use natural::{
     stable_branches, BasinBoundary, Direction, MiddleBranch, StableBranch, StableCurves,
     JUMP_MIN_DEG, JUMP_PERIODS, JUMP_RATIO, SETTLE_PERIODS,
 };
-pub use shooting::{settle_from, shoot, steady_orbit, ModelAt, Orbit, ScmAt};
+pub use shooting::{settle_from, shoot, steady_orbit, McmAt, ModelAt, Orbit, ScmAt};
 
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
+use crate::mcm::Mcm;
 use crate::model::VehicleModel;
 use crate::scm::Scm;
 use crate::stick_slip::Phases;
@@ -68,6 +69,11 @@ pub trait PeriodicModel: VehicleModel + Clone + Send {
     /// A discrete state consistent with the section state y: what a start that is no
     /// orbit's (a point between two orbits, in edge tracking) begins with.
     fn discrete_at(&self, y: &[f64]) -> Self::Discrete;
+    /// Zero the components of y that are no coordinates in discrete state `d` (the MCM's
+    /// padding slots of a 3-coordinate configuration), at both ends of every run of the
+    /// map: they stay out of the residual, the Newton steps and the monodromy (whose rows
+    /// and columns there are exactly zero, multipliers 0, not a spurious 1).
+    fn neutralize(&self, _d: Self::Discrete, _y: &mut [f64]) {}
 }
 
 /// Lever [in] that turns a roll angle into inches of motion (about the half-gauge f).
@@ -148,6 +154,84 @@ impl PeriodicModel for Scm {
         let corr = &m_inv * j.transpose() * lam;
         for i in 0..9 {
             y[9 + i] -= corr[i];
+        }
+    }
+}
+
+/// The MCM's discrete state at the section: its configuration (the padded reduced state
+/// [q; q̇] means x = T q + x0 of this configuration), the lifted wheels and the friction
+/// phases. An orbit is a fixed point only when all three agree at both ends.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct McmDiscrete {
+    /// Configuration index (`config::CONFIGURATIONS`).
+    pub mode: usize,
+    /// Wheels lifted: [right, left].
+    pub lift: [bool; 2],
+    pub phases: Phases,
+}
+
+impl PeriodicModel for Mcm {
+    type Discrete = McmDiscrete;
+
+    fn discrete(&self) -> McmDiscrete {
+        McmDiscrete {
+            mode: self.mode(),
+            lift: self.lift(),
+            phases: self.phases(),
+        }
+    }
+
+    fn set_discrete(&mut self, d: McmDiscrete) {
+        self.set_section_state(d.mode, d.lift, d.phases);
+    }
+
+    fn weights(&self, n: usize, omega: f64) -> Vec<f64> {
+        // q = [Z_c, Y_c, θ_c, θ_t] in every configuration (θ_t a coordinate only when there
+        // are 4; a padding slot otherwise), then the rates.
+        (0..n)
+            .map(|j| {
+                let pos = if j % 4 >= 2 { LEVER_IN } else { 1.0 };
+                if j < n / 2 {
+                    pos
+                } else {
+                    pos / omega.max(1e-3)
+                }
+            })
+            .collect()
+    }
+
+    fn discrete_at(&self, y: &[f64]) -> McmDiscrete {
+        // The model's configuration and lift; friction as the SCM's (`discrete_at` there).
+        let mut d = self.discrete();
+        if y.len() != 8 {
+            return d;
+        }
+        let rates = self.friction_rates_at(0.0, y);
+        for (k, r) in rates.iter().enumerate().take(d.phases.n) {
+            d.phases.phase[k] = if r.abs() > crate::stick_slip::V_REST {
+                crate::stick_slip::Phase::Slipping { dir: r.signum() }
+            } else {
+                crate::stick_slip::Phase::Stuck
+            };
+        }
+        d
+    }
+
+    fn project(&self, d: McmDiscrete, y: &mut [f64]) {
+        // The section is t ≡ 0 (mod kT): the stuck rows' rail rates are those at t = 0.
+        let mut m = self.clone();
+        m.set_discrete(d);
+        m.project_stuck(0.0, &d.phases, y);
+    }
+
+    fn neutralize(&self, d: McmDiscrete, y: &mut [f64]) {
+        if y.len() != 8 {
+            return;
+        }
+        let n = crate::config::CONFIGURATIONS[d.mode.min(6)].dof();
+        for i in n..4 {
+            y[i] = 0.0;
+            y[4 + i] = 0.0;
         }
     }
 }

@@ -5,6 +5,7 @@ use std::sync::atomic::AtomicBool;
 use nalgebra::{DMatrix, DVector};
 
 use crate::error::StudyError;
+use crate::mcm::Mcm;
 use crate::params::VehicleParams;
 use crate::scm::Scm;
 use crate::stick_slip::FrictionLaw;
@@ -120,6 +121,25 @@ impl ModelAt<Scm> for ScmAt {
         let omega = input.omega;
         Ok((
             Scm::with_law(self.vehicle.clone(), input, FrictionLaw::Coulomb),
+            omega,
+        ))
+    }
+}
+
+/// The MCM with the exact friction law on `track`, built as the simulate path builds it
+/// (`Mcm::with_law`, configuration 1, all friction stuck: `simulate::run` with its default
+/// start).
+pub struct McmAt {
+    pub vehicle: VehicleParams,
+    pub track: TrackSpec,
+}
+
+impl ModelAt<Mcm> for McmAt {
+    fn at(&self, v: f64) -> Result<(Mcm, f64), StudyError> {
+        let input = self.track.at_speed(v);
+        let omega = input.omega;
+        Ok((
+            Mcm::with_law(self.vehicle.clone(), input, FrictionLaw::Coulomb)?,
             omega,
         ))
     }

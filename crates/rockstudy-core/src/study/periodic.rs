@@ -9,7 +9,8 @@ use serde::{Deserialize, Serialize};
 use crate::error::{StudyError, Validator};
 use crate::params::VehicleParams;
 use crate::periodic::{
-    self, BasinBoundary, Bifurcation, ContinuationOptions, Direction, Orbit, ScmAt, ShootingOptions,
+    self, BasinBoundary, Bifurcation, ContinuationOptions, Direction, McmAt, ModelAt, Orbit,
+    PeriodicModel, ScmAt, ShootingOptions,
 };
 use crate::spec::ModelKind;
 use crate::study::{RunContext, Study};
@@ -37,7 +38,8 @@ impl Default for CurveSpeeds {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct ShootingSpec {
-    /// RK4 step [s]; default the model's (SCM 1 ms), rounded down to fill kT exactly.
+    /// RK4 step [s]; default the model's (SCM 1 ms, MCM 5 ms), rounded down to fill kT
+    /// exactly.
     pub step_s: Option<f64>,
     /// Subharmonic order k: orbits of period kT.
     pub period_multiple: u32,
@@ -143,13 +145,6 @@ fn count(v: &mut Validator, field: &str, n: u32, lo: u32, hi: u32) {
 
 impl PeriodicSpec {
     pub fn validate(&self, v: &mut Validator) {
-        if self.model != ModelKind::Scm {
-            v.error(
-                "model",
-                "periodic_response supports the scm so far (the mcm's section state changes \
-                 dimension with its configuration)",
-            );
-        }
         v.nested("speeds_mph", |v| {
             v.range("from", self.speeds_mph.from, 0.5, 150.0);
             v.range("to", self.speeds_mph.to, 0.5, 150.0);
@@ -194,6 +189,14 @@ impl PeriodicSpec {
             v.range("locate_tolerance_mph", c.locate_tolerance_mph, 1e-4, 1.0);
             count(v, "start_periods", c.start_periods, 0, 1000);
             v.range("step_mph", c.step_mph, 0.01, 5.0);
+            if self.model == ModelKind::Mcm && c.method == CurveMethod::StableBranches {
+                v.error(
+                    "method",
+                    "\"stable_branches\" supports the scm only: its middle branch is found by \
+                     edge tracking between section states that for the mcm may lie in \
+                     different configurations; use \"arclength\" (docs/MODEL.md §13)",
+                );
+            }
         });
     }
 
@@ -204,7 +207,10 @@ impl PeriodicSpec {
 
     pub fn shooting_options(&self) -> ShootingOptions {
         ShootingOptions {
-            step_s: self.shooting.step_s.unwrap_or(1e-3),
+            step_s: self.shooting.step_s.unwrap_or(match self.model {
+                ModelKind::Scm => 1e-3,
+                ModelKind::Mcm => crate::mcm::DEFAULT_STEP_S,
+            }),
             period_multiple: self.shooting.period_multiple,
             tol_in: self.shooting.tolerance_in,
             max_iter: self.shooting.max_iterations,
@@ -356,18 +362,27 @@ fn worst_of(branches: &[ResponseBranch], from: f64, to: f64) -> Option<WorstStab
 
 /// Run the study in process.
 pub fn run(spec: &PeriodicSpec, ctx: &RunContext) -> Result<PeriodicResult, StudyError> {
+    let (vehicle, track) = (spec.vehicle.clone(), spec.track.clone());
+    match spec.model {
+        ModelKind::Scm => run_with(spec, &ScmAt { vehicle, track }, ctx),
+        ModelKind::Mcm => run_with(spec, &McmAt { vehicle, track }, ctx),
+    }
+}
+
+/// The study with the model `at` builds.
+fn run_with<M: PeriodicModel>(
+    spec: &PeriodicSpec,
+    at: &dyn ModelAt<M>,
+    ctx: &RunContext,
+) -> Result<PeriodicResult, StudyError> {
     let total = spec.total_simulations();
     (ctx.progress)(0, total);
-    let at = ScmAt {
-        vehicle: spec.vehicle.clone(),
-        track: spec.track.clone(),
-    };
     let progress = |n: usize| (ctx.progress)((n as u64).min(total), total);
     if spec.continuation.method == CurveMethod::StableBranches {
-        return run_stable(spec, &at, ctx);
+        return run_stable(spec, at, ctx);
     }
     let curve = periodic::continue_curve(
-        &at,
+        at,
         &spec.shooting_options(),
         &spec.continuation_options(),
         &progress,
@@ -421,9 +436,9 @@ pub fn run(spec: &PeriodicSpec, ctx: &RunContext) -> Result<PeriodicResult, Stud
 
 /// `method: "stable_branches"`: the up and down stable branches and the jumps that end
 /// them (docs/MODEL.md §13).
-fn run_stable(
+fn run_stable<M: PeriodicModel>(
     spec: &PeriodicSpec,
-    at: &ScmAt,
+    at: &dyn ModelAt<M>,
     ctx: &RunContext,
 ) -> Result<PeriodicResult, StudyError> {
     let total = spec.total_simulations();
