@@ -514,6 +514,24 @@ fn the_stable_branches_end_inside_the_steady_sweeps_jump_intervals() {
             "{branch} fold {f} against the sweep's {j0}–{j1}"
         );
     }
+    // No branch ends elsewhere: the former ends at 16.98 mph (severe) and 22.52 mph (down)
+    // were steps the follower could not make; the jumps past them continue the branch, so
+    // the down branch covers 17–22.5 mph, where stable orbits exist (docs/MODEL.md §13).
+    let fold_speeds: Vec<f64> = folds
+        .iter()
+        .filter(|f| f["type"] == "fold")
+        .map(|f| f["speed_mph"].as_f64().unwrap())
+        .collect();
+    assert_eq!(fold_speeds.len(), 2, "folds {fold_speeds:?}");
+    for v in [17.0, 17.5, 19.0, 21.0, 22.5] {
+        let on_down = r["branches"].as_array().unwrap().iter().any(|b| {
+            b["direction"] == "down"
+                && b["points"].as_array().unwrap().iter().any(|p| {
+                    (p["speed_mph"].as_f64().unwrap() - v).abs() < 1e-9 && p["stable"] == true
+                })
+        });
+        assert!(on_down, "no stable down-branch orbit at {v} mph");
+    }
     // Stable orbits against the sweep, branch by branch, at the sweep's speeds.
     let mut compared = 0;
     let mut severe_compared = 0;

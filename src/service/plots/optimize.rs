@@ -32,8 +32,14 @@ pub(super) fn draw_history(
     h: &[Evaluation],
 ) -> Res {
     // Angles in degrees, as every other plot (the result keeps the seed's radians).
+    // Each measure in the unit of its objective: only max |θc| is kept in radians (peak to
+    // peak and the worst stable response are degrees already).
     let (scale, y_desc) = match measure {
-        Some(m) if m.ends_with("angle") => (180.0 / std::f64::consts::PI, format!("{m} [deg]")),
+        Some(m @ "max_abs_rock_angle") => (180.0 / std::f64::consts::PI, format!("{m} [deg]")),
+        Some(m @ ("peak_to_peak_rock_angle" | "worst_stable_amplitude")) => {
+            (1.0, format!("{m} [deg]"))
+        }
+        Some(m @ "max_side_bearing_force") => (1.0, format!("{m} [lbf]")),
         Some(m) => (1.0, m.to_string()),
         // stochastic_optimize minimizes the peak of the rock-angle PSD.
         None => (1.0, "objective: peak PSD of θc [rad²/(rad/s)]".to_string()),
