@@ -50,23 +50,37 @@ fn curve(c: &mut Criterion) {
                             "locate_tolerance_mph":0.05}}"#,
     )
     .expect("valid bench spec");
+    // The same without the middle branch: the stable branches and both folds, what the
+    // issue's < 1 s target is about (and what `worst_stable_amplitude` runs per design).
+    let stable_only = StudySpec::from_json_str(
+        r#"{"kind":"periodic_response","speeds_mph":{"from":8,"to":25},
+            "track":{"cross_level_in":0.75},
+            "continuation":{"method":"stable_branches","step_mph":0.5,
+                            "locate_tolerance_mph":0.05,"middle_branch":false}}"#,
+    )
+    .expect("valid bench spec");
     let mut g = c.benchmark_group("periodic_scm_baseline");
     g.sample_size(10);
     g.measurement_time(Duration::from_secs(60));
-    g.bench_function("response_curve_8_25mph", |b| {
-        b.iter(|| {
-            let cancel = AtomicBool::new(false);
-            let progress = |_: u64, _: u64| {};
-            study::run(
-                &spec,
-                &RunContext {
-                    progress: &progress,
-                    cancel: &cancel,
-                },
-            )
-            .expect("study runs")
-        })
-    });
+    for (name, spec) in [
+        ("response_curve_8_25mph", &spec),
+        ("stable_branches_and_folds_8_25mph", &stable_only),
+    ] {
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                let cancel = AtomicBool::new(false);
+                let progress = |_: u64, _: u64| {};
+                study::run(
+                    spec,
+                    &RunContext {
+                        progress: &progress,
+                        cancel: &cancel,
+                    },
+                )
+                .expect("study runs")
+            })
+        });
+    }
     g.finish();
 }
 

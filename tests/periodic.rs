@@ -323,7 +323,7 @@ fn a_bad_periodic_spec_names_the_field() {
 fn a_periodic_response_study_runs_end_to_end() {
     let spec = StudySpec::from_json_str(
         r#"{"kind":"periodic_response","speeds_mph":{"from":11.5,"to":25},
-            "continuation":{"max_points":6}}"#,
+            "continuation":{"method":"arclength","max_points":6}}"#,
     )
     .unwrap();
     let cancel = never();

@@ -60,7 +60,7 @@ fn one_of_every_kind() -> Vec<Value> {
         json!({"kind":"stochastic","model":"scm","speeds_mph":{"from":5,"to":20,"step":5},"track_psd":{"h":0.05}}),
         json!({"kind":"stochastic_optimize","model":"scm","speed_mph":17,"method":"rotating_coordinates","design":{"k":[20000,60000],"c_t":[0,800]},"max_evaluations":6}),
         json!({"kind":"monte_carlo","model":"scm","speed_mph":17,"realizations":4,"duration_s":40,"seed":1,"track_psd":{"h":1.0}}),
-        json!({"kind":"periodic_response","speeds_mph":{"from":11.5,"to":25},"continuation":{"max_points":6}}),
+        json!({"kind":"periodic_response","speeds_mph":{"from":11.5,"to":25},"continuation":{"method":"arclength","max_points":6}}),
         json!({"kind":"fleet","model":"mcm","speeds_mph":{"from":14,"to":18,"step":2},"duration_s":3,
                "uncertain":{"f_t":{"dist":"uniform","low":6000,"high":10000}},"samples":4}),
         json!({"kind":"sobol","model":"mcm","speeds_mph":{"from":16,"to":18,"step":2},"duration_s":3,

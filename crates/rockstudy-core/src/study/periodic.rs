@@ -81,8 +81,11 @@ pub struct ContinuationSpec {
     pub start_periods: u32,
     /// "arclength" (pseudo-arclength through the folds) or "stable_branches" (the stable
     /// responses up from `from` and down from `to` by natural-parameter steps of
-    /// `step_mph`, each branch's end bisected to `locate_tolerance_mph`; docs/MODEL.md §13).
-    pub method: CurveMethod,
+    /// `step_mph`, each branch's end bisected to `locate_tolerance_mph`, the severe branch
+    /// and the branches past their ends; docs/MODEL.md §13). Default (null) the model's:
+    /// "stable_branches" for the SCM (the arclength curve stops near 12 mph on its rough
+    /// map), "arclength" for the MCM ("stable_branches" is the SCM's only).
+    pub method: Option<CurveMethod>,
     /// Speed step of "stable_branches" [mph].
     pub step_mph: f64,
     /// With "stable_branches": also find the unstable middle branch and the basin boundary
@@ -92,12 +95,9 @@ pub struct ContinuationSpec {
 }
 
 /// How the curve is traced (`continuation.method`).
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum CurveMethod {
-    #[default]
     Arclength,
     StableBranches,
 }
@@ -113,7 +113,7 @@ impl Default for ContinuationSpec {
             max_corrector_iterations: d.max_corrector,
             locate_tolerance_mph: d.locate_tol_mph,
             start_periods: d.start_periods,
-            method: CurveMethod::default(),
+            method: None,
             step_mph: 0.5,
             middle_branch: d.middle_branch,
         }
@@ -194,7 +194,7 @@ impl PeriodicSpec {
             v.range("locate_tolerance_mph", c.locate_tolerance_mph, 1e-4, 1.0);
             count(v, "start_periods", c.start_periods, 0, 1000);
             v.range("step_mph", c.step_mph, 0.01, 5.0);
-            if self.model == ModelKind::Mcm && c.method == CurveMethod::StableBranches {
+            if self.model == ModelKind::Mcm && c.method == Some(CurveMethod::StableBranches) {
                 v.error(
                     "method",
                     "\"stable_branches\" supports the scm only: its middle branch is found by \
@@ -208,6 +208,14 @@ impl PeriodicSpec {
     /// The unit of progress: curve points (the bound is `max_points`).
     pub fn total_simulations(&self) -> u64 {
         self.continuation.max_points as u64
+    }
+
+    /// The curve method: the spec's, else the model's default.
+    pub fn method(&self) -> CurveMethod {
+        self.continuation.method.unwrap_or(match self.model {
+            ModelKind::Scm => CurveMethod::StableBranches,
+            ModelKind::Mcm => CurveMethod::Arclength,
+        })
     }
 
     pub fn shooting_options(&self) -> ShootingOptions {
@@ -384,7 +392,7 @@ fn run_with<M: PeriodicModel>(
     let total = spec.total_simulations();
     (ctx.progress)(0, total);
     let progress = |n: usize| (ctx.progress)((n as u64).min(total), total);
-    if spec.continuation.method == CurveMethod::StableBranches {
+    if spec.method() == CurveMethod::StableBranches {
         return run_stable(spec, at, ctx);
     }
     let curve = periodic::continue_curve(
@@ -610,7 +618,7 @@ impl Study for PeriodicSpec {
             "the continuation stopped before speeds_mph.to ({stop}): worst_stable and \
              bifurcations cover only the speeds it reached"
         );
-        if self.continuation.method == CurveMethod::Arclength {
+        if self.method() == CurveMethod::Arclength {
             w.push_str(
                 "; continuation.method \"stable_branches\" follows every stable branch over \
                  the whole range (docs/MODEL.md §13)",

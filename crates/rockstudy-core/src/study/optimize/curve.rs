@@ -80,7 +80,7 @@ impl OptimizeSpec {
             track,
             shooting: ShootingSpec::default(),
             continuation: ContinuationSpec {
-                method: CurveMethod::StableBranches,
+                method: Some(CurveMethod::StableBranches),
                 step_mph: self.speeds_mph.step,
                 locate_tolerance_mph: LOCATE_MPH,
                 middle_branch: false,
