@@ -300,12 +300,23 @@ fn a_worst_stable_amplitude_optimization_scores_designs_by_their_response_curves
     }))
     .unwrap();
     let cancel = AtomicBool::new(false);
-    let progress = |_: u64, _: u64| {};
+    let last = std::sync::Mutex::new((0u64, 0u64));
+    let progress = |d: u64, t: u64| {
+        let mut l = last.lock().unwrap();
+        assert!(d >= l.0, "progress went back: {d} after {}", l.0);
+        *l = (d, t);
+    };
     let ctx = RunContext {
         progress: &progress,
         cancel: &cancel,
     };
     let local = study::run(&spec, &ctx).unwrap();
+    // A curve counts for 100 simulations: the 3 curves (2 evaluations + the baseline's
+    // bound) dominate the 2 × 5 points of the before/after sweeps; the run ends at total.
+    let (done, total) = *last.lock().unwrap();
+    assert_eq!(total, 3 * 100 + 2 * 5);
+    assert_eq!(done, total);
+    *last.lock().unwrap() = (0, 0);
     let remote = study::run_with(&spec, &ctx, &JsonExecutor(&spec)).unwrap();
     assert_eq!(
         serde_json::to_string(&local).unwrap(),

@@ -156,7 +156,8 @@ impl<'n> BestSoFar<'n> {
 /// How many simulations a task stands for (the unit of the study's progress).
 pub fn task_simulations(spec: &StudySpec, task: &Task) -> u64 {
     match task {
-        Task::Point { .. } | Task::Realization { .. } | Task::Curve { .. } => 1,
+        Task::Point { .. } | Task::Realization { .. } => 1,
+        Task::Curve { .. } => crate::study::optimize::CURVE_SIMULATIONS,
         Task::Whole => spec.total_simulations(),
     }
 }

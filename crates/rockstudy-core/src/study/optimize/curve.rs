@@ -22,6 +22,12 @@ use crate::track::TrackSpec;
 
 use super::OptimizeSpec;
 
+/// What one curve counts for in a study's progress and size, in simulations: about the cost
+/// of a hundred transient speed points (a curve over 12–16 mph is ~7 s, an SCM point of a
+/// sweep ~0.05–0.1 s), so the progress is not dominated by the cheap `before`/`after`
+/// sweeps and a curve search is never sized as a quick study.
+pub const CURVE_SIMULATIONS: u64 = 100;
+
 /// Folds of a design's curve are located to this [mph] (the 0.05 mph).
 const LOCATE_MPH: f64 = 0.05;
 

@@ -87,7 +87,12 @@ pub(crate) fn drive(spec: &OptimizeSpec, b: &Batches) -> Result<OptimizeResult, 
             // Explicit constraint: an infeasible design is never simulated, but its sweep
             // counts as done.
             let skipped = ok.iter().filter(|f| !**f).count() as u64;
-            b.skip(skipped * if curves { 1 } else { (n * cars) as u64 });
+            let per_design = if curves {
+                super::CURVE_SIMULATIONS
+            } else {
+                (n * cars) as u64
+            };
+            b.skip(skipped * per_design);
             // The independent trial points of one call (and, the first time, the `before`
             // sweep) make one batch.
             let mut variants = Vec::new();

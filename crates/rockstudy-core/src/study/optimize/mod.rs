@@ -27,7 +27,7 @@ mod drive;
 mod result;
 
 pub(crate) use curve::curve;
-pub use curve::{CurveOutcome, CurveOutcomes};
+pub use curve::{CurveOutcome, CurveOutcomes, CURVE_SIMULATIONS};
 use drive::drive;
 pub(crate) use result::{design_map, history_rows};
 pub use result::{Best, EvaluationRow, FleetOutcome, HistoryRow, OptimizeResult, SpeedExceedance};
@@ -466,7 +466,8 @@ impl OptimizeSpec {
     pub fn total_simulations(&self) -> u64 {
         let n = self.speeds_mph.len() as u64;
         if self.curve_objective() {
-            return self.starts as u64 * self.max_evaluations as u64 + 1 + 2 * n;
+            let curves = self.starts as u64 * self.max_evaluations as u64 + 1;
+            return curves * CURVE_SIMULATIONS + 2 * n;
         }
         let cars = self.cars_per_evaluation();
         let baseline = if self.fleet_objective() { cars } else { 0 };
