@@ -449,26 +449,39 @@ fn sweep_branch(sweep: &Value, which: &str) -> Vec<(f64, f64, f64)> {
 /// The baseline's response curve by `method: "stable_branches"` (8–25 mph, 0.5-mph steps,
 /// ends located to 0.05 mph) and the 0.5-mph steady-state sweep (examples/fig-5.11-…),
 /// each computed once for the tests below.
-fn baseline_curve() -> &'static (Value, Value) {
-    static CURVE: std::sync::OnceLock<(Value, Value)> = std::sync::OnceLock::new();
+/// The progress reports of the baseline curve's run.
+type Reports = Vec<(u64, u64)>;
+
+fn baseline_curve() -> &'static (Value, Value, Reports) {
+    static CURVE: std::sync::OnceLock<(Value, Value, Reports)> = std::sync::OnceLock::new();
     CURVE.get_or_init(|| {
         let sweep = run_json(include_str!(
             "../examples/fig-5.11-scm-steady-state-sweep.json"
         ));
         let t0 = Instant::now();
-        let r = run_json(
+        let spec = StudySpec::from_json_str(
             r#"{"kind":"periodic_response","speeds_mph":{"from":8,"to":25},
                 "track":{"cross_level_in":0.75},
                 "continuation":{"method":"stable_branches","step_mph":0.5,
                                 "locate_tolerance_mph":0.05}}"#,
-        );
+        )
+        .unwrap();
+        let cancel = never();
+        let reports = std::sync::Mutex::new(Vec::new());
+        let progress = |d: u64, t: u64| reports.lock().unwrap().push((d, t));
+        let ctx = rockstudy::study::RunContext {
+            progress: &progress,
+            cancel: &cancel,
+        };
+        let r = rockstudy::study::run(&spec, &ctx).unwrap();
+        let reports = reports.into_inner().unwrap();
         eprintln!(
             "stable branches: {:.1} s, {} runs, stop: {}",
             t0.elapsed().as_secs_f64(),
             r["flow_runs"],
             r["stop"]
         );
-        (sweep, r)
+        (sweep, r, reports)
     })
 }
 
@@ -495,7 +508,22 @@ fn sweep_jump(sweep: &Value, branch: &str) -> (f64, f64) {
 /// severe branch); the worst stable response is the severe branch's.
 #[test]
 fn the_stable_branches_end_inside_the_steady_sweeps_jump_intervals() {
-    let (sweep, r) = baseline_curve();
+    let (sweep, r, reports) = baseline_curve();
+    // The progress moves while the branches are followed (one report per orbit found),
+    // never back, and reaches its total only at the end.
+    assert!(reports.windows(2).all(|w| w[1].0 >= w[0].0), "{reports:?}");
+    let &(done, total) = reports.last().unwrap();
+    assert_eq!(done, total);
+    let end = reports.iter().position(|r| r.0 == total).unwrap();
+    let before_end = &reports[..end];
+    assert!(
+        before_end.iter().all(|&(d, t)| d < t && t == total),
+        "{reports:?}"
+    );
+    assert!(
+        before_end.iter().filter(|r| r.0 > 0).count() >= 40,
+        "{reports:?}"
+    );
     let folds = r["bifurcations"].as_array().unwrap();
     for f in folds {
         eprintln!("  {f}");
@@ -605,7 +633,7 @@ fn the_stable_branches_end_inside_the_steady_sweeps_jump_intervals() {
 /// reported per speed lies strictly inside the segment between them.
 #[test]
 fn the_middle_branch_is_unstable_and_lies_between_the_stable_responses() {
-    let (_, r) = baseline_curve();
+    let (_, r, _) = baseline_curve();
     let branches = r["branches"].as_array().unwrap();
     let at = |dir: &str, v: f64| {
         branches

@@ -130,6 +130,9 @@ type Followed<D> = ((Vec<Orbit<D>>, Vec<bool>), Option<Bifurcation>);
 
 struct Follower<'a, M: PeriodicModel> {
     c: Continuer<'a, M>,
+    /// Told the number of branch orbits found so far.
+    progress: &'a (dyn Fn(usize) + Sync),
+    found: usize,
     /// Shooting settings of the fallback (settle and shoot).
     opts: ShootingOptions,
     max_corrector: u32,
@@ -294,7 +297,11 @@ impl<M: PeriodicModel> Follower<'_, M> {
                 return Ok((orbits(nodes), None));
             }
             match self.next(prev, v)? {
-                Some(o) => nodes.push(o),
+                Some(o) => {
+                    nodes.push(o);
+                    self.found += 1;
+                    (self.progress)(self.found);
+                }
                 None => break,
             }
         }
@@ -333,11 +340,15 @@ impl<M: PeriodicModel> Follower<'_, M> {
 /// The stable branches over [from, to]: up from the settled response at `from`, down
 /// from the settled response at `to`, each in steps of `step_mph`, and the folds where
 /// they end, located to `copts.locate_tol_mph` (the bracket's width).
+///
+/// `progress` is told the number of branch orbits found so far (the middle branch's
+/// saddles counted when edge tracking ends).
 pub fn stable_branches<M: PeriodicModel>(
     at: &dyn ModelAt<M>,
     opts: &ShootingOptions,
     copts: &ContinuationOptions,
     step_mph: f64,
+    progress: &(dyn Fn(usize) + Sync),
     cancel: &AtomicBool,
 ) -> Result<StableCurves<M::Discrete>, StudyError> {
     let step = if step_mph > 0.0 {
@@ -361,6 +372,8 @@ pub fn stable_branches<M: PeriodicModel>(
         },
         opts: *opts,
         max_corrector: copts.max_corrector,
+        progress,
+        found: 0,
     };
     let range = (copts.from, copts.to);
     let tol = copts.locate_tol_mph;
@@ -380,6 +393,10 @@ pub fn stable_branches<M: PeriodicModel>(
         Some(sev) if copts.middle_branch => middle_branch(&mut f.c, &up, sev, step)?,
         _ => None,
     };
+    if let Some(m) = &middle {
+        f.found += m.orbits.len();
+        progress(f.found);
+    }
     let jumps = {
         let down_b = StableBranch {
             direction: Direction::Down,

@@ -205,8 +205,18 @@ impl PeriodicSpec {
         });
     }
 
-    /// The unit of progress: curve points (the bound is `max_points`).
+    /// The unit of progress: curve points. For "arclength" the bound is `max_points`; for
+    /// "stable_branches" the orbits expected on the speed grid: about three per grid speed
+    /// (the light, severe and down branches, where two coexist), one more with the middle
+    /// branch (the progress stays below it until the curve is done).
     pub fn total_simulations(&self) -> u64 {
+        if self.method() == CurveMethod::StableBranches {
+            let c = &self.continuation;
+            let span = (self.speeds_mph.to - self.speeds_mph.from).max(0.0);
+            let grid = (span / c.step_mph.max(1e-3) + 1e-9).floor() as u64 + 1;
+            let per_speed = if c.middle_branch { 4 } else { 3 };
+            return (per_speed * grid).max(2);
+        }
         self.continuation.max_points as u64
     }
 
@@ -456,11 +466,13 @@ fn run_stable<M: PeriodicModel>(
     ctx: &RunContext,
 ) -> Result<PeriodicResult, StudyError> {
     let total = spec.total_simulations();
+    let progress = |n: usize| (ctx.progress)((n as u64).min(total - 1), total);
     let c = periodic::stable_branches(
         at,
         &spec.shooting_options(),
         &spec.continuation_options(),
         spec.continuation.step_mph,
+        &progress,
         ctx.cancel,
     )?;
     let mut branches = Vec::new();
