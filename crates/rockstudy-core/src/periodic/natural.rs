@@ -273,6 +273,36 @@ impl<M: PeriodicModel> Follower<'_, M> {
         Ok(Some(o))
     }
 
+    /// Where the response lands at `v` from `from`'s orbit: a run of [`JUMP_PERIODS`], then
+    /// shooting (`None`: shooting did not converge).
+    fn jump(
+        &mut self,
+        from: &Orbit<M::Discrete>,
+        v: f64,
+    ) -> Result<Option<Orbit<M::Discrete>>, StudyError> {
+        let n = from.y0.len() as u64;
+        let got = settle_from(
+            self.c.at,
+            v,
+            from.y0.clone(),
+            from.discrete,
+            JUMP_PERIODS,
+            &self.opts,
+            self.c.cancel,
+        );
+        match got {
+            Ok(o) => {
+                self.c.runs += JUMP_PERIODS as u64 + (n + 1) * (o.iterations as u64 + 1);
+                Ok(Some(o))
+            }
+            Err(StudyError::Cancelled) => Err(StudyError::Cancelled),
+            Err(_) => {
+                self.c.runs += JUMP_PERIODS as u64 + (n + 1) * self.opts.max_iter as u64;
+                Ok(None)
+            }
+        }
+    }
+
     /// Follow the branch from `start` in steps of `step` [mph] (signed) while the speed
     /// stays within [lo, hi]; where it ends, bisect the speed until the bracket is
     /// `tol` wide: the fold (the last orbit of the branch and the first speed without one).
@@ -447,26 +477,8 @@ fn severe_branch<M: PeriodicModel>(
     if v > hi + 1e-9 {
         return Ok(None);
     }
-    let n = last.y0.len() as u64;
-    let got = settle_from(
-        f.c.at,
-        v,
-        last.y0.clone(),
-        last.discrete,
-        JUMP_PERIODS,
-        &f.opts,
-        f.c.cancel,
-    );
-    let seed = match got {
-        Ok(o) => {
-            f.c.runs += JUMP_PERIODS as u64 + (n + 1) * (o.iterations as u64 + 1);
-            o
-        }
-        Err(StudyError::Cancelled) => return Err(StudyError::Cancelled),
-        Err(_) => {
-            f.c.runs += JUMP_PERIODS as u64 + (n + 1) * f.opts.max_iter as u64;
-            return Ok(None);
-        }
+    let Some(seed) = f.jump(last, v)? else {
+        return Ok(None);
     };
     // Only a response that jumped up is another branch (else the up branch's end was not
     // a fold but a failed step). Not the ×1.5 of [`jumped`]: just past the baseline's up
@@ -550,7 +562,6 @@ fn jump_branches<M: PeriodicModel>(
         all.iter().flatten().any(|k| same(o, k))
     };
     let mut found = Vec::new();
-    let n = up.first().map_or(0, |o| o.y0.len()) as u64;
     let mut i = 0;
     while i < ends.len() && found.len() < MAX_JUMP_BRANCHES {
         let (end, dv, dir) = ends[i].clone();
@@ -559,25 +570,8 @@ fn jump_branches<M: PeriodicModel>(
         if v < lo - 1e-9 || v > hi + 1e-9 {
             continue;
         }
-        let got = settle_from(
-            f.c.at,
-            v,
-            end.y0.clone(),
-            end.discrete,
-            JUMP_PERIODS,
-            &f.opts,
-            f.c.cancel,
-        );
-        let seed = match got {
-            Ok(o) => {
-                f.c.runs += JUMP_PERIODS as u64 + (n + 1) * (o.iterations as u64 + 1);
-                o
-            }
-            Err(StudyError::Cancelled) => return Err(StudyError::Cancelled),
-            Err(_) => {
-                f.c.runs += JUMP_PERIODS as u64 + (n + 1) * f.opts.max_iter as u64;
-                continue;
-            }
+        let Some(seed) = f.jump(&end, v)? else {
+            continue;
         };
         if !seed.floquet.stable || on_known(&seed, &all) {
             continue;
@@ -594,13 +588,7 @@ fn jump_branches<M: PeriodicModel>(
                 if k == 0 {
                     continue;
                 }
-                let (a, b) = (away[k - 1].speed_mph, away[k].speed_mph);
-                let (a, b) = (a.min(b), a.max(b));
-                folds.retain(|fd| {
-                    !(fd.kind == BifurcationKind::Fold
-                        && fd.bracket_mph[0] >= a - 1e-9
-                        && fd.bracket_mph[1] <= b + 1e-9)
-                });
+                withdraw_folds(folds, away[k - 1].speed_mph, away[k].speed_mph);
                 away.truncate(k);
                 away_k.truncate(k);
                 fold_away = None;
@@ -608,12 +596,7 @@ fn jump_branches<M: PeriodicModel>(
         }
         let (mut orbits, mut at_kink, fold_back) = if continues {
             // The end's fold was a failed step: withdraw it.
-            let (a, b) = (end.speed_mph.min(v), end.speed_mph.max(v));
-            folds.retain(|fd| {
-                !(fd.kind == BifurcationKind::Fold
-                    && fd.bracket_mph[0] >= a - 1e-9
-                    && fd.bracket_mph[1] <= b + 1e-9)
-            });
+            withdraw_folds(folds, end.speed_mph, v);
             (Vec::new(), Vec::new(), None)
         } else {
             let ((back, back_k), fold_back) = f.follow(seed, -dv, (lo, hi), tol)?;
@@ -649,6 +632,17 @@ fn jump_branches<M: PeriodicModel>(
         s(a).total_cmp(&s(b))
     });
     Ok(found)
+}
+
+/// Withdraw the folds whose bracket lies between speeds `a` and `b` (a branch end that was
+/// a failed step, the branch being continued across it).
+fn withdraw_folds(folds: &mut Vec<Bifurcation>, a: f64, b: f64) {
+    let (a, b) = (a.min(b), a.max(b));
+    folds.retain(|fd| {
+        !(fd.kind == BifurcationKind::Fold
+            && fd.bracket_mph[0] >= a - 1e-9
+            && fd.bracket_mph[1] <= b + 1e-9)
+    });
 }
 
 /// Bracket of the basin boundary on the segment at a speed of the middle branch whose
