@@ -61,6 +61,23 @@ fn an_invalid_spec_exits_2_naming_the_field() {
     );
     assert_eq!(code, 2);
     assert!(err.contains("speeds_mph.to"), "{err}");
+    // The curve objective's own step range (0.01–5 mph), from a spec file; the same spec
+    // with a 1 mph step is valid.
+    let dir = tempfile::tempdir().unwrap();
+    let spec = dir.path().join("spec.json");
+    std::fs::write(
+        &spec,
+        r#"{"kind":"optimize","model":"scm","objective":"worst_stable_amplitude","speeds_mph":{"from":10,"to":12,"step":6},"duration_s":1,"design":{"k":[30000,50000]}}"#,
+    )
+    .unwrap();
+    let (code, _, err) = rockstudy(&["run", spec.to_str().unwrap()], "");
+    assert_eq!(code, 2);
+    assert!(
+        err.contains(
+            "speeds_mph.step: for objective worst_stable_amplitude: must be between 0.01 and 5"
+        ),
+        "{err}"
+    );
     let (code, _, err) = rockstudy(&["run", "-"], "{not json");
     assert_eq!(code, 2);
     assert!(err.contains("invalid JSON"), "{err}");

@@ -15,6 +15,9 @@ struct Case {
     headers: Vec<(&'static str, String)>,
     status: u16,
     field: &'static str,
+    /// Text the named field's message must contain (such as its allowed range); "" for
+    /// none.
+    message: &'static str,
 }
 
 fn post(name: &'static str, body: &str, status: u16, field: &'static str) -> Case {
@@ -27,6 +30,7 @@ fn post(name: &'static str, body: &str, status: u16, field: &'static str) -> Cas
         headers: vec![],
         status,
         field,
+        message: "",
     }
 }
 
@@ -84,6 +88,7 @@ fn get(name: &'static str, path: &str, field: &'static str) -> Case {
         headers: vec![],
         status: 400,
         field,
+        message: "",
     }
 }
 
@@ -393,6 +398,37 @@ fn corpus() -> Vec<Case> {
             opt(json!({"max_evaluations":-3})),
             "max_evaluations",
         ),
+        // The curve objective's own checks (study/optimize/curve.rs): each spec is valid
+        // for `objective: "worst_stable_amplitude"` (scm, a 0.01–5 mph step) but for
+        // the one field.
+        Case {
+            message: "supports the scm",
+            ..spec(
+                "curve objective on the mcm",
+                opt(json!({"objective":"worst_stable_amplitude","model":"mcm"})),
+                "model",
+            )
+        },
+        Case {
+            message: "between 0.01 and 5",
+            ..spec(
+                "curve objective speed step above 5 mph",
+                opt(
+                    json!({"objective":"worst_stable_amplitude","model":"scm","speeds_mph":{"step":6}}),
+                ),
+                "speeds_mph.step",
+            )
+        },
+        Case {
+            message: "between 0.01 and 5",
+            ..spec(
+                "curve objective speed step below 0.01 mph",
+                opt(
+                    json!({"objective":"worst_stable_amplitude","model":"scm","speeds_mph":{"step":0.005}}),
+                ),
+                "speeds_mph.step",
+            )
+        },
         spec(
             "study above the service's size limit",
             opt(
@@ -500,25 +536,26 @@ async fn every_bad_request_gets_the_right_4xx_naming_the_field() {
             .unwrap_or("")
             .to_string();
         let body: Value = r.json().await.unwrap_or(Value::Null);
-        let fields: Vec<&str> = body["errors"]
-            .as_array()
-            .map(|a| a.iter().filter_map(|e| e["field"].as_str()).collect())
-            .unwrap_or_default();
         let ok = status == c.status
             && ct == "application/problem+json"
             && body["status"] == c.status
             && body["title"].is_string()
             && body["detail"].is_string()
             && body["type"].is_string()
-            && fields.contains(&c.field)
+            && body["errors"].as_array().is_some_and(|a| {
+                a.iter().any(|e| {
+                    e["field"] == c.field
+                        && e["message"].as_str().is_some_and(|m| m.contains(c.message))
+                })
+            })
             && body["errors"].as_array().is_some_and(|a| {
                 a.iter()
                     .all(|e| e["message"].as_str().is_some_and(|m| !m.is_empty()))
             });
         if !ok {
             failures.push(format!(
-                "{}: expected {} naming `{}`, got {status} {ct} {body}",
-                c.name, c.status, c.field
+                "{}: expected {} naming `{}` (message with {:?}), got {status} {ct} {body}",
+                c.name, c.status, c.field, c.message
             ));
         }
     }
