@@ -46,6 +46,28 @@ where
     Ok(())
 }
 
+/// Shade the time spans `[a, b)` over the height `y`, as one legend entry.
+fn bands<DB: DrawingBackend>(
+    chart: &mut ChartContext<'_, DB, super::axes::Xy>,
+    spans: Vec<(f64, f64)>,
+    y: (f64, f64),
+    c: RGBAColor,
+    label: impl Into<String>,
+) -> Res
+where
+    DB::ErrorType: 'static,
+{
+    chart
+        .draw_series(
+            spans
+                .into_iter()
+                .map(|(a, b)| Rectangle::new([(a, y.0), (b, y.1)], c.filled())),
+        )?
+        .label(label)
+        .legend(legend_box(c));
+    Ok(())
+}
+
 /// A vertical red line at the first violation of a criterion.
 fn violation<DB: DrawingBackend>(
     chart: &mut ChartContext<'_, DB, super::axes::Xy>,
@@ -169,30 +191,21 @@ pub(super) fn rock_angle(
     if labels.len() > 1 {
         for (k, label) in labels.iter().enumerate() {
             let c = color(k + 2).mix(0.12);
-            let bands = runs(&|i| configs.get(i) == Some(label));
-            chart
-                .draw_series(
-                    bands
-                        .into_iter()
-                        .map(|(a, b)| Rectangle::new([(a, y0), (b, y1)], c.filled())),
-                )?
-                .label(format!("configuration {label}"))
-                .legend(legend_box(c));
+            let spans = runs(&|i| configs.get(i) == Some(label));
+            bands(
+                &mut chart,
+                spans,
+                (y0, y1),
+                c,
+                format!("configuration {label}"),
+            )?;
         }
     }
     let (rr, rl) = (&ts.r_r_lbf, &ts.r_l_lbf);
     if rr.len() == t.len() && rl.len() == t.len() {
         let lifted = runs(&|i| rr[i] <= 0.0 || rl[i] <= 0.0);
         if !lifted.is_empty() {
-            let c = RED.mix(0.3);
-            chart
-                .draw_series(
-                    lifted
-                        .into_iter()
-                        .map(|(a, b)| Rectangle::new([(a, y0), (b, y1)], c.filled())),
-                )?
-                .label("wheel lift")
-                .legend(legend_box(c));
+            bands(&mut chart, lifted, (y0, y1), RED.mix(0.3), "wheel lift")?;
         }
     }
 
