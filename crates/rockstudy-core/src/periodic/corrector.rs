@@ -41,18 +41,23 @@ impl Scale {
 
 /// The extended Jacobian [W(M − I)W⁻¹ | W ∂φ/∂v] (n × (n+1)) in scaled coordinates.
 fn extended(lin: &Linearization<impl Copy>, w: &[f64]) -> Result<DMatrix<f64>, StudyError> {
-    let n = w.len();
     let dv = lin
         .dphi_dv
         .as_ref()
         .ok_or_else(|| StudyError::Numerical("speed derivative missing".into()))?;
-    Ok(DMatrix::from_fn(n, n + 1, |i, j| {
+    Ok(extended_of(&lin.monodromy, dv, w))
+}
+
+/// [`extended`] from the monodromy `m` and the speed derivative `dv` [state units per mph].
+fn extended_of(m: &DMatrix<f64>, dv: &DVector<f64>, w: &[f64]) -> DMatrix<f64> {
+    let n = w.len();
+    DMatrix::from_fn(n, n + 1, |i, j| {
         if j < n {
-            w[i] * (lin.monodromy[(i, j)] - if i == j { 1.0 } else { 0.0 }) / w[j]
+            w[i] * (m[(i, j)] - if i == j { 1.0 } else { 0.0 }) / w[j]
         } else {
             w[i] * dv[i]
         }
-    }))
+    })
 }
 
 /// Unit tangent of the curve: the null vector of `jx` orthogonal to the neutral
@@ -121,6 +126,21 @@ pub(super) struct Solution<D> {
 }
 
 impl<M: PeriodicModel> Continuer<'_, M> {
+    /// The same continuation state with no runs counted (for work alongside this one).
+    pub(super) fn fork(&self) -> Self {
+        Continuer {
+            at: self.at,
+            opts: self.opts,
+            scale: Scale {
+                w: self.scale.w.clone(),
+            },
+            cancel: self.cancel,
+            runs: 0,
+            dv: self.dv,
+            tol: self.tol,
+        }
+    }
+
     fn maps(&self, v: f64) -> Result<(PoincareMap<M>, PoincareMap<M>), StudyError> {
         let (m, om) = self.at.at(v)?;
         let (m2, om2) = self.at.at(v + self.dv)?;
@@ -168,6 +188,23 @@ impl<M: PeriodicModel> Continuer<'_, M> {
         self.runs += y.len() as u64 + 2;
         let jx = extended(&lin, &self.scale.w)?;
         Ok((lin, jx))
+    }
+
+    /// The extended Jacobian at an orbit found by shooting: its monodromy is the last
+    /// Newton iteration's, taken at y₀ itself with these differences, so only the speed
+    /// column is new (2 runs, against n + 2 for [`Self::lin_at`]; the same numbers).
+    pub(super) fn jx_of(&mut self, o: &Orbit<M::Discrete>) -> Result<DMatrix<f64>, StudyError> {
+        let (map, map2) = self.maps(o.speed_mph)?;
+        let (y, d, cancel) = (&o.y0, o.discrete, self.cancel);
+        let (base, moved) = rayon::join(
+            move || map.apply(y, d, false, cancel),
+            move || map2.apply(y, d, false, cancel),
+        );
+        let (phi, phi2) = (base?.0, moved?.0);
+        self.runs += 2;
+        let n = y.len();
+        let dv = DVector::from_iterator(n, (0..n).map(|i| (phi2[i] - phi[i]) / self.dv));
+        Ok(extended_of(&o.monodromy, &dv, &self.scale.w))
     }
 
     /// Residual W(φ(y) − y) at u (one run), with the end discrete state and, if asked

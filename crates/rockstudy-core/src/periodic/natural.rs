@@ -4,6 +4,7 @@
 //! a Newton corrector at the scale of an arclength step).
 
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Mutex;
 
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
@@ -128,11 +129,16 @@ fn jumped(a: f64, b: f64, ratio: f64) -> bool {
 /// A followed branch: its orbits, their kink flags, and the fold that ends it.
 type Followed<D> = ((Vec<Orbit<D>>, Vec<bool>), Option<Bifurcation>);
 
+/// Two neighbouring orbits a continued branch runs through.
+type Seam<D> = (Orbit<D>, Orbit<D>);
+
 struct Follower<'a, M: PeriodicModel> {
     c: Continuer<'a, M>,
     /// Told the number of branch orbits found so far.
     progress: &'a (dyn Fn(usize) + Sync),
-    found: usize,
+    /// Branch orbits found so far, shared by the forks that follow branches in parallel
+    /// (locked while `progress` is told, so it hears a rising count).
+    found: &'a Mutex<usize>,
     /// Shooting settings of the fallback (settle and shoot).
     opts: ShootingOptions,
     max_corrector: u32,
@@ -148,10 +154,62 @@ struct Node<D> {
 }
 
 impl<M: PeriodicModel> Follower<'_, M> {
-    /// A node from an orbit found by shooting (one finite-difference linearization).
+    /// A follower for an independent branch, run alongside this one (its runs are added
+    /// back by [`Self::join`]).
+    fn fork(&self) -> Self {
+        Follower {
+            c: self.c.fork(),
+            progress: self.progress,
+            found: self.found,
+            opts: self.opts,
+            max_corrector: self.max_corrector,
+        }
+    }
+
+    /// Count a fork's runs as this follower's.
+    fn join(&mut self, fork: Self) {
+        self.c.runs += fork.c.runs;
+    }
+
+    /// The branch's first node: the response settled at `v` from the start state over at
+    /// most `periods`, then shooting.
+    fn start(&mut self, v: f64, periods: u32) -> Result<Node<M::Discrete>, StudyError> {
+        let o = steady_orbit(self.c.at, v, periods, &self.opts, self.c.cancel)?;
+        let n = o.y0.len() as u64;
+        self.c.runs += periods as u64 + (n + 1) * (o.iterations as u64 + 1);
+        self.node(o)
+    }
+
+    /// Tell `progress` that `k` more branch orbits were found.
+    fn found(&self, k: usize) {
+        let mut n = self.found.lock().unwrap_or_else(|e| e.into_inner());
+        *n += k;
+        (self.progress)(*n);
+    }
+
+    /// Follow two branches at once (both cores busy even where a branch's own work is
+    /// sequential: settling, Broyden and bisection runs), each from its start with its
+    /// step; the same results as one after the other.
+    fn follow_both(
+        &mut self,
+        a: (Node<M::Discrete>, f64),
+        b: (Node<M::Discrete>, f64),
+        range: (f64, f64),
+        tol: f64,
+    ) -> Result<[Followed<M::Discrete>; 2], StudyError> {
+        let (mut fa, mut fb) = (self.fork(), self.fork());
+        let (ra, rb) = rayon::join(
+            || fa.follow(a.0, a.1, range, tol, &|_| false),
+            || fb.follow(b.0, b.1, range, tol, &|_| false),
+        );
+        self.join(fa);
+        self.join(fb);
+        Ok([ra?, rb?])
+    }
+
+    /// A node from an orbit found by shooting (its monodromy and the speed column).
     fn node(&mut self, o: Orbit<M::Discrete>) -> Result<Node<M::Discrete>, StudyError> {
-        let u = self.c.scale.up(&o.y0, o.speed_mph);
-        let (_, jx) = self.c.lin_at(&u, o.discrete)?;
+        let jx = self.c.jx_of(&o)?;
         Ok(Node {
             orbit: o,
             jx,
@@ -306,12 +364,15 @@ impl<M: PeriodicModel> Follower<'_, M> {
     /// Follow the branch from `start` in steps of `step` [mph] (signed) while the speed
     /// stays within [lo, hi]; where it ends, bisect the speed until the bracket is
     /// `tol` wide: the fold (the last orbit of the branch and the first speed without one).
+    /// An orbit for which `joins` holds (one of a known branch) ends the branch there
+    /// without a fold: it is the last orbit returned.
     fn follow(
         &mut self,
         start: Node<M::Discrete>,
         step: f64,
         (lo, hi): (f64, f64),
         tol: f64,
+        joins: &dyn Fn(&Orbit<M::Discrete>) -> bool,
     ) -> Result<Followed<M::Discrete>, StudyError> {
         let mut nodes = vec![start];
         let orbits = |nodes: Vec<Node<M::Discrete>>| {
@@ -328,9 +389,12 @@ impl<M: PeriodicModel> Follower<'_, M> {
             }
             match self.next(prev, v)? {
                 Some(o) => {
+                    let joined = joins(&o.orbit);
                     nodes.push(o);
-                    self.found += 1;
-                    (self.progress)(self.found);
+                    self.found(1);
+                    if joined {
+                        return Ok((orbits(nodes), None));
+                    }
                 }
                 None => break,
             }
@@ -388,6 +452,7 @@ pub fn stable_branches<M: PeriodicModel>(
     };
     let (m0, om0) = at.at(copts.from)?;
     let n = m0.initial_state().len();
+    let found = Mutex::new(0);
     let mut f = Follower {
         c: Continuer {
             at,
@@ -403,29 +468,39 @@ pub fn stable_branches<M: PeriodicModel>(
         opts: *opts,
         max_corrector: copts.max_corrector,
         progress,
-        found: 0,
+        found: &found,
     };
     let range = (copts.from, copts.to);
     let tol = copts.locate_tol_mph;
-    let mut folds = Vec::new();
-    let mut follow_from = |v: f64, dir: f64| -> Result<_, StudyError> {
-        let start = steady_orbit(at, v, copts.start_periods, opts, cancel)?;
-        f.c.runs += copts.start_periods as u64 + (n as u64 + 1) * (start.iterations as u64 + 1);
-        let start = f.node(start)?;
-        let (orbits, fold) = f.follow(start, dir * step, range, tol)?;
-        folds.extend(fold);
-        Ok(orbits)
-    };
-    let (up, up_kinks) = follow_from(copts.from, 1.0)?;
-    let (down, down_kinks) = follow_from(copts.to, -1.0)?;
-    let severe = severe_branch(&mut f, &up, step, range, tol, &mut folds)?;
+    // Side by side (independent; the same results as one after the other): the light
+    // branch up from `from` and the severe branch past its end, and the light branch down
+    // from `to`.
+    let (mut fa, mut fb) = (f.fork(), f.fork());
+    let periods = copts.start_periods;
+    let (light_up, light_down) = rayon::join(
+        || -> Result<_, StudyError> {
+            let start = fa.start(copts.from, periods)?;
+            let ((up, up_kinks), fold) = fa.follow(start, step, range, tol, &|_| false)?;
+            let mut folds: Vec<Bifurcation> = fold.into_iter().collect();
+            let severe = severe_branch(&mut fa, &up, step, range, tol, &mut folds)?;
+            Ok((up, up_kinks, severe, folds))
+        },
+        || -> Result<_, StudyError> {
+            let start = fb.start(copts.to, periods)?;
+            fb.follow(start, -step, range, tol, &|_| false)
+        },
+    );
+    f.join(fa);
+    f.join(fb);
+    let (up, up_kinks, severe, mut folds) = light_up?;
+    let ((down, down_kinks), fold_down) = light_down?;
+    folds.extend(fold_down);
     let middle = match &severe {
         Some(sev) if copts.middle_branch => middle_branch(&mut f.c, &up, sev, step)?,
         _ => None,
     };
     if let Some(m) = &middle {
-        f.found += m.orbits.len();
-        progress(f.found);
+        f.found(m.orbits.len());
     }
     let jumps = {
         let down_b = StableBranch {
@@ -489,8 +564,8 @@ fn severe_branch<M: PeriodicModel>(
         return Ok(None);
     }
     let seed = f.node(seed)?;
-    let ((down, down_k), fold_down) = f.follow(seed.clone(), -step, (lo, hi), tol)?;
-    let ((upper, upper_k), fold_up) = f.follow(seed, step, (lo, hi), tol)?;
+    let [((down, down_k), fold_down), ((upper, upper_k), fold_up)] =
+        f.follow_both((seed.clone(), -step), (seed, step), (lo, hi), tol)?;
     folds.extend(fold_down);
     folds.extend(fold_up);
     // By increasing speed: the down part reversed, then the up part without the seed.
@@ -561,13 +636,23 @@ fn jump_branches<M: PeriodicModel>(
     let on_known = |o: &Orbit<M::Discrete>, all: &[Vec<Orbit<M::Discrete>>]| {
         all.iter().flatten().any(|k| same(o, k))
     };
+    // Neighbouring orbits a continued branch runs through (an end that was a failed step
+    // and the orbit one step on; the last new orbit and the known one it met): no branch
+    // ends between them any more, so no jump is tried across them.
+    let mut seams: Vec<Seam<M::Discrete>> = Vec::new();
+    let across_seam = |o: &Orbit<M::Discrete>, v: f64, seams: &[Seam<M::Discrete>]| {
+        seams.iter().any(|(a, b)| {
+            (same(o, a) && (b.speed_mph - v).abs() < 1e-6)
+                || (same(o, b) && (a.speed_mph - v).abs() < 1e-6)
+        })
+    };
     let mut found = Vec::new();
     let mut i = 0;
     while i < ends.len() && found.len() < MAX_JUMP_BRANCHES {
         let (end, dv, dir) = ends[i].clone();
         i += 1;
         let v = end.speed_mph + dv;
-        if v < lo - 1e-9 || v > hi + 1e-9 {
+        if v < lo - 1e-9 || v > hi + 1e-9 || across_seam(&end, v, &seams) {
             continue;
         }
         let Some(seed) = f.jump(&end, v)? else {
@@ -579,7 +664,10 @@ fn jump_branches<M: PeriodicModel>(
         let seed = f.node(seed)?;
         let back = f.next(&seed, end.speed_mph)?;
         let continues = back.as_ref().is_some_and(|b| same(&b.orbit, &end));
-        let ((mut away, mut away_k), mut fold_away) = f.follow(seed.clone(), dv, (lo, hi), tol)?;
+        // Followed until it meets a known branch (its first orbit there is the last).
+        let meets = |o: &Orbit<M::Discrete>| on_known(o, &all);
+        let ((mut away, mut away_k), mut fold_away) =
+            f.follow(seed.clone(), dv, (lo, hi), tol, &meets)?;
         if continues {
             // Followed on into another known branch (the down branch into the severe one):
             // one branch; the other's end fold between them was a failed step too, and
@@ -589,6 +677,7 @@ fn jump_branches<M: PeriodicModel>(
                     continue;
                 }
                 withdraw_folds(folds, away[k - 1].speed_mph, away[k].speed_mph);
+                seams.push((away[k - 1].clone(), away[k].clone()));
                 away.truncate(k);
                 away_k.truncate(k);
                 fold_away = None;
@@ -597,9 +686,10 @@ fn jump_branches<M: PeriodicModel>(
         let (mut orbits, mut at_kink, fold_back) = if continues {
             // The end's fold was a failed step: withdraw it.
             withdraw_folds(folds, end.speed_mph, v);
+            seams.push((end.clone(), seed.orbit.clone()));
             (Vec::new(), Vec::new(), None)
         } else {
-            let ((back, back_k), fold_back) = f.follow(seed, -dv, (lo, hi), tol)?;
+            let ((back, back_k), fold_back) = f.follow(seed, -dv, (lo, hi), tol, &meets)?;
             (
                 back.into_iter().skip(1).rev().collect::<Vec<_>>(),
                 back_k.into_iter().skip(1).rev().collect::<Vec<_>>(),
