@@ -51,7 +51,10 @@ impl Default for EdgeOptions {
         Self {
             capture: 0.05,
             max_periods: 300,
-            bracket_in: 1e-9,
+            // On the baseline 1e-3 loses the saddle at 11.5 mph, 1e-4 and tighter find the
+            // same five saddles with λ* the same to 1e-5 (docs/MODEL.md §13); 1e-6 keeps
+            // two decades of margin for 35 % fewer runs than 1e-9.
+            bracket_in: 1e-6,
             // A second round (on the segment between the bracket's runs) never found a
             // saddle the first had missed on the baseline, at the cost of the first.
             rounds: 1,

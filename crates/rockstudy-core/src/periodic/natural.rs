@@ -736,7 +736,7 @@ fn withdraw_folds(folds: &mut Vec<Bifurcation>, a: f64, b: f64) {
 }
 
 /// Bracket of the basin boundary on the segment at a speed of the middle branch whose
-/// saddle came from Newton (edge tracking brackets it to 1e-9 in), relative to the
+/// saddle came from Newton (edge tracking brackets it to `EdgeOptions::bracket_in`), relative to the
 /// segment's length.
 const BOUNDARY_BRACKET: f64 = 2e-3;
 
