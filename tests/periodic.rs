@@ -669,8 +669,26 @@ fn the_middle_branch_is_unstable_and_lies_between_the_stable_responses() {
         );
         let (l, s) = (at("up", v).unwrap(), at("severe", v).unwrap());
         eprintln!("  {v} mph: light {l:.3}°, saddle {a:.3}°, severe {s:.3}°, {outside:?}");
-        assert!(l < a && a < s, "{v} mph: {l} < {a} < {s}");
+        // Near the severe orbit's max |θ_c|, up to 0.7 % above it on the baseline
+        // (`periodic::SADDLE_ABOVE_SEVERE`).
+        assert!(
+            l < a && a < s * (1.0 + periodic::SADDLE_ABOVE_SEVERE),
+            "{v} mph: {l} < {a} < {s}"
+        );
     }
+    // A saddle at every grid speed where the light and severe orbits are both stable.
+    let bistable: Vec<f64> = (0..=34)
+        .map(|k| 8.0 + 0.5 * k as f64)
+        .filter(|&v| at("up", v).is_some() && at("severe", v).is_some())
+        .collect();
+    let speeds: Vec<f64> = middle
+        .iter()
+        .map(|p| p["speed_mph"].as_f64().unwrap())
+        .collect();
+    assert_eq!(
+        speeds, bistable,
+        "saddles at {speeds:?}, bistable {bistable:?}"
+    );
     let bounds = r["basin_boundary"].as_array().unwrap();
     assert_eq!(bounds.len(), middle.len());
     for b in bounds {
@@ -680,6 +698,121 @@ fn the_middle_branch_is_unstable_and_lies_between_the_stable_responses() {
             b["distance_in"].as_f64().unwrap() > 0.0 && b["distance_deg"].as_f64().unwrap() > 0.0
         );
     }
+}
+
+/// The baseline's severe orbit at `v` (≤ 15 mph, on the 0.5-mph grid): the jump past the up
+/// fold at 15 mph (200 periods from the light orbit at 14.5 mph), carried down in 0.5-mph
+/// steps as the sweep does.
+fn severe_orbit_at(at: &ScmAt, v: f64) -> periodic::Orbit<rockstudy::stick_slip::Phases> {
+    let opts = ShootingOptions::default();
+    let c = never();
+    let light_145 = periodic::steady_orbit(at, 14.5, 40, &opts, &c).unwrap();
+    let mut sev = periodic::settle_from(
+        at,
+        15.0,
+        light_145.y0.clone(),
+        light_145.discrete,
+        200,
+        &opts,
+        &c,
+    )
+    .unwrap();
+    let steps = ((15.0 - v) / 0.5).round() as usize;
+    for k in 1..=steps {
+        let v = 15.0 - 0.5 * k as f64;
+        sev = periodic::settle_from(at, v, sev.y0.clone(), sev.discrete, 6, &opts, &c).unwrap();
+    }
+    sev
+}
+
+/// The saddle edge tracking finds at 13 mph — one whose max |θ_c| is above the severe
+/// orbit's, which the middle branch rejected until 2026-12-15 — separates the two basins:
+/// starts 1e-3 weighted in either side of it along its unstable eigenvector end, after at
+/// most 300 periods, one at the light orbit and one at the severe one (within 5 % of their
+/// distance). The same holds at 12 mph in the test below, along the light–severe segment.
+#[test]
+fn the_saddle_at_13_mph_separates_the_light_and_severe_basins() {
+    let at = baseline();
+    let opts = ShootingOptions::default();
+    let c = never();
+    let v = 13.0;
+    let sev = severe_orbit_at(&at, v);
+    let light = periodic::steady_orbit(&at, v, 40, &opts, &c).unwrap();
+    assert!(sev.floquet.stable && light.floquet.stable);
+    let (model, omega) = at.at(v).unwrap();
+    let w = model.weights(18, omega);
+    let map = PoincareMap::new(model.clone(), omega, &opts);
+    let (e, _) = periodic::edge_track(
+        &map,
+        &light,
+        &sev,
+        &periodic::EdgeOptions::default(),
+        &opts,
+        &c,
+    )
+    .unwrap();
+    let o = e.expect("a saddle at 13 mph").saddle;
+    assert_eq!(
+        periodic::unstable_count(&o),
+        1,
+        "{:?}",
+        o.floquet.multipliers
+    );
+    let (a, s) = (
+        o.measures.max_abs_rock_angle_deg,
+        sev.measures.max_abs_rock_angle_deg,
+    );
+    assert!(
+        a > light.measures.max_abs_rock_angle_deg && a < 1.05 * s,
+        "{a} vs {s}"
+    );
+    // The unstable eigenvector: the null vector of M − μI (μ the real multiplier outside).
+    let mu = o.floquet.multipliers[0];
+    assert!(mu[0] > 1.0 && mu[1].abs() < 1e-8, "{mu:?}");
+    let shifted = &o.monodromy - DMatrix::<f64>::identity(18, 18) * mu[0];
+    let svd = shifted.svd(false, true);
+    let vt = svd.v_t.unwrap();
+    let (k, _) = svd
+        .singular_values
+        .iter()
+        .enumerate()
+        .min_by(|x, y| x.1.total_cmp(y.1))
+        .unwrap();
+    let dir: Vec<f64> = vt.row(k).iter().copied().collect();
+    let wnorm = dir
+        .iter()
+        .zip(&w)
+        .map(|(x, w)| (x * w).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let dist = |a: &[f64], b: &[f64]| {
+        a.iter()
+            .zip(b)
+            .zip(&w)
+            .map(|((x, y), w)| ((x - y) * w).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    };
+    let span = dist(&light.y0, &sev.y0);
+    let mut fates = Vec::new();
+    for sign in [-1.0, 1.0] {
+        let mut y: Vec<f64> = (0..18)
+            .map(|i| o.y0[i] + sign * 1e-3 * dir[i] / wnorm)
+            .collect();
+        let mut d = model.discrete_at(&y);
+        let (mut dl, mut ds) = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..300 {
+            (y, d, _) = map.apply(&y, d, false, &c).unwrap();
+            (dl, ds) = (dist(&y, &light.y0), dist(&y, &sev.y0));
+            if dl.min(ds) < 0.05 * span {
+                break;
+            }
+        }
+        eprintln!("  {sign:+}: {dl:.2e} in from light, {ds:.2e} from severe");
+        assert!(dl.min(ds) < 0.05 * span, "{dl} {ds}");
+        fates.push(dl < ds);
+    }
+    assert_ne!(fates[0], fates[1], "both sides went the same way");
 }
 
 /// Edge tracking at 12 mph, checked against the flow independently of its own bookkeeping:
@@ -692,23 +825,7 @@ fn runs_either_side_of_the_edge_state_go_to_different_branches() {
     let at = baseline();
     let opts = ShootingOptions::default();
     let c = never();
-    // The severe orbit at 12 mph: the jump past the up fold at 15 mph (200 periods from
-    // the light orbit at 14.5 mph), carried down in 0.5-mph steps as the sweep does.
-    let light_145 = periodic::steady_orbit(&at, 14.5, 40, &opts, &c).unwrap();
-    let mut sev = periodic::settle_from(
-        &at,
-        15.0,
-        light_145.y0.clone(),
-        light_145.discrete,
-        200,
-        &opts,
-        &c,
-    )
-    .unwrap();
-    for k in 1..=6 {
-        let v = 15.0 - 0.5 * k as f64;
-        sev = periodic::settle_from(&at, v, sev.y0.clone(), sev.discrete, 6, &opts, &c).unwrap();
-    }
+    let sev = severe_orbit_at(&at, 12.0);
     let light = periodic::steady_orbit(&at, 12.0, 40, &opts, &c).unwrap();
     assert!(sev.floquet.stable && light.floquet.stable);
     assert!(sev.measures.max_abs_rock_angle_deg > 3.0 * light.measures.max_abs_rock_angle_deg);

@@ -250,15 +250,30 @@ pub fn unstable_count(o: &Orbit<impl Copy>) -> usize {
         .count()
 }
 
-/// Whether `o` is a saddle between the two responses: one real multiplier or one complex
-/// pair outside the unit circle, its response between theirs.
-pub fn is_saddle(o: &Orbit<impl Copy>, light_deg: f64, severe_deg: f64) -> bool {
+/// A saddle's max |θ_c| may exceed the severe orbit's by this fraction (at most 0.7 % on
+/// the baseline).
+pub const SADDLE_ABOVE_SEVERE: f64 = 0.05;
+
+/// Whether `o` is a saddle between the `light` and `severe` responses: one real multiplier
+/// or one complex pair outside the unit circle, a response larger than the light one's and
+/// not more than [`SADDLE_ABOVE_SEVERE`] above the severe one's.
+///
+/// Not "max |θ_c| strictly between theirs": the baseline's saddles have nearly the severe
+/// orbit's max |θ_c| (at another phase: in the section they lie 1.1–1.4 light–severe
+/// distances from the severe orbit), and at 10.5, 12.5, 13 and 13.5 mph it exceeds the
+/// severe orbit's by 0.1–0.7 % — the strict test rejected four saddles Newton had converged
+/// on from the edge state (docs/MODEL.md §13; test
+/// `the_saddle_at_13_mph_separates_the_light_and_severe_basins`).
+pub fn is_saddle<D: Copy>(o: &Orbit<D>, light: &Orbit<D>, severe: &Orbit<D>) -> bool {
     let k = unstable_count(o);
     let lead = o.floquet.multipliers.first().map_or(0.0, |z| z[1].abs());
     let one = k == 1 || (k == 2 && lead > 1e-8);
     let a = o.measures.max_abs_rock_angle_deg;
-    let (lo, hi) = (light_deg.min(severe_deg), light_deg.max(severe_deg));
-    one && a > lo && a < hi
+    let (l, s) = (
+        light.measures.max_abs_rock_angle_deg,
+        severe.measures.max_abs_rock_angle_deg,
+    );
+    one && a > l && a < s * (1.0 + SADDLE_ABOVE_SEVERE)
 }
 
 /// What edge tracking returns: the saddle with the boundary if found, and the runs made.
@@ -301,13 +316,7 @@ pub fn edge_track<M: PeriodicModel>(
                 Err(_) => sopts.max_iter as u64,
             };
         match got {
-            Ok(o)
-                if is_saddle(
-                    &o,
-                    light.measures.max_abs_rock_angle_deg,
-                    severe.measures.max_abs_rock_angle_deg,
-                ) =>
-            {
+            Ok(o) if is_saddle(&o, light, severe) => {
                 let lam = first.unwrap_or(lam);
                 // θ_c is the third state component of the SCM ([Z_c, Y_c, θ_c, …]).
                 let th = 2;

@@ -31,7 +31,9 @@ pub use continuation::{
     LOCKED_STEP_MPH,
 };
 pub use corrector::{CORRECTOR_TOL_FACTOR, KINK_TOL};
-pub use edge::{edge_track, is_saddle, unstable_count, Edge, EdgeOptions, Fate, Tracked};
+pub use edge::{
+    edge_track, is_saddle, unstable_count, Edge, EdgeOptions, Fate, Tracked, SADDLE_ABOVE_SEVERE,
+};
 pub use map::PoincareMap;
 pub use monodromy::{
     floquet, floquet_with, linearize, Floquet, Linearization, NEUTRAL_TOL, STABILITY_MARGIN,

@@ -846,12 +846,10 @@ fn middle_branch<M: PeriodicModel>(
                 .collect();
             let (model, omega) = at.at(l.speed_mph)?;
             let map = PoincareMap::new(model, omega, &opts);
-            let la = l.measures.max_abs_rock_angle_deg;
-            let sa = s.measures.max_abs_rock_angle_deg;
             match shoot(&map, l.speed_mph, gy, g.discrete, &opts, cancel) {
                 Ok(o) => {
                     c.runs += (n + 1) * (o.iterations as u64 + 1);
-                    if is_saddle(&o, la, sa) {
+                    if is_saddle(&o, l, s) {
                         let (b, runs) = boundary(&map, l, s, &o, BOUNDARY_BRACKET, &eopts, cancel)?;
                         c.runs += runs;
                         bounds[i] = Some(b);
