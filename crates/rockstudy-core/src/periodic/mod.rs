@@ -15,13 +15,16 @@
 //!
 //! `map` holds the Poincaré map, `monodromy` its finite-difference Jacobian and the Floquet
 //! multipliers, `shooting` Newton on the periodic orbit, `continuation` the
-//! pseudo-arclength curve in speed, `bifurcation` the test functions and their location.
+//! pseudo-arclength curve in speed, `bifurcation` the test functions and their location,
+//! `natural` the stable branches by natural continuation, `middle` the unstable middle
+//! branch between them and `edge` its edge tracking.
 
 mod bifurcation;
 mod continuation;
 mod corrector;
 mod edge;
 mod map;
+mod middle;
 mod monodromy;
 mod natural;
 mod shooting;
