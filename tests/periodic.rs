@@ -725,24 +725,39 @@ fn severe_orbit_at(at: &ScmAt, v: f64) -> periodic::Orbit<rockstudy::stick_slip:
     sev
 }
 
-/// The saddle edge tracking finds at 13 mph — one whose max |θ_c| is above the severe
-/// orbit's, which the middle branch rejected until 2026-12-15 — separates the two basins:
-/// starts 1e-3 weighted in either side of it along its unstable eigenvector end, after at
-/// most 300 periods, one at the light orbit and one at the severe one (within 5 % of their
-/// distance). The same holds at 12 mph in the test below, along the light–severe segment.
-#[test]
-fn the_saddle_at_13_mph_separates_the_light_and_severe_basins() {
+/// Weighted distance of two section states (`w`: `PeriodicModel::weights`).
+fn wdist(a: &[f64], b: &[f64], w: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .zip(w)
+        .map(|((x, y), w)| ((x - y) * w).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// The baseline's light and severe orbits at a bistable speed `v`, its map and state
+/// weights there, and what edge tracking between the two orbits found, with its runs.
+struct Bistable {
+    light: periodic::Orbit<rockstudy::stick_slip::Phases>,
+    sev: periodic::Orbit<rockstudy::stick_slip::Phases>,
+    model: rockstudy::scm::Scm,
+    w: Vec<f64>,
+    map: PoincareMap<rockstudy::scm::Scm>,
+    edge: Option<periodic::Edge<rockstudy::stick_slip::Phases>>,
+    runs: u64,
+}
+
+fn edge_tracked_at(v: f64) -> Bistable {
     let at = baseline();
     let opts = ShootingOptions::default();
     let c = never();
-    let v = 13.0;
     let sev = severe_orbit_at(&at, v);
     let light = periodic::steady_orbit(&at, v, 40, &opts, &c).unwrap();
     assert!(sev.floquet.stable && light.floquet.stable);
     let (model, omega) = at.at(v).unwrap();
     let w = model.weights(18, omega);
     let map = PoincareMap::new(model.clone(), omega, &opts);
-    let (e, _) = periodic::edge_track(
+    let (edge, runs) = periodic::edge_track(
         &map,
         &light,
         &sev,
@@ -751,7 +766,35 @@ fn the_saddle_at_13_mph_separates_the_light_and_severe_basins() {
         &c,
     )
     .unwrap();
-    let o = e.expect("a saddle at 13 mph").saddle;
+    Bistable {
+        light,
+        sev,
+        model,
+        w,
+        map,
+        edge,
+        runs,
+    }
+}
+
+/// The saddle edge tracking finds at 13 mph — one whose max |θ_c| is above the severe
+/// orbit's, which the middle branch rejected until 2026-12-15 — separates the two basins:
+/// starts 1e-3 weighted in either side of it along its unstable eigenvector end, after at
+/// most 300 periods, one at the light orbit and one at the severe one (within 5 % of their
+/// distance). The same holds at 12 mph in the test below, along the light–severe segment.
+#[test]
+fn the_saddle_at_13_mph_separates_the_light_and_severe_basins() {
+    let Bistable {
+        light,
+        sev,
+        model,
+        w,
+        map,
+        edge,
+        ..
+    } = edge_tracked_at(13.0);
+    let c = never();
+    let o = edge.expect("a saddle at 13 mph").saddle;
     assert_eq!(
         periodic::unstable_count(&o),
         1,
@@ -779,20 +822,8 @@ fn the_saddle_at_13_mph_separates_the_light_and_severe_basins() {
         .min_by(|x, y| x.1.total_cmp(y.1))
         .unwrap();
     let dir: Vec<f64> = vt.row(k).iter().copied().collect();
-    let wnorm = dir
-        .iter()
-        .zip(&w)
-        .map(|(x, w)| (x * w).powi(2))
-        .sum::<f64>()
-        .sqrt();
-    let dist = |a: &[f64], b: &[f64]| {
-        a.iter()
-            .zip(b)
-            .zip(&w)
-            .map(|((x, y), w)| ((x - y) * w).powi(2))
-            .sum::<f64>()
-            .sqrt()
-    };
+    let wnorm = wdist(&dir, &vec![0.0; dir.len()], &w);
+    let dist = |a: &[f64], b: &[f64]| wdist(a, b, &w);
     let span = dist(&light.y0, &sev.y0);
     let mut fates = Vec::new();
     for sign in [-1.0, 1.0] {
@@ -822,34 +853,19 @@ fn the_saddle_at_13_mph_separates_the_light_and_severe_basins() {
 /// one at the severe one.
 #[test]
 fn runs_either_side_of_the_edge_state_go_to_different_branches() {
-    let at = baseline();
-    let opts = ShootingOptions::default();
+    let Bistable {
+        light,
+        sev,
+        model,
+        w,
+        map,
+        edge,
+        runs,
+    } = edge_tracked_at(12.0);
     let c = never();
-    let sev = severe_orbit_at(&at, 12.0);
-    let light = periodic::steady_orbit(&at, 12.0, 40, &opts, &c).unwrap();
-    assert!(sev.floquet.stable && light.floquet.stable);
     assert!(sev.measures.max_abs_rock_angle_deg > 3.0 * light.measures.max_abs_rock_angle_deg);
-    let (model, omega) = at.at(12.0).unwrap();
-    let w = model.weights(18, omega);
-    let map = PoincareMap::new(model.clone(), omega, &opts);
-    let (e, runs) = periodic::edge_track(
-        &map,
-        &light,
-        &sev,
-        &periodic::EdgeOptions::default(),
-        &opts,
-        &c,
-    )
-    .unwrap();
-    let e = e.expect("a saddle at 12 mph");
-    let dist = |a: &[f64], b: &[f64]| {
-        a.iter()
-            .zip(b)
-            .zip(&w)
-            .map(|((x, y), w)| ((x - y) * w).powi(2))
-            .sum::<f64>()
-            .sqrt()
-    };
+    let e = edge.expect("a saddle at 12 mph");
+    let dist = |a: &[f64], b: &[f64]| wdist(a, b, &w);
     let o = &e.saddle;
     let (phi, d_end, _) = map.apply(&o.y0, o.discrete, false, &c).unwrap();
     let res = dist(&phi, &o.y0);

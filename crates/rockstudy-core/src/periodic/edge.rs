@@ -259,7 +259,7 @@ pub const SADDLE_ABOVE_SEVERE: f64 = 0.05;
 /// not more than [`SADDLE_ABOVE_SEVERE`] above the severe one's.
 ///
 /// Not "max |θ_c| strictly between theirs": the baseline's saddles have nearly the severe
-/// orbit's max |θ_c| (at another phase: in the section they lie 1.1–1.4 light–severe
+/// orbit's max |θ_c| (at another phase: in the section they lie 0.8–1.4 light–severe
 /// distances from the severe orbit), and at 10.5, 12.5, 13 and 13.5 mph it exceeds the
 /// severe orbit's by 0.1–0.7 % — the strict test rejected four saddles Newton had converged
 /// on from the edge state (docs/MODEL.md §13; test
