@@ -908,6 +908,22 @@ fn runs_either_side_of_the_edge_state_go_to_different_branches() {
         vec![true, false],
         "below the edge light, above it severe"
     );
+    // The default bracket (1e-6 in) against the tighter reference it replaced (1e-9 in):
+    // the same saddle and boundary (docs/MODEL.md §13).
+    let tight = periodic::EdgeOptions {
+        bracket_in: 1e-9,
+        ..periodic::EdgeOptions::default()
+    };
+    let (t, _) =
+        periodic::edge_track(&map, &light, &sev, &tight, &ShootingOptions::default(), &c).unwrap();
+    let t = t.expect("a saddle at 12 mph with the 1e-9-in bracket");
+    let (dl, dth, dmu) = (
+        (t.lambda - e.lambda).abs(),
+        (t.saddle.measures.max_abs_rock_angle_deg - o.measures.max_abs_rock_angle_deg).abs(),
+        (t.saddle.floquet.max_abs_multiplier - o.floquet.max_abs_multiplier).abs(),
+    );
+    eprintln!("bracket 1e-9 vs 1e-6 in: Δλ* {dl:.1e}, Δmax|θ_c| {dth:.1e}°, Δ|μ| {dmu:.1e}");
+    assert!(dl < 1e-5 && dth < 1e-4 && dmu < 1e-4, "{dl} {dth} {dmu}");
 }
 
 /// The Floquet multipliers of a converged orbit do not depend on how tightly it was
